@@ -1,0 +1,35 @@
+# mitsuba-hintegral: two commands for a fresh machine.
+#   make demo   render the demo scene analytically and with Mitsuba's path tracer
+#   make test   run the test suite
+# Both create .venv (pinned by constraints.txt) and make sure Dr.Jit finds an LLVM >= 16.
+
+PYTHON  ?= python3
+VENV    := .venv
+PY      := $(VENV)/bin/python
+STAMP   := $(VENV)/.installed-stamp
+# Every recipe that runs Dr.Jit goes through $(RUN): it finds (or installs) LLVM >= 16 first.
+RUN     := DRJIT_LIBLLVM_PATH="$$(scripts/ensure_llvm.sh)" && export DRJIT_LIBLLVM_PATH &&
+
+.PHONY: all test test-fast demo bench references gallery clean venv
+
+all: test
+
+$(STAMP): pyproject.toml constraints.txt
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -c constraints.txt -e '.[test,bench]'
+	touch $@
+
+venv: $(STAMP)
+
+test: $(STAMP)
+	@$(RUN) $(PY) -m pytest -q
+
+demo: $(STAMP)
+	@$(RUN) $(PY) -m mitsuba_hintegral.demo
+
+bench: $(STAMP)
+	@$(RUN) $(PY) benchmarks/run.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info demo-out

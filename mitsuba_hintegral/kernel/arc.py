@@ -1,0 +1,138 @@
+"""The arc-length form of the H-integral: the kernel the renderer uses (``method='arc'``).
+
+Substituting tan(lambda) = sin(alpha) tan(phi) in the paper's eq. (2) (lambda is the arc length
+along the light's edge from its foot point; cos(theta) = cos(alpha) cos(lambda)) turns eq. (1) into
+
+    L = sigma * int_{lambda1}^{lambda2} S_m(D) dlambda,
+    S_m(D) = (1 - (1 - D)^m) / D = -expm1(m log1p(-D)) / D,
+    D = sigma^2 + k^2 sin^2(lambda),   sigma = sin(alpha), k = cos(alpha), m = (n + 1) / 2,
+
+whose integrand has no spike (the phi-form has one of width ~alpha sqrt(n) at phi = pi/2) and one
+length scale, 1/sqrt(n + 1). See DESIGN.md section 7. The pieces:
+
+* n = 1 is exact: L = sigma (lambda2 - lambda1).
+* Trivial cutoff (the paper's section 4, with its misprint corrected: the test is at the *lower*
+  end, f decreases in phi): if f(n, alpha; beta1) = (k cos lambda1)^(n+1) <= delta, L = beta2 - beta1
+  to relative accuracy delta / (1 - delta).
+* Cut: beyond lambda_c, where (k cos lambda_c)^(n+1) = delta, the integrand is sigma/D up to delta,
+  whose integral is exactly the phi-span; Gauss-Legendre runs on [lambda1, min(lambda2, lambda_c)].
+* The Gauss order M per lane is the smallest whose calibrated threshold (``arc_rule.py``, made by
+  ``scripts/calibrate_arc.py``) exceeds x = (hi - lambda1) sqrt(n + 1); for lambda1 = 0 the integrand
+  is even, and the symmetric 2M-point rule on [-hi, hi] needs only its M positive nodes.
+
+The loop over nodes is a symbolic ``dr.while_loop`` whose trip count differs per lane; ``n``,
+``tol`` and every table entry enter the kernel as opaque values, so changing them never recompiles.
+"""
+import math
+
+import drjit as dr
+
+from . import arc_rule, gauss
+from ._jit import expm1, log1p, opaque
+
+TOL_MIN, TOL_MAX = arc_rule.LEVELS[-1], arc_rule.LEVELS[0]
+_NX = max(len(r) for r in arc_rule.GENERAL + arc_rule.SYMMETRIC)
+
+
+def level(tol):
+    """Index of the calibrated tolerance level used for ``tol`` (the largest level <= tol)."""
+    tol = float(tol)
+    if not (TOL_MIN * (1 - 1e-9) <= tol <= TOL_MAX * (1 + 1e-9)):
+        raise ValueError(f"tol must be in [{TOL_MIN:g}, {TOL_MAX:g}], got {tol!r}")
+    for i, t in enumerate(arc_rule.LEVELS):
+        if t <= tol * (1 + 1e-9):
+            return i
+    return len(arc_rule.LEVELS) - 1
+
+
+def S(m, D):
+    """S_m(D) = (1 - (1 - D)^m) / D without cancellation; S_m(0) = m."""
+    D = dr.minimum(D, 1)
+    tiny = D > 1e-30
+    Dsafe = dr.select(tiny, D, 1)
+    return dr.select(tiny, -expm1(m * log1p(-Dsafe)) / Dsafe, m)
+
+
+def phi_span(sigma, cos_a, sin_a, cos_b, sin_b, sin_ba):
+    """phi(b) - phi(a) for tan(phi) = tan(lambda) / sigma, from the sines/cosines of a and b."""
+    return dr.atan2(sigma * sin_ba, sigma * sigma * cos_a * cos_b + sin_a * sin_b)
+
+
+def _order(x, thresholds):
+    """Per-lane Gauss order: 1 + number of thresholds that x exceeds."""
+    UInt = dr.uint32_array_t(type(x))
+    M = UInt(1)
+    for X in thresholds:
+        M += dr.select(x > X, UInt(1), UInt(0))
+    return M
+
+
+def _thresholds(T, rows, lvl):
+    row = list(rows[lvl]) + [math.inf] * (_NX - len(rows[lvl]))
+    return [opaque(T, min(v, 1e30)) for v in row]
+
+
+def arc_core(n1, sigma, k, lam1, dlam, dphi=None, tol=1e-5):
+    """L from arc-length quantities (internal entry point).
+
+    n1: n + 1 as a float array; sigma, k: sin and cos of alpha; lam1: start of the interval;
+    dlam: its length (passed separately so tiny intervals keep their precision); dphi: the
+    phi-span beta2 - beta1 if the caller has it exactly (otherwise it is computed from lambda).
+    ``lam1 + dlam >= float(pi/2)`` in the working precision is the horizon.
+    """
+    T = type(sigma)
+    UInt = dr.uint32_array_t(T)
+    lvl = level(tol)
+    log_delta = opaque(T, math.log(arc_rule.DELTA[lvl]))
+    Xg = _thresholds(T, arc_rule.GENERAL, lvl)
+    Xs = _thresholds(T, arc_rule.SYMMETRIC, lvl)
+
+    m = n1 * 0.5
+    lam2 = lam1 + dlam
+    horizon = lam2 >= T(math.pi / 2)
+    s1, c1 = dr.sincos(lam1)
+    s2, c2 = dr.sincos(lam2)
+    c2 = dr.select(horizon, 0, c2)
+    s2 = dr.select(horizon, 1, s2)
+    c1 = dr.maximum(c1, 0)
+    if dphi is None:
+        dphi = phi_span(sigma, c1, s1, c2, s2, dr.sin(dlam))
+
+    # --- Trivial cutoff: f(n, alpha; beta1) = (k cos lambda1)^(n+1) <= delta --------------------
+    logk = dr.log(k)
+    trivial = n1 * (logk + dr.log(c1)) <= log_delta
+
+    # --- Cut point lambda_c: (k cos lambda_c)^(n+1) = delta ------------------------------------
+    ell = log_delta / n1 - logk
+    lamc = dr.select(ell < 0, 2 * dr.asin(dr.sqrt(dr.maximum(-expm1(dr.minimum(ell, 0)) * 0.5, 0))), 0)
+    cut = (lam2 > lamc) & (dlam > lamc * 0.25) & ~trivial
+    hi = dr.select(cut, lamc, lam2)
+    h = dr.maximum(hi - lam1, 0)
+
+    # --- Gauss order per lane ------------------------------------------------------------------
+    symmetric = lam1 == 0
+    x = h * dr.sqrt(n1)
+    M = dr.select(symmetric, _order(x, Xs), _order(x, Xg))
+    exact1 = n1 == 2
+    active = ~trivial & ~exact1 & (sigma > 0) & (h > 0)
+    M = dr.select(active, M, 0)
+    base = gauss.offset(M, symmetric)
+    nodes, weights = gauss.tables(T)
+    sig2, k2 = sigma * sigma, k * k
+
+    def body(i, acc):
+        t = dr.gather(T, nodes, base + i)
+        w = dr.gather(T, weights, base + i)
+        sl = dr.sin(lam1 + h * t)
+        return i + 1, dr.fma(w, S(m, dr.fma(k2, sl * sl, sig2)), acc)
+
+    _, acc = dr.while_loop(state=(UInt(0), T(0)), cond=lambda i, acc: i < M, body=body,
+                           labels=("i", "acc"), label="hintegral_arc_gauss")
+
+    # --- Exact tail on [lambda_c, lambda2] and assembly -----------------------------------------
+    sc, cc = dr.sincos(lamc)
+    tail = dr.select(cut, phi_span(sigma, cc, sc, c2, s2, dr.sin(dlam - (lamc - lam1))), 0)
+    L = sigma * h * acc + tail
+    L = dr.select(exact1, sigma * dlam, L)
+    L = dr.select(trivial, dphi, L)
+    return dr.clip(L, 0, dphi)

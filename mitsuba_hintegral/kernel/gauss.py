@@ -1,0 +1,64 @@
+"""Gauss-Legendre node tables (from ``numpy.polynomial.legendre.leggauss``) as Dr.Jit arrays.
+
+Two layouts are stored in one flat table so a kernel can gather the nodes of any order per lane:
+
+* general order M: nodes t_i in (0, 1) and weights w_i with sum w_i = 1, so
+  ``int_a^{a+h} g ~= h * sum_i w_i g(a + h t_i)``;
+* symmetric order M: the M positive nodes of the 2M-point rule on [-1, 1] with their weights, so
+  for an even integrand ``int_0^h g ~= h * sum_i w_i g(h t_i)`` (2M-point accuracy at M evaluations).
+
+Order M of a layout starts at ``offset(M) = M (M - 1) / 2`` (plus ``MMAX (MMAX + 1) / 2`` for the
+symmetric layout).
+"""
+from functools import lru_cache
+
+import numpy as np
+
+MMAX = 32
+
+
+@lru_cache(maxsize=None)
+def rule(M, symmetric=False):
+    """Nodes and weights (float64 numpy) of one rule in the layout described above."""
+    if symmetric:
+        x, w = np.polynomial.legendre.leggauss(2 * M)
+        keep = x > 0
+        return x[keep], w[keep]
+    x, w = np.polynomial.legendre.leggauss(M)
+    return (x + 1) / 2, w / 2
+
+
+@lru_cache(maxsize=None)
+def _flat():
+    nodes, weights = [], []
+    for symmetric in (False, True):
+        for M in range(1, MMAX + 1):
+            t, w = rule(M, symmetric)
+            nodes.append(t)
+            weights.append(w)
+    return np.concatenate(nodes), np.concatenate(weights)
+
+
+SYMMETRIC_BASE = MMAX * (MMAX + 1) // 2
+
+_tables = {}
+
+
+def tables(T):
+    """(nodes, weights) as arrays of float type ``T`` (cached per type)."""
+    key = T
+    if key not in _tables:
+        t, w = _flat()
+        _tables[key] = (T(t), T(w))
+    return _tables[key]
+
+
+def offset(M, symmetric):
+    """Index of the first node of order ``M`` (an unsigned JIT array) in the flat table."""
+    base = M * (M - 1) // 2
+    if symmetric is True:
+        return base + SYMMETRIC_BASE
+    if symmetric is False:
+        return base
+    import drjit as dr
+    return dr.select(symmetric, base + SYMMETRIC_BASE, base)
