@@ -1,0 +1,142 @@
+r"""
+.. _emitter-ttarea:
+
+Tanaka-Takahashi area light (:monosp:`ttarea`)
+----------------------------------------------
+
+.. pluginparameters::
+
+ * - radiance
+   - |spectrum|
+   - Emitted radiance (a constant: a float or an RGB colour; default 1). A textured radiance is
+     an error because the analytic integrator needs one value per light.
+   - |exposed|, |differentiable|
+
+A one-sided Lambertian area light attached to a ``rectangle`` or a flat-shaded triangle mesh
+(``ply``/``obj`` with ``face_normals=true``). It emits like Mitsuba's ``area`` emitter (same
+``eval``, ``sample_direction``, ``pdf_direction``, ``eval_direction``, ``sample_ray`` and
+``sample_position``, so ``path``, ``direct``, ``volpath`` and ``ptracer`` render it as they render
+``area``), and it additionally tells the analytic integrator ``hintegral`` its boundary
+polygons (:func:`mitsuba_hintegral.polygons.boundary_polygons`): coplanar adjacent faces are merged
+into boundary loops (a rectangle is 4 edges, not 6), other faces are polygons of their own.
+
+Emission is on the side of the faces' normals only, as for ``area``.
+
+.. tabs::
+
+    .. code-tab:: xml
+
+        <shape type="rectangle">
+            <emitter type="ttarea">
+                <rgb name="radiance" value="5, 5, 5"/>
+            </emitter>
+        </shape>
+
+    .. code-tab:: python
+
+        'light': {
+            'type': 'rectangle',
+            'emitter': {'type': 'ttarea', 'radiance': {'type': 'rgb', 'value': [5, 5, 5]}},
+        }
+"""
+import drjit as dr
+import mitsuba as mi
+
+
+def constant_radiance(value, name="radiance"):
+    """A Python RGB triple from a property value (float, colour, or a constant texture)."""
+    if isinstance(value, (int, float)):
+        rgb = [float(value)] * 3
+    elif isinstance(value, mi.Texture) or (hasattr(value, "is_spatially_varying") and not hasattr(value, "__len__")):
+        if value.is_spatially_varying():
+            raise ValueError(f"ttarea: '{name}' must be constant (a float or an RGB colour); "
+                             f"a spatially varying texture ({value.class_name()}) cannot be "
+                             "integrated analytically")
+        si = dr.zeros(mi.SurfaceInteraction3f)
+        v = value.eval(si)
+        rgb = [float(dr.slice(v[i], 0)) for i in range(3)] if dr.size_v(v) == 3 else [float(dr.slice(v[0], 0))] * 3
+    else:
+        try:
+            rgb = [float(value[i]) for i in range(3)]
+        except Exception as e:  # pragma: no cover - unexpected property type
+            raise ValueError(f"ttarea: '{name}' must be a float or an RGB colour, got {value!r}") from e
+    if any(not (c >= 0) or c == float("inf") for c in rgb):
+        raise ValueError(f"ttarea: '{name}' must be finite and >= 0, got {rgb}")
+    return rgb
+
+
+def define():
+    """Build the ``ttarea`` class for the active variant."""
+
+    class TTAreaEmitter(mi.Emitter):
+        __doc__ = __doc__
+
+        def __init__(self, props):
+            super().__init__(props)
+            if not mi.variant().endswith("_rgb") and not mi.variant().endswith("_mono"):
+                raise ValueError(f"ttarea: variant {mi.variant()} is not supported (use an *_rgb variant)")
+            value = props.get("radiance", 1.0)
+            self.radiance = mi.Color3f(*constant_radiance(value))
+            dr.make_opaque(self.radiance)
+            self.m_flags = mi.EmitterFlags.Surface
+
+        # --- emission (as Mitsuba's 'area') -------------------------------------------------
+        def _spectrum(self):
+            r = self.radiance
+            return mi.Spectrum(r) if mi.is_rgb else mi.Spectrum(mi.luminance(r))
+
+        def eval(self, si, active=True):
+            front = mi.Frame3f.cos_theta(si.wi) > 0
+            return dr.select(active & front, self._spectrum(), 0)
+
+        def sample_direction(self, it, sample, active=True):
+            ds = self.get_shape().sample_direction(it, sample, active)
+            active &= (dr.dot(ds.d, ds.n) < 0) & (ds.pdf != 0)
+            ds.emitter = mi.EmitterPtr(self)
+            weight = self._spectrum() / dr.select(active, ds.pdf, 1)
+            return ds, dr.select(active, weight, 0)
+
+        def pdf_direction(self, it, ds, active=True):
+            active &= dr.dot(ds.d, ds.n) < 0
+            pdf = self.get_shape().pdf_direction(it, ds, active)
+            return dr.select(active, pdf, 0)
+
+        def eval_direction(self, it, ds, active=True):
+            active &= dr.dot(ds.d, ds.n) < 0
+            return dr.select(active, self._spectrum(), 0)
+
+        def sample_position(self, time, sample, active=True):
+            ps = self.get_shape().sample_position(time, sample, active)
+            weight = dr.select(active & (ps.pdf > 0), dr.rcp(dr.select(ps.pdf > 0, ps.pdf, 1)), 0)
+            return ps, weight
+
+        def sample_ray(self, time, sample1, sample2, sample3, active=True):
+            ps = self.get_shape().sample_position(time, sample2, active)
+            local = mi.warp.square_to_cosine_hemisphere(sample3)
+            d = mi.Frame3f(ps.n).to_world(local)
+            ray = mi.Ray3f(ps.p, d, time)
+            # radiance * area * pi (cosine-weighted hemisphere sampling of a Lambertian emitter)
+            weight = self._spectrum() * dr.pi / dr.select(ps.pdf > 0, ps.pdf, 1)
+            return ray, dr.select(active & (ps.pdf > 0), weight, 0)
+
+        def pdf_position(self, ps, active=True):
+            return self.get_shape().pdf_position(ps, active)
+
+        # --- parameters ---------------------------------------------------------------------
+        def traverse(self, callback):
+            callback.put("radiance", self.radiance, mi.ParamFlags.Differentiable)
+
+        def parameters_changed(self, keys=[]):
+            r = [float(dr.slice(self.radiance[i], 0)) for i in range(3)] if dr.width(self.radiance) == 1 else None
+            if r is not None and any(not (c >= 0) for c in r):
+                raise ValueError(f"ttarea: 'radiance' must be >= 0, got {r}")
+            dr.make_opaque(self.radiance)
+
+        def radiance_rgb(self):
+            """The constant radiance as a Python RGB list (for the analytic integrator)."""
+            return [float(dr.slice(self.radiance[i], 0)) for i in range(3)]
+
+        def to_string(self):
+            return f"TTAreaEmitter[radiance={self.radiance_rgb()}]"
+
+    return TTAreaEmitter

@@ -1,0 +1,212 @@
+"""Spherical polygons: lobe integrals over a light polygon, edge by edge, with hemisphere clipping.
+
+For a unit axis A and a polygon P (corners relative to the shading point), DESIGN.md section 1:
+
+    int_{P & {A.w >= 0}} (A.w)^n dw = (1/(n+1)) |sum_edges T_e|,
+
+where for the great-circle arc of edge e (from v_i to v_{i+1}, in the positive sense about its
+normal m_e) T_e = sign(A.m_e) * L(n, alpha_e, ...) with sin(alpha_e) = |A.m_e| (eqs. 1-3 of the
+note, in the arc-length form of :mod:`mitsuba_hintegral.kernel.arc`).
+
+No polygon is ever clipped explicitly, so every edge is independent (the renderer runs them in a
+symbolic loop over a flat edge buffer and any polygon, convex or not, works):
+
+* Clipping to the axis' own hemisphere is implicit: in polar coordinates about A, the radial
+  integral saturates at 1/(n+1) beyond the horizon, so the part of an edge below A's horizon
+  contributes exactly its signed azimuth span about A. The arc position lambda of a point on the
+  edge's great circle is measured from the edge's foot (the point nearest A); the part with
+  |lambda| <= pi/2 is above the horizon and is split at the foot into pieces [0, .] / [l1, l2].
+* Clipping to a second hemisphere N.w >= 0 (the surface's horizon, for the specular lobe about R):
+  an edge crossing N's horizon is cut at the crossing X, and the boundary arcs of P & H_N along
+  N's horizon (from each exit to the next entry) are accounted for by +-E(c0 -> X), the
+  contribution of the horizon arc from a reference point c0 to X. c0 is the centre of the half
+  of N's horizon circle that faces the polygon's plane, which contains every crossing and every
+  boundary arc, so E is single-valued there and pairing exits with entries is unnecessary.
+"""
+import math
+
+import drjit as dr
+
+from .kernel.arc import arc_core, phi_span
+
+HALF_PI = math.pi / 2
+
+
+def _vtypes(v):
+    V = type(v)
+    return V, dr.value_t(V)
+
+
+def _piece(method, n1, sigma, k, lam1, dlam, tol):
+    """L over [lam1, lam1 + dlam] by the arc kernel or, for ``method='paper'``, Tsumagari's program."""
+    if method == "arc":
+        return arc_core(n1, sigma, k, lam1, dlam, None, tol)
+    from .kernel.paper import L_paper
+    lam2 = lam1 + dlam
+    ok = sigma > 0
+    s = dr.select(ok, sigma, 1)
+    beta1 = dr.atan2(dr.sin(lam1), s * dr.cos(lam1))
+    horizon = lam2 >= HALF_PI
+    beta2 = dr.select(horizon, HALF_PI, dr.atan2(dr.sin(lam2), s * dr.maximum(dr.cos(lam2), 0)))
+    alpha = dr.atan2(sigma, k)
+    L = L_paper(n1 - 1, alpha, beta1, beta2, dr.maximum(beta2 - beta1, 0), horizon)
+    return dr.select(ok & (dlam > 0), L, 0)
+
+
+def edge_lambert(A, a, b):
+    """n = 1 edge term (exact): (A . m) * angle(a, b), with m = normalize(a x b)."""
+    c = dr.cross(a, b)
+    sc = dr.norm(c)
+    ok = sc > 0
+    return dr.select(ok, dr.dot(A, c) / dr.select(ok, sc, 1) * dr.atan2(sc, dr.dot(a, b)), 0)
+
+
+def edge_term(A, a, b, n1, tol=1e-5, active=True, method='arc'):
+    """Signed edge term T_e and signed azimuth span Phi_e for the arc from ``a`` to ``b``.
+
+    ``a``, ``b``: any length > 0 vectors, angle < pi. ``A`` is the unit lobe axis, ``n1 = n + 1``
+    (a float array). The part of the arc above A's horizon gives sign(A.m) * L; the part below
+    gives its signed azimuth span about A. Phi_e (the whole arc's signed azimuth span) sums to
+    +-2 pi over a polygon that winds around A or -A, which :func:`close_polygon` needs.
+    """
+    V, T = _vtypes(a)
+    c = dr.cross(a, b)
+    sc = dr.norm(c)
+    ok = active & (sc > 0)
+    m = c / dr.select(ok, sc, 1)
+    s = dr.dot(A, m)
+    sigma = dr.minimum(dr.abs(s), 1)
+    f = A - s * m
+    kf = dr.norm(f)
+    # Edge on A's horizon (A = +-m): any in-plane frame works, L is then the plain arc length.
+    has_foot = kf > 1e-6
+    fdir = dr.select(has_foot, f / dr.select(has_foot, kf, 1), dr.normalize(a))
+    k = dr.select(has_foot, kf, 0)
+    t = dr.cross(m, fdir)
+    la = dr.atan2(dr.dot(a, t), dr.dot(a, fdir))
+    delta = dr.atan2(sc, dr.dot(a, b))
+    lb = la + delta
+
+    # The part of [la, lb] above the horizon: [-pi/2, pi/2] or its copy shifted by 2 pi.
+    u1, u2 = dr.maximum(la, -HALF_PI), dr.minimum(lb, HALF_PI)
+    wrap = lb > 3 * HALF_PI
+    u1 = dr.select(wrap, -HALF_PI, u1)
+    u2 = dr.select(wrap, lb - 4 * HALF_PI, u2)
+    inside = ok & (u2 > u1)
+    u2 = dr.select(inside, u2, u1)
+
+    # Split at the foot: one piece [p_lo, p_hi] (>= 0) and, when straddling, a second [0, q_hi].
+    straddle = (u1 < 0) & (u2 > 0)
+    pos = u1 >= 0
+    p_lo = dr.select(straddle, 0, dr.select(pos, u1, -u2))
+    p_hi = dr.select(straddle, -u1, dr.select(pos, u2, -u1))
+    q_hi = dr.select(straddle, u2, 0)
+    p_lo = dr.maximum(p_lo, 0)
+    L_in = (_piece(method, n1, sigma, k, p_lo, dr.select(inside, p_hi - p_lo, 0), tol)
+            + _piece(method, n1, sigma, k, dr.zeros(T, dr.width(sigma)),
+                     dr.select(inside & straddle, q_hi, 0), tol))
+
+    # Azimuth span of the whole arc and of its inside part; the rest lies below the horizon.
+    sa, ca = dr.sincos(la)
+    sb, cb = dr.sincos(lb)
+    span_all = phi_span(sigma, ca, sa, cb, sb, dr.sin(delta))
+    s1, c1 = dr.sincos(u1)
+    s2, c2 = dr.sincos(u2)
+    span_in = dr.select(inside, phi_span(sigma, c1, s1, c2, s2, dr.sin(u2 - u1)), 0)
+    below = dr.maximum(span_all - span_in, 0)
+    sgn = dr.select(ok, dr.sign(s), 0)
+    return sgn * (L_in + below), sgn * span_all
+
+
+def close_polygon(T_sum, Phi_sum, A, d):
+    """(n+1) * lobe integral from the sums of T_e and Phi_e over a closed boundary.
+
+    The edge sum integrates from each boundary point outward in polar coordinates about A; a
+    polygon containing -A (the azimuth sum is +-2 pi and the polygon lies on -A's side of the
+    origin, d.A < 0) needs its winding subtracted. ``d``: a direction with P inside d.w > 0.
+    """
+    winding = dr.round(Phi_sum * (0.5 / math.pi)) * (2 * math.pi)
+    return dr.abs(T_sum - dr.select(dr.dot(d, A) < 0, winding, 0))
+
+
+def horizon_center(N, d):
+    """Unit vector on N's horizon circle closest to direction ``d`` (the polygon's side)."""
+    c = d - dr.dot(d, N) * N
+    nc = dr.norm(c)
+    ok = nc > 1e-7
+    # Any vector on the horizon will do when d is along N (then no edge crosses the horizon).
+    alt = dr.cross(N, dr.select(dr.abs(N.x) < 0.9, type(N)(1, 0, 0), type(N)(0, 1, 0)))
+    return dr.select(ok, c / dr.select(ok, nc, 1), dr.normalize(alt))
+
+
+def clipped_edge_terms(A, N, c0, a, b, n1, tol=1e-5, active=True, lambert=False, method='arc'):
+    """T_e of edge a -> b for the polygon clipped to N.w >= 0, plus its horizon-arc term.
+
+    With ``lambert=True`` the n = 1 exact form is used (``n1`` ignored).
+    """
+    da, db = dr.dot(N, a), dr.dot(N, b)
+    ina, inb = da >= 0, db >= 0
+    cross = ina != inb
+    t = da / dr.select(cross, da - db, 1)
+    X = dr.fma(b - a, t, a)
+    a2 = dr.select(ina, a, X)
+    b2 = dr.select(inb, b, X)
+    act = active & (ina | inb)
+    # exit (a inside, b outside): the boundary goes on along the horizon from X: -E(c0 -> X)
+    sgn = dr.select(ina, -1, 1)
+    if lambert:
+        body = dr.select(act, edge_lambert(A, a2, b2), 0)
+        arc = dr.select(active & cross, edge_lambert(A, c0, X), 0)
+        return body + sgn * arc
+    body, body_phi = edge_term(A, a2, b2, n1, tol, act, method)
+    arc, arc_phi = edge_term(A, c0, X, n1, tol, active & cross, method)
+    return body + sgn * arc, body_phi + sgn * arc_phi
+
+
+def polygon_normal(vertices):
+    """Newell's area vector of a polygon (any origin): sum_i v_i x v_{i+1}."""
+    K = len(vertices)
+    acc = dr.cross(vertices[0], vertices[1 % K])
+    for i in range(1, K):
+        acc += dr.cross(vertices[i], vertices[(i + 1) % K])
+    return acc
+
+
+def lobe_integral(axis, n, vertices, tol=1e-5, clip_normal=None):
+    """int over P & {axis.w >= 0} (& {clip_normal.w >= 0}) of (axis.w)^n dw.
+
+    Parameters
+    ----------
+    axis : Vector3 array (normalised inside)
+    n : number or float array, >= 1
+    vertices : list of Vector3 arrays, the polygon's corners relative to the shading point (any
+        scale, either orientation; planar, not through the origin; convex or not)
+    tol : relative tolerance of each H-integral (see :func:`mitsuba_hintegral.L_arc`)
+    clip_normal : optional Vector3 array; if given, the polygon is also clipped to its hemisphere
+        (the Tanaka-Takahashi specular term uses axis = R, clip_normal = N)
+
+    Returns the float array of the vertices' type. Its absolute error floor is about
+    tol * sum_e |T_e| / (n + 1): the edge terms cancel when the axis is far outside the light.
+    """
+    if len(vertices) < 3:
+        raise ValueError(f"vertices must hold at least 3 corners, got {len(vertices)}")
+    V, T = _vtypes(vertices[0])
+    A = dr.normalize(V(axis))
+    vertices = [V(v) for v in vertices]
+    n1 = (T(n) if dr.is_array_v(n) else dr.opaque(T, float(n))) + 1
+    K = len(vertices)
+    nP = polygon_normal(vertices)
+    d = dr.select(dr.dot(nP, vertices[0]) >= 0, nP, -nP)
+    total, phi = T(0), T(0)
+    if clip_normal is not None:
+        N = dr.normalize(V(clip_normal))
+        c0 = horizon_center(N, d)
+    for i in range(K):
+        a, b = vertices[i], vertices[(i + 1) % K]
+        if clip_normal is None:
+            t, p = edge_term(A, a, b, n1, tol)
+        else:
+            t, p = clipped_edge_terms(A, N, c0, a, b, n1, tol)
+        total += t
+        phi += p
+    return close_polygon(total, phi, A, d) / n1

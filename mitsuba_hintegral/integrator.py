@@ -1,0 +1,234 @@
+r"""
+.. _integrator-hintegral:
+
+Analytic polygonal-light integrator (:monosp:`hintegral`)
+---------------------------------------------------------
+
+.. pluginparameters::
+
+ * - tol
+   - |float|
+   - Target relative error of every H-integral, in [1e-8, 1e-2] (Default: 1e-5). Changing it
+     does not recompile the kernel.
+ * - method
+   - |string|
+   - ``arc`` (the arc-length kernel, default) or ``paper`` (Tsumagari's adaptive program,
+     about 1e-3 where it can reach it).
+ * - hide_emitters
+   - |bool|
+   - Hide directly visible emitters (Default: no, i.e. false).
+
+Renders, for each camera-ray hit, the Tanaka-Takahashi brightness in closed form (no light
+sampling, no noise): for every polygonal light of radiance :math:`L_e`,
+
+.. math::
+
+    L_o = \frac{L_e}{2\pi}\Big[k_d \sum_e L(1, \alpha_e(N), \dots)
+          + k_s \sum_e L(n, \alpha_e(R), \dots)\Big],
+
+with the diffuse sum over the light clipped to the surface's hemisphere and the specular sum
+over the light clipped to both the surface's hemisphere and the lobe's (axis R, the mirror
+direction of the view). This is exactly what Mitsuba's ``path`` integrator (``max_depth=2``)
+converges to with the ``ttphong`` BSDF, so the two can be compared pixel by pixel.
+
+Supported: lights ``ttarea`` and stock ``area`` (constant radiance) on ``rectangle`` shapes and
+flat-shaded triangle meshes (coplanar faces are merged into boundary loops); BSDFs ``ttphong``
+and stock ``diffuse`` (its reflectance as :math:`k_d`). Anything else (an environment, point or
+spot light, a textured area light, another BSDF) is an error at the first render, naming the
+object. Shading is front side only, like the two BSDFs.
+
+**Not modelled: shadows.** Every light is assumed fully visible from every shading point that
+faces it (the paper's model); occluders between a surface and a light are ignored.
+
+.. tabs::
+
+    .. code-tab:: xml
+
+        <integrator type="hintegral">
+            <float name="tol" value="1e-5"/>
+        </integrator>
+
+    .. code-tab:: python
+
+        'integrator': {'type': 'hintegral', 'tol': 1e-5}
+"""
+import math
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from . import polygons
+from .geometry import clipped_edge_terms, close_polygon, horizon_center
+from .kernel.arc import level
+
+METHODS = ("arc", "paper")
+
+
+class SceneError(ValueError):
+    """The scene holds something the analytic integrator cannot integrate."""
+
+
+def _name(obj):
+    i = obj.id()
+    return f"{obj.class_name()}" + (f" '{i}'" if i else "")
+
+
+def _is_plugin(obj, name):
+    from .plugins import plugin_class
+    try:
+        return isinstance(obj, plugin_class(name))
+    except ModuleNotFoundError:
+        return False
+
+
+def _area_radiance(emitter):
+    """Constant RGB radiance of a stock 'area' emitter (error if textured)."""
+    params = mi.traverse(emitter)
+    keys = [k for k in params.keys() if k.startswith("radiance.")]
+    if keys != ["radiance.value"]:
+        raise SceneError(f"hintegral: emitter {_name(emitter)} has a textured radiance "
+                         f"({', '.join(keys) or 'none'}); only a constant radiance can be integrated")
+    v = params["radiance.value"]
+    vals = [float(dr.slice(v[i], 0)) for i in range(len(v))] if dr.size_v(v) != 1 else [float(dr.slice(v, 0))]
+    return vals * 3 if len(vals) == 1 else vals[:3]
+
+
+def scene_lights(scene):
+    """Light groups ``(normal, loops, rgb)`` of every supported emitter; errors for the rest."""
+    groups, seen = [], 0
+    for shape in scene.shapes():
+        em = shape.emitter()
+        if em is None:
+            continue
+        seen += 1
+        if _is_plugin(em, "ttarea"):
+            rgb = em.radiance_rgb()
+        elif em.class_name() == "AreaLight":
+            rgb = _area_radiance(em)
+        else:
+            raise SceneError(f"hintegral: emitter {_name(em)} is not supported (use 'ttarea' or 'area')")
+        if not shape.is_mesh():
+            raise SceneError(f"hintegral: the light on shape {_name(shape)} is not a triangle mesh; "
+                             "use a 'rectangle' or a flat-shaded mesh (ply/obj)")
+        P, F = polygons.mesh_arrays(shape)
+        for normal, loops in polygons.boundary_polygons(P, F):
+            groups.append((normal, loops, rgb))
+    others = [e for e in scene.emitters() if not (e.flags() & mi.EmitterFlags.Surface)]
+    if others or seen != len(scene.emitters()):
+        bad = others[0] if others else None
+        what = _name(bad) if bad is not None else "an emitter not attached to a shape"
+        raise SceneError(f"hintegral: emitter {what} cannot be integrated analytically "
+                         "(only area lights on rectangles and meshes)")
+    return groups
+
+
+def check_bsdfs(scene):
+    for shape in scene.shapes():
+        b = shape.bsdf()
+        if b is None:
+            continue
+        if not (_is_plugin(b, "ttphong") or b.class_name() == "SmoothDiffuse"):
+            raise SceneError(f"hintegral: BSDF {_name(b)} of shape {_name(shape)} cannot be evaluated "
+                             "analytically (use 'ttphong' or 'diffuse')")
+
+
+def define():
+    """Build the ``hintegral`` class for the active variant."""
+
+    class HIntegralIntegrator(mi.SamplingIntegrator):
+        __doc__ = __doc__
+
+        def __init__(self, props):
+            super().__init__(props)
+            self.tol = float(props.get("tol", 1e-5))
+            try:
+                level(self.tol)
+            except ValueError as e:
+                raise ValueError(f"hintegral: {e}") from None
+            self.method = str(props.get("method", "arc"))
+            if self.method not in METHODS:
+                raise ValueError(f"hintegral: method must be one of {', '.join(METHODS)}, got {self.method!r}")
+            self.hide_emitters = bool(props.get("hide_emitters", False))
+
+        def aov_names(self):
+            return []
+
+        def to_string(self):
+            return f"HIntegralIntegrator[tol={self.tol:g}, method={self.method}, hide_emitters={self.hide_emitters}]"
+
+        def _edges(self, scene):
+            check_bsdfs(scene)
+            buf = polygons.edge_buffer(scene_lights(scene))
+            E = len(buf["last"])
+            if E == 0:
+                return None
+            f = lambda k: mi.Vector3f(*(mi.Float(np.ascontiguousarray(buf[k][:, j], dtype=np.float32))
+                                         for j in range(3)))
+            return dict(a=f("a"), b=f("b"), normal=f("normal"), radiance=f("radiance"),
+                        last=mi.Bool(buf["last"]), count=dr.opaque(mi.UInt32, E))
+
+        def sample(self, scene, sampler, ray, medium=None, active=True):
+            edges = self._edges(scene)
+            ray = mi.Ray3f(ray)
+            si = scene.ray_intersect(ray, active)
+            valid = active & si.is_valid()
+            result = mi.Color3f(0)
+
+            # --- Emitters seen directly --------------------------------------------------------
+            if not self.hide_emitters:
+                em = si.emitter(scene, valid)
+                result += mi.Color3f(dr.select(valid & (em != None), em.eval(si, valid), 0))  # noqa: E711
+
+            if edges is None:
+                return mi.Spectrum(result), valid, []
+
+            # --- BSDF parameters per lane ------------------------------------------------------
+            bsdf = si.bsdf(ray)
+            front_side = mi.Frame3f.cos_theta(si.wi) > 0
+            shade = valid & front_side
+            kd = mi.Color3f(bsdf.eval_diffuse_reflectance(si, shade))
+            has_spec = shade & bsdf.has_attribute("exponent", shade)
+            n = dr.select(has_spec, bsdf.eval_attribute_1("exponent", si, has_spec), 1)
+            ks = dr.select(has_spec, mi.Color3f(bsdf.eval_attribute_3("specular_reflectance", si, has_spec)), 0)
+            has_spec &= dr.max(ks) > 0
+            n1 = n + 1
+
+            x = si.p
+            N = si.sh_frame.n
+            wo = si.to_world(si.wi)
+            R = dr.normalize(2 * dr.dot(N, wo) * N - wo)
+            tol, method = self.tol, self.method
+
+            # --- Sum over the light edges (one symbolic loop over a flat edge buffer) ------------
+            def body(i, Td, Ts, Ps, acc):
+                a = dr.gather(mi.Vector3f, edges["a"], i)
+                b = dr.gather(mi.Vector3f, edges["b"], i)
+                nf = dr.gather(mi.Vector3f, edges["normal"], i)
+                last = dr.gather(mi.Bool, edges["last"], i)
+                pa, pb = a - x, b - x
+                front = shade & (dr.dot(-pa, nf) > 0)
+                d = -nf
+                c0 = horizon_center(N, d)
+                Td += clipped_edge_terms(N, N, c0, pa, pb, None, tol, front, lambert=True)
+                ts, ps = clipped_edge_terms(R, N, c0, pa, pb, n1, tol, front & has_spec, method=method)
+                Ts += ts
+                Ps += ps
+                rad = mi.Color3f(dr.gather(mi.Vector3f, edges["radiance"], i))
+                Is = dr.select(has_spec, close_polygon(Ts, Ps, R, d), 0)
+                contrib = rad * (kd * dr.abs(Td) + ks * Is) * (0.5 / math.pi)
+                acc += dr.select(last & front, contrib, 0)
+                Td = dr.select(last, 0, Td)
+                Ts = dr.select(last, 0, Ts)
+                Ps = dr.select(last, 0, Ps)
+                return i + 1, Td, Ts, Ps, acc
+
+            zero = dr.zeros(mi.Float, dr.width(x))
+            _, _, _, _, acc = dr.while_loop(
+                state=(mi.UInt32(0), zero, mi.Float(zero), mi.Float(zero), mi.Color3f(0)),
+                cond=lambda i, Td, Ts, Ps, acc: i < edges["count"],
+                body=body, labels=("i", "Td", "Ts", "Ps", "acc"), label="hintegral_edges")
+            result += dr.select(shade, acc, 0)
+            return mi.Spectrum(result), valid, []
+
+    return HIntegralIntegrator

@@ -1,0 +1,136 @@
+"""Light polygons from Mitsuba meshes (host side, numpy): boundary loops of coplanar face groups.
+
+The analytic sum runs over the edges of each light polygon; edges shared by two coplanar faces
+cancel exactly, so adjacent coplanar faces are merged and only the boundary loops are kept (a
+rectangle is 4 edges, not 6; an L-shaped or star-shaped planar mesh is one loop). Faces that are
+not coplanar with a neighbour are polygons of their own. Loops are oriented counter-clockwise
+about the group's front normal (the faces' winding, i.e. the side Mitsuba's area lights emit to);
+holes come out clockwise, so a group's loops sum to the region with holes removed.
+"""
+import numpy as np
+
+
+def mesh_arrays(mesh):
+    """(positions V x 3, faces F x 3) of a Mitsuba mesh, in world space, as numpy arrays."""
+    P = np.asarray(mesh.vertex_positions_buffer(), dtype=np.float64).reshape(-1, 3)
+    F = np.asarray(mesh.faces_buffer(), dtype=np.int64).reshape(-1, 3)
+    return P, F
+
+
+def _face_planes(P, F):
+    e1 = P[F[:, 1]] - P[F[:, 0]]
+    e2 = P[F[:, 2]] - P[F[:, 0]]
+    c = np.cross(e1, e2)
+    area2 = np.linalg.norm(c, axis=1)
+    n = c / np.where(area2 > 0, area2, 1)[:, None]
+    return n, area2
+
+
+def boundary_polygons(P, F, angle_tol=1e-5, dist_tol=1e-6):
+    """Merge coplanar adjacent faces and return their boundary loops.
+
+    Returns a list of groups ``(normal, loops)``: ``normal`` the unit front normal (3,), ``loops``
+    a list of (K, 3) arrays of corner positions. Zero-area faces are dropped.
+    """
+    P = np.asarray(P, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    n, area2 = _face_planes(P, F)
+    scale = max(float(np.ptp(P, axis=0).max()) if len(P) else 1.0, 1e-30)
+    keep = area2 > 1e-12 * scale * scale
+    F, n = F[keep], n[keep]
+    nf = len(F)
+    # Union-find over faces that share an edge and lie in the same plane with the same normal.
+    parent = np.arange(nf)
+
+    def find(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    edge_face = {}
+    for f in range(nf):
+        for j in range(3):
+            a, b = int(F[f, j]), int(F[f, (j + 1) % 3])
+            edge_face.setdefault((min(a, b), max(a, b)), []).append(f)
+    for faces in edge_face.values():
+        for i in range(len(faces)):
+            for j in range(i + 1, len(faces)):
+                f, g = faces[i], faces[j]
+                if np.dot(n[f], n[g]) > 1 - angle_tol and \
+                        abs(np.dot(n[f], P[F[g, 0]] - P[F[f, 0]])) <= dist_tol * scale:
+                    parent[find(f)] = find(g)
+    groups = {}
+    for f in range(nf):
+        groups.setdefault(find(f), []).append(f)
+
+    out = []
+    for faces in groups.values():
+        normal = n[faces].sum(axis=0)
+        normal /= np.linalg.norm(normal)
+        directed = {}
+        for f in faces:
+            for j in range(3):
+                a, b = int(F[f, j]), int(F[f, (j + 1) % 3])
+                directed[(a, b)] = directed.get((a, b), 0) + 1
+        boundary = [e for e in directed if (e[1], e[0]) not in directed]
+        nxt = {}
+        for a, b in boundary:
+            nxt.setdefault(a, []).append(b)
+        loops = []
+        used = set()
+        for start_edge in boundary:
+            if start_edge in used:
+                continue
+            loop = [start_edge[0]]
+            a, b = start_edge
+            used.add(start_edge)
+            while b != loop[0]:
+                loop.append(b)
+                cands = [c for c in nxt.get(b, []) if (b, c) not in used]
+                if not cands:
+                    break
+                a, b = b, cands[0]
+                used.add((a, b))
+            loop = _drop_collinear(P[np.array(loop)])
+            if len(loop) >= 3:
+                loops.append(loop)
+        if loops:
+            out.append((normal, loops))
+    return out
+
+
+def _drop_collinear(V, tol=1e-9):
+    """Remove corners where the boundary goes straight on (they add edges that cancel nothing)."""
+    keep = []
+    K = len(V)
+    for i in range(K):
+        a, b, c = V[i - 1], V[i], V[(i + 1) % K]
+        cr = np.linalg.norm(np.cross(b - a, c - b))
+        if cr > tol * np.linalg.norm(b - a) * np.linalg.norm(c - b):
+            keep.append(i)
+    return V[keep]
+
+
+def edge_buffer(groups):
+    """Flatten groups into per-edge arrays for the integrator's symbolic loop.
+
+    ``groups``: list of ``(normal, loops, rgb)``. Returns a dict of numpy float32/bool arrays:
+    ``a``, ``b`` (E x 3) edge endpoints, ``normal`` (E x 3) the group's front normal, ``radiance``
+    (E x 3), ``last`` (E,) true on the last edge of each group.
+    """
+    a, b, nrm, rad, last = [], [], [], [], []
+    for normal, loops, rgb in groups:
+        start = len(a)
+        for V in loops:
+            for i in range(len(V)):
+                a.append(V[i])
+                b.append(V[(i + 1) % len(V)])
+                nrm.append(normal)
+                rad.append(rgb)
+                last.append(False)
+        if len(a) > start:
+            last[-1] = True
+    f = lambda x: np.asarray(x, dtype=np.float64).reshape(-1, 3)
+    return {"a": f(a), "b": f(b), "normal": f(nrm), "radiance": f(rad),
+            "last": np.asarray(last, dtype=bool)}
