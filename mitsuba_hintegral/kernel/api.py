@@ -10,7 +10,7 @@ import numbers
 import drjit as dr
 
 from ._jit import float_type, opaque
-from .arc import arc_core, level
+from .arc import arc_core, atan2, level
 
 METHODS = ("auto", "arc", "paper", "gauss", "chebyshev")
 HALF_PI = math.pi / 2
@@ -74,7 +74,8 @@ def _n_plus_1(T, n):
     return T(n) + 1
 
 
-def L(n, alpha, beta1, beta2, method="auto", tol=1e-5, order=8, check=False):
+def L(n, alpha, beta1, beta2, method="auto", tol=1e-5, order=8, check=False,
+      chebyshev_precomputed=True):
     """The paper's L(n, alpha, beta1, beta2) = (beta2 - beta1) - int_{beta1}^{beta2} f(n, alpha; phi) dphi.
 
     Eqs. (1)-(3) of Tsumagari's note, f(n, alpha; phi) = (cos^2 phi / (tan^2 alpha + cos^2 phi))^((n+1)/2),
@@ -97,6 +98,9 @@ def L(n, alpha, beta1, beta2, method="auto", tol=1e-5, order=8, check=False):
     check : bool
         Validate array arguments eagerly (evaluates them) and raise ``ValueError`` naming the
         first out-of-range parameter.
+    chebyshev_precomputed : bool
+        ``'chebyshev'`` only: fold interpolation and integration into precomputed weights (True)
+        or compute the Chebyshev coefficients in the kernel, as Tanaka did (False).
 
     Returns
     -------
@@ -123,18 +127,22 @@ def L(n, alpha, beta1, beta2, method="auto", tol=1e-5, order=8, check=False):
             return paper.L_paper(nn, alpha, beta1, beta2, dbeta, horizon)
         if method == "gauss":
             return baselines.L_gauss_phi(nn, alpha, beta1, beta2, dbeta, horizon, order)
-        return baselines.L_chebyshev(nn, alpha, beta1, beta2, dbeta, horizon, order)
+        return baselines.L_chebyshev(nn, alpha, beta1, beta2, dbeta, horizon, order,
+                                     precomputed=chebyshev_precomputed)
 
     sigma, k = dr.sincos(alpha)
     sb1, cb1 = dr.sincos(beta1)
+    cb1 = dr.maximum(cb1, 0)  # cos(float32(pi/2)) < 0
     sb2, cb2 = dr.sincos(beta2)
     cb2 = dr.select(horizon, 0, dr.maximum(cb2, 0))
     sb2 = dr.select(horizon, 1, sb2)
     sin_dbeta = dr.select(horizon, cb1, dr.sin(dbeta))
-    lam1 = dr.atan2(sigma * sb1, cb1)
-    dlam = dr.atan2(sigma * sin_dbeta, cb1 * cb2 + sigma * sigma * sb1 * sb2)
-    dlam = dr.select(horizon, HALF_PI - lam1, dlam)
-    return arc_core(_n_plus_1(T, n), sigma, dr.maximum(k, 0), lam1, dlam, dbeta, tol)
+    lam1 = atan2(sigma * sb1, cb1)
+    # at the horizon this is atan2(cos beta1, sigma sin beta1) = pi/2 - lam1 without the rounding
+    # of pi/2 - lam1 (which in float32 loses a short interval below the horizon)
+    dlam = atan2(sigma * sin_dbeta, cb1 * cb2 + sigma * sigma * sb1 * sb2)
+    return arc_core(_n_plus_1(T, n), sigma, dr.maximum(k, 0), lam1, dlam, dbeta, tol,
+                    horizon=horizon)
 
 
 def _half_pi_correction(T):
@@ -170,4 +178,7 @@ def L_arc(n, sin_alpha, lambda1, lambda2, tol=1e-5, check=False):
         if dr.is_array_v(n):
             _check_array("n", n, ~(T(n) >= 1), "a number >= 1")
     k = dr.sqrt(dr.maximum((1 - sigma) * (1 + sigma), 0))
-    return arc_core(_n_plus_1(T, n), sigma, k, lam1, dr.maximum(lam2 - lam1, 0), None, tol)
+    # lambda2 >= pi/2 in T is exactly pi/2: correct for pi/2 rounded to T (as L does for beta2)
+    horizon = lam2 >= T(HALF_PI)
+    dlam = dr.maximum(lam2 - lam1 + dr.select(horizon, _half_pi_correction(T), 0), 0)
+    return arc_core(_n_plus_1(T, n), sigma, k, lam1, dlam, None, tol, horizon=horizon)
