@@ -31,7 +31,8 @@ from . import arc_rule, gauss
 from ._jit import expm1, log1p, opaque
 
 TOL_MIN, TOL_MAX = arc_rule.LEVELS[-1], arc_rule.LEVELS[0]
-_NX = max(len(r) for r in arc_rule.GENERAL + arc_rule.SYMMETRIC)
+_NX = max(len(r) for r in arc_rule.GENERAL + arc_rule.SYMMETRIC
+          + arc_rule.GENERAL_FRACTIONAL + arc_rule.SYMMETRIC_FRACTIONAL)
 
 
 def level(tol):
@@ -53,9 +54,24 @@ def S(m, D):
     return dr.select(tiny, -expm1(m * log1p(-Dsafe)) / Dsafe, m)
 
 
+def atan2(y, x):
+    """atan2 for y >= 0, with one Newton step in float32.
+
+    Dr.Jit 1.5's float32 atan2 is off by up to 8e-7 (relative; sin/cos are within 1.2e-7), which
+    alone would exceed tol = 1e-6. theta += (y cos theta - x sin theta) / (x cos theta + y sin theta)
+    brings it to 2e-7. Float64 is returned as is.
+    """
+    t = dr.atan2(y, x)
+    if dr.type_v(type(t)) != dr.VarType.Float32:
+        return t
+    s, c = dr.sincos(t)
+    den = dr.fma(x, c, y * s)
+    return dr.select(den > 0, t + dr.fma(y, c, -x * s) / dr.select(den > 0, den, 1), t)
+
+
 def phi_span(sigma, cos_a, sin_a, cos_b, sin_b, sin_ba):
     """phi(b) - phi(a) for tan(phi) = tan(lambda) / sigma, from the sines/cosines of a and b."""
-    return dr.atan2(sigma * sin_ba, sigma * sigma * cos_a * cos_b + sin_a * sin_b)
+    return atan2(sigma * sin_ba, sigma * sigma * cos_a * cos_b + sin_a * sin_b)
 
 
 def _order(x, thresholds):
@@ -72,13 +88,14 @@ def _thresholds(T, rows, lvl):
     return [opaque(T, min(v, 1e30)) for v in row]
 
 
-def arc_core(n1, sigma, k, lam1, dlam, dphi=None, tol=1e-5):
+def arc_core(n1, sigma, k, lam1, dlam, dphi=None, tol=1e-5, horizon=None):
     """L from arc-length quantities (internal entry point).
 
     n1: n + 1 as a float array; sigma, k: sin and cos of alpha; lam1: start of the interval;
     dlam: its length (passed separately so tiny intervals keep their precision); dphi: the
     phi-span beta2 - beta1 if the caller has it exactly (otherwise it is computed from lambda).
-    ``lam1 + dlam >= float(pi/2)`` in the working precision is the horizon.
+    horizon: mask of lanes whose interval ends exactly at pi/2; by default
+    ``lam1 + dlam >= float(pi/2)`` in the working precision.
     """
     T = type(sigma)
     UInt = dr.uint32_array_t(T)
@@ -86,10 +103,15 @@ def arc_core(n1, sigma, k, lam1, dlam, dphi=None, tol=1e-5):
     log_delta = opaque(T, math.log(arc_rule.DELTA[lvl]))
     Xg = _thresholds(T, arc_rule.GENERAL, lvl)
     Xs = _thresholds(T, arc_rule.SYMMETRIC, lvl)
+    # non-integer n: (k cos lambda)^(n+1) is not analytic at lambda = pi/2, which slows Gauss
+    # down for small n; these lanes use a rule calibrated on fractional n as well
+    Xgf = _thresholds(T, arc_rule.GENERAL_FRACTIONAL, lvl)
+    Xsf = _thresholds(T, arc_rule.SYMMETRIC_FRACTIONAL, lvl)
 
     m = n1 * 0.5
     lam2 = lam1 + dlam
-    horizon = lam2 >= T(math.pi / 2)
+    if horizon is None:
+        horizon = lam2 >= T(math.pi / 2)
     s1, c1 = dr.sincos(lam1)
     s2, c2 = dr.sincos(lam2)
     c2 = dr.select(horizon, 0, c2)
@@ -99,21 +121,24 @@ def arc_core(n1, sigma, k, lam1, dlam, dphi=None, tol=1e-5):
         dphi = phi_span(sigma, c1, s1, c2, s2, dr.sin(dlam))
 
     # --- Trivial cutoff: f(n, alpha; beta1) = (k cos lambda1)^(n+1) <= delta --------------------
+    # (not for n = 1, which is exact below)
+    exact1 = n1 == 2
     logk = dr.log(k)
-    trivial = n1 * (logk + dr.log(c1)) <= log_delta
+    trivial = (n1 * (logk + dr.log(c1)) <= log_delta) & ~exact1
 
     # --- Cut point lambda_c: (k cos lambda_c)^(n+1) = delta ------------------------------------
     ell = log_delta / n1 - logk
     lamc = dr.select(ell < 0, 2 * dr.asin(dr.sqrt(dr.maximum(-expm1(dr.minimum(ell, 0)) * 0.5, 0))), 0)
     cut = (lam2 > lamc) & (dlam > lamc * 0.25) & ~trivial
-    hi = dr.select(cut, lamc, lam2)
-    h = dr.maximum(hi - lam1, 0)
+    # h = hi - lam1, but from dlam when not cut: (lam1 + dlam) - lam1 would lose a tiny dlam
+    h = dr.select(cut, dr.maximum(lamc - lam1, 0), dlam)
 
     # --- Gauss order per lane ------------------------------------------------------------------
     symmetric = lam1 == 0
     x = h * dr.sqrt(n1)
-    M = dr.select(symmetric, _order(x, Xs), _order(x, Xg))
-    exact1 = n1 == 2
+    integer_n = dr.floor(n1) == n1
+    M = dr.select(symmetric, dr.select(integer_n, _order(x, Xs), _order(x, Xsf)),
+                  dr.select(integer_n, _order(x, Xg), _order(x, Xgf)))
     active = ~trivial & ~exact1 & (sigma > 0) & (h > 0)
     M = dr.select(active, M, 0)
     base = gauss.offset(M, symmetric)
