@@ -1,0 +1,264 @@
+"""The ``hintegral`` command line: ``render``, ``reference`` and ``compare``.
+
+::
+
+    hintegral render SCENE.xml -o OUT.exr [--integrator hintegral|path|NAME] [--spp N]
+                     [--seed S] [--variant V] [--max-depth D] [--resolution WxH] [--variance]
+    hintegral reference SCENE.xml -o REF.exr --spp N [--seed S] [--spp-per-pass K]
+                     [--resolution WxH] [--variant V] [--max-depth D]
+    hintegral compare A.exr B.exr [--png DIFF.png] [--check] [--json] [--z 4]
+                     [--rel-floor 1e-3] [--abs-floor 1e-3] [--min-pass 0.9975]
+                     [--bias-k 1] [--bias-tol 1e-3]
+
+Also ``python -m mitsuba_hintegral.cli ...``. Exit status: 0 success, 1 ``compare --check``
+found a failed check, 2 a usage error or an error the user can cause (missing or bad file,
+Mitsuba XML/plugin/parameter errors, bad EXR), reported as one line
+``hintegral: error: ...`` on stderr without a traceback (set ``HINTEGRAL_TRACEBACK=1`` to get
+one). Outputs are written atomically (temporary file + rename). The variant is selected before
+any scene or plugin is used (``--variant``, default ``llvm_ad_rgb``).
+"""
+import argparse
+import json
+import math
+import os
+import re
+import sys
+
+PROG = "hintegral"
+EXIT_OK, EXIT_CHECK_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+class UserError(Exception):
+    """An error in what the user asked for; reported as one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (``hintegral: error: ...``) and exit status 2."""
+
+    def error(self, message):
+        hint = f" (see '{self.prog} --help')"
+        self.exit(EXIT_USAGE, f"{PROG}: error: {message}{hint}\n")
+
+
+def _resolution(text):
+    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
+    if not m or int(m.group(1)) < 1 or int(m.group(2)) < 1:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, e.g. 128x128, got {text!r}")
+    return int(m.group(1)), int(m.group(2))
+
+
+def _positive_int(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _seed(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer seed >= 0, got {text!r}") from None
+    if not 0 <= value < 2 ** 63:
+        raise argparse.ArgumentTypeError(f"expected an integer seed >= 0, got {value}")
+    return value
+
+
+def _nonneg_float(text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
+    return value
+
+
+def _fraction(text):
+    value = _nonneg_float(text)
+    if value > 1:
+        raise argparse.ArgumentTypeError(f"expected a fraction in [0, 1], got {text!r}")
+    return value
+
+
+def build_parser():
+    """The argument parser (exposed for documentation and tests)."""
+    parser = _Parser(prog=PROG, description="Analytic area-light rendering (H-integral) for "
+                     "Mitsuba 3: render, make Monte Carlo references, compare images.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    def scene_options(p, integrator_default):
+        p.add_argument("scene", help="Mitsuba XML scene file")
+        p.add_argument("-o", "--output", required=True, help="output EXR file")
+        p.add_argument("--integrator", default=integrator_default, metavar="NAME",
+                       help=f"integrator plugin: hintegral (analytic), path, ... "
+                            f"(default {integrator_default})")
+        p.add_argument("--seed", type=_seed, default=0, help="random seed (default 0)")
+        p.add_argument("--variant", default=None,
+                       help="Mitsuba variant (default llvm_ad_rgb)")
+        p.add_argument("--max-depth", type=int, default=2,
+                       help="max_depth for path-type integrators (default 2: direct lighting)")
+        p.add_argument("--resolution", type=_resolution, default=None, metavar="WxH",
+                       help="override the film resolution")
+        p.add_argument("--spp-per-pass", type=_positive_int, default=None, metavar="K",
+                       help="samples per pixel per pass (bounds memory; default: automatic)")
+        p.add_argument("--float32", action="store_true",
+                       help="store the image as 32-bit floats (default: half floats)")
+
+    p = sub.add_parser("render", help="render one image (default: the analytic integrator)")
+    scene_options(p, "hintegral")
+    p.add_argument("--spp", type=_positive_int, default=None,
+                   help="samples per pixel (default: the scene's sampler)")
+    p.add_argument("--variance", action="store_true",
+                   help="also store per-pixel variance (renders in passes; needs a box filter)")
+    p.set_defaults(func=_cmd_render)
+
+    p = sub.add_parser("reference", help="Monte Carlo reference with per-pixel variance")
+    scene_options(p, "path")
+    p.add_argument("--spp", type=_positive_int, required=True, help="total samples per pixel")
+    p.set_defaults(func=_cmd_reference)
+
+    p = sub.add_parser("compare", help="statistics of image A against reference B")
+    p.add_argument("a", metavar="A.exr", help="image to test")
+    p.add_argument("b", metavar="B.exr", help="reference (with var.* channels for the z-test)")
+    p.add_argument("--png", default=None, metavar="DIFF.png", help="write a difference heat map")
+    p.add_argument("--json", action="store_true", help="print the statistics as JSON")
+    p.add_argument("--check", action="store_true",
+                   help="exit with status 1 unless the z-test and the bias check pass")
+    p.add_argument("--z", type=_nonneg_float, default=None, metavar="K",
+                   help="z-test threshold |z| <= K (default 4)")
+    p.add_argument("--rel-floor", type=_nonneg_float, default=None,
+                   help="relative variance floor r: sigma >= r*|B| (default 1e-3)")
+    p.add_argument("--abs-floor", type=_nonneg_float, default=None,
+                   help="absolute floor a: sigma >= a*mean|B| (default 1e-3)")
+    p.add_argument("--min-pass", type=_fraction, default=None,
+                   help="fraction of pixels that must pass (default 0.9975)")
+    p.add_argument("--bias-k", type=_nonneg_float, default=None, metavar="K",
+                   help="bias check |bias| <= K*SE + TOL: K (default 1)")
+    p.add_argument("--bias-tol", type=_nonneg_float, default=None, metavar="TOL",
+                   help="bias check tolerance TOL (default 1e-3)")
+    p.set_defaults(func=_cmd_compare)
+    return parser
+
+
+# --------------------------------------------------------------------------------------------
+# Commands
+
+
+def _check_output(path):
+    """Fail before rendering when the output cannot be written where asked."""
+    if os.path.isdir(path):
+        raise UserError(f"{path}: is a directory")
+    directory = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(directory):
+        raise UserError(f"{path}: directory {directory} does not exist")
+    if not os.access(directory, os.W_OK):
+        raise UserError(f"{path}: directory {directory} is not writable")
+
+
+def _write(args, image):
+    from .exrio import write_exr
+
+    write_exr(args.output, image.channels(), image.metadata, half=not args.float32)
+    m = image.metadata
+    extra = " + variance" if image.variance is not None else ""
+    print(f"wrote {args.output} ({m['resolution']}, {m['spp']} spp, {m['integrator']}"
+          f"{extra}, {m.get('render_seconds', 0):.2f} s)")
+
+
+def _cmd_render(args):
+    from . import reference
+
+    _check_output(args.output)
+    reference.set_variant(args.variant)
+    image = reference.render(args.scene, integrator=args.integrator, spp=args.spp,
+                             seed=args.seed, max_depth=args.max_depth, variance=args.variance,
+                             spp_per_pass=args.spp_per_pass, resolution=args.resolution)
+    _write(args, image)
+    return EXIT_OK
+
+
+def _cmd_reference(args):
+    from . import reference
+
+    _check_output(args.output)
+    if args.spp < 2:
+        raise UserError("reference: --spp must be >= 2 to estimate a variance")
+    reference.set_variant(args.variant)
+    image = reference.render_reference(args.scene, spp=args.spp, seed=args.seed,
+                                       spp_per_pass=args.spp_per_pass,
+                                       integrator=args.integrator, max_depth=args.max_depth,
+                                       resolution=args.resolution)
+    _write(args, image)
+    return EXIT_OK
+
+
+def _cmd_compare(args):
+    from . import compare
+
+    if args.png is not None:
+        _check_output(args.png)
+    options = {k: v for k, v in (("z_threshold", args.z), ("rel_floor", args.rel_floor),
+                                 ("abs_floor", args.abs_floor),
+                                 ("min_pass_fraction", args.min_pass),
+                                 ("bias_k", args.bias_k), ("bias_tol", args.bias_tol))
+               if v is not None}
+    stats, _, _ = compare.compare_files(args.a, args.b, png=args.png, **options)
+    if args.json:
+        record = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                  for k, v in stats.as_dict().items()}
+        print(json.dumps(record | {"ok": stats.ok}, indent=2))
+    else:
+        print(f"A: {args.a}\nB: {args.b}")
+        print("\n".join(stats.lines()))
+        if args.png is not None:
+            print(f"wrote {args.png}")
+    if args.check:
+        if not stats.has_variance:
+            raise UserError(f"compare --check: {args.b} has no variance channels")
+        return EXIT_OK if stats.ok else EXIT_CHECK_FAILED
+    return EXIT_OK
+
+
+# --------------------------------------------------------------------------------------------
+# Entry point
+
+
+def _one_line(exc):
+    """The message of a user-caused exception as one line."""
+    from .reference import mitsuba_message
+
+    if isinstance(exc, OSError) and exc.filename is not None:
+        text = f"{exc.filename}: {exc.strerror or exc}"
+    elif isinstance(exc, RuntimeError):
+        text = mitsuba_message(exc)
+    else:
+        text = str(exc) or type(exc).__name__
+    return " ".join(text.split())
+
+
+def main(argv=None):
+    """Run the command line; returns the exit status (the console script exits with it)."""
+    args = build_parser().parse_args(argv)
+    from .exrio import ExrError
+    from .reference import SceneError
+
+    user_errors = (UserError, ExrError, SceneError, ValueError, OSError, RuntimeError)
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+    except user_errors as e:
+        if os.environ.get("HINTEGRAL_TRACEBACK"):
+            raise
+        print(f"{PROG}: error: {_one_line(e)}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    sys.exit(main())
