@@ -55,7 +55,7 @@ def _piece(method, n1, sigma, k, lam1, dlam, tol):
 
 def edge_lambert(A, a, b):
     """n = 1 edge term (exact): (A . m) * angle(a, b), with m = normalize(a x b)."""
-    c = dr.cross(a, b)
+    c = dr.cross(a, b - a)   # = a x b; b - a keeps float32 precision for small/far edges
     sc = dr.norm(c)
     ok = sc > 0
     return dr.select(ok, dr.dot(A, c) / dr.select(ok, sc, 1) * dr.atan2(sc, dr.dot(a, b)), 0)
@@ -70,7 +70,7 @@ def edge_term(A, a, b, n1, tol=1e-5, active=True, method='arc'):
     +-2 pi over a polygon that winds around A or -A, which :func:`close_polygon` needs.
     """
     V, T = _vtypes(a)
-    c = dr.cross(a, b)
+    c = dr.cross(a, b - a)   # = a x b; b - a keeps float32 precision for small/far edges
     sc = dr.norm(c)
     ok = active & (sc > 0)
     m = c / dr.select(ok, sc, 1)
@@ -113,7 +113,9 @@ def edge_term(A, a, b, n1, tol=1e-5, active=True, method='arc'):
     s1, c1 = dr.sincos(u1)
     s2, c2 = dr.sincos(u2)
     span_in = dr.select(inside, phi_span(sigma, c1, s1, c2, s2, dr.sin(u2 - u1)), 0)
-    below = dr.maximum(span_all - span_in, 0)
+    # No part below the horizon: 0 exactly (span_all - span_in would leave u * span_all).
+    full = (la >= -HALF_PI) & (lb <= HALF_PI)
+    below = dr.select(full, 0, dr.maximum(span_all - span_in, 0))
     sgn = dr.select(ok, dr.sign(s), 0)
     return sgn * (L_in + below), sgn * span_all
 
