@@ -33,3 +33,7 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) build *.egg-info demo-out
+
+# Regenerate the reference EXRs of tests/references/ with Mitsuba's path tracer (minutes).
+references: $(STAMP)
+	@$(RUN) $(PY) scripts/make_references.py

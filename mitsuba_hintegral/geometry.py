@@ -102,9 +102,13 @@ def edge_term(A, a, b, n1, tol=1e-5, active=True, method='arc'):
     p_hi = dr.select(straddle, -u1, dr.select(pos, u2, -u1))
     q_hi = dr.select(straddle, u2, 0)
     p_lo = dr.maximum(p_lo, 0)
-    L_in = (_piece(method, n1, sigma, k, p_lo, dr.select(inside, p_hi - p_lo, 0), tol)
-            + _piece(method, n1, sigma, k, dr.zeros(T, dr.width(sigma)),
-                     dr.select(inside & straddle, q_hi, 0), tol))
+    L_in = _piece(method, n1, sigma, k, p_lo, dr.select(inside, p_hi - p_lo, 0), tol)
+    # The second piece only where the edge straddles its foot: a symbolic conditional, so SIMD
+    # packets (GPU warps) without such a lane skip its setup entirely.
+    L_in += dr.if_stmt(
+        args=(n1, sigma, k, q_hi), cond=inside & straddle,
+        true_fn=lambda n1, sigma, k, q_hi: _piece(method, n1, sigma, k, T(0), q_hi, tol),
+        false_fn=lambda n1, sigma, k, q_hi: T(0), label="hintegral_edge_second_piece")
 
     # Azimuth span of the whole arc and of its inside part; the rest lies below the horizon.
     sa, ca = dr.sincos(la)
@@ -161,7 +165,13 @@ def clipped_edge_terms(A, N, c0, a, b, n1, tol=1e-5, active=True, lambert=False,
         arc = dr.select(active & cross, edge_lambert(A, c0, X), 0)
         return body + sgn * arc
     body, body_phi = edge_term(A, a2, b2, n1, tol, act, method)
-    arc, arc_phi = edge_term(A, c0, X, n1, tol, active & cross, method)
+    # The horizon arc only for edges that cross N's horizon (a symbolic conditional: packets
+    # without a crossing skip it).
+    T = type(da)
+    arc, arc_phi = dr.if_stmt(
+        args=(A, c0, X, n1), cond=active & cross,
+        true_fn=lambda A, c0, X, n1: edge_term(A, c0, X, n1, tol, True, method),
+        false_fn=lambda A, c0, X, n1: (T(0), T(0)), label="hintegral_horizon_arc")
     return body + sgn * arc, body_phi + sgn * arc_phi
 
 

@@ -211,7 +211,14 @@ def define():
                 d = -nf
                 c0 = horizon_center(N, d)
                 Td += clipped_edge_terms(N, N, c0, pa, pb, None, tol, front, lambert=True)
-                ts, ps = clipped_edge_terms(R, N, c0, pa, pb, n1, tol, front & has_spec, method=method)
+                # specular term only where a lane needs it (packets of diffuse-only or
+                # back-facing lanes skip it)
+                ts, ps = dr.if_stmt(
+                    args=(R, N, c0, pa, pb, n1), cond=front & has_spec,
+                    true_fn=lambda R, N, c0, pa, pb, n1: clipped_edge_terms(
+                        R, N, c0, pa, pb, n1, tol, True, method=method),
+                    false_fn=lambda R, N, c0, pa, pb, n1: (mi.Float(0), mi.Float(0)),
+                    label="hintegral_specular")
                 Ts += ts
                 Ps += ps
                 rad = mi.Color3f(dr.gather(mi.Vector3f, edges["radiance"], i))

@@ -103,11 +103,12 @@ def scene_sha256(path):
     return h.hexdigest()
 
 
-def load_scene(path, resolution=None):
+def load_scene(path, resolution=None, params=None):
     """Load a Mitsuba XML scene file (this package's plugins available), optionally resized.
 
     ``resolution`` is ``(width, height)`` for the first sensor's film (see
-    :func:`set_resolution`). Raises :class:`SceneError` with Mitsuba's message on one line for a
+    :func:`set_resolution`); ``params`` are ``$name`` substitutions for the file's
+    ``<default>`` values (e.g. ``{'sampler': 'stratified'}`` for the shipped scenes). Raises :class:`SceneError` with Mitsuba's message on one line for a
     missing file, XML errors, unknown plugins or bad parameter values.
     """
     import mitsuba as mi
@@ -118,7 +119,7 @@ def load_scene(path, resolution=None):
     if os.path.isdir(path):
         raise SceneError(f"{path}: is a directory, not a scene file")
     try:
-        scene = mi.load_file(path)
+        scene = mi.load_file(path, **(params or {}))
     except (RuntimeError, ValueError, TypeError) as e:
         message = mitsuba_message(e)
         raise SceneError(message if path in message else f"{path}: {message}") from None

@@ -3,12 +3,13 @@
     <integrator type="hintegral"/>
     <default name="res" value="128"/>
     <default name="spp" value="64"/>
+    <default name="sampler" value="independent"/>
     <sensor type="perspective">
         <float name="fov" value="40"/>
         <transform name="to_world">
             <lookat origin="0, -5, 3" target="0, 0, 0" up="0, 0, 1"/>
         </transform>
-        <sampler type="independent">
+        <sampler type="$sampler">
             <integer name="sample_count" value="$spp"/>
         </sampler>
         <film type="hdrfilm">

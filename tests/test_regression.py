@@ -1,0 +1,91 @@
+"""Regression: fresh analytic renders of every shipped scene against stored path-traced references.
+
+The references (tests/references/*.exr) are Mitsuba's ``path`` integrator (max_depth = 2) at high
+spp with per-pixel variance, made by ``make references`` (scripts/make_references.py). A scene
+passes when
+
+* >= 99.75 % of pixels pass the z-test |A - B| <= 4 sqrt(var_A + var_B + floor), floor =
+  (1e-3 |B|)^2 + (1e-3 mean|B|)^2 (see mitsuba_hintegral.compare), and
+* the relative bias of the image mean is within the reference's own standard error + 1e-3.
+
+A live path render (short, small) guards against stale references hiding a broken BSDF.
+"""
+import glob
+import os
+
+import pytest
+
+from mitsuba_hintegral import compare, exrio, reference
+
+ROOT = os.path.join(os.path.dirname(__file__), "..")
+SCENES = sorted(glob.glob(os.path.join(ROOT, "scenes", "*.xml")))
+REFS = os.path.join(os.path.dirname(__file__), "references")
+
+
+def names():
+    return [os.path.splitext(os.path.basename(s))[0] for s in SCENES]
+
+
+def analytic(scene_path, resolution):
+    """The analytic render, its pixel footprints integrated by a stratified 16 x 16 sampler (so
+    its own antialiasing error is well below the reference's noise); its variance estimate (from
+    the samples as if independent) over-estimates that error, which keeps the z-test fair."""
+    scene = reference.load_scene(scene_path, resolution=resolution, params={"sampler": "stratified"})
+    return reference.render(scene, integrator="hintegral", spp=256, variance=True)
+
+
+def test_every_scene_has_a_reference():
+    missing = [n for n in names() if not os.path.exists(os.path.join(REFS, n + ".exr"))]
+    assert not missing, f"run 'make references' for: {missing}"
+
+
+@pytest.mark.parametrize("name", names())
+def test_analytic_matches_reference(clean, name):
+    scene = os.path.join(ROOT, "scenes", name + ".xml")
+    ref_path = os.path.join(REFS, name + ".exr")
+    if not os.path.exists(ref_path):
+        pytest.fail(f"missing reference {ref_path}: run 'make references'")
+    channels, meta = exrio.read_exr(ref_path)
+    ref_mean, ref_var = exrio.image_arrays(channels)
+    assert meta["scene_sha256"] == reference.scene_sha256(scene), \
+        f"{name}: the scene changed since its reference was made: run 'make references'"
+    h, w = ref_mean.shape[:2]
+    img = analytic(scene, (w, h))
+    stats = compare.compare(img.mean, ref_mean, var_a=img.variance, var_b=ref_var)
+    report = "\n".join(stats.lines())
+    assert stats.nonfinite_pixels == 0, report
+    assert stats.z_pass_fraction >= 0.9975, report
+    assert abs(stats.rel_bias) <= stats.rel_bias_se_ref + 1e-3, report
+
+
+def test_live_path_render_agrees(clean):
+    """A short path-traced render now (not a stored file) against the analytic image."""
+    scene = os.path.join(ROOT, "scenes", "plane_rect.xml")
+    res = (32, 32)
+    traced = reference.render_reference(scene, spp=1024, seed=7, resolution=res)
+    img = analytic(scene, res)
+    stats = compare.compare(img.mean, traced.mean, var_a=img.variance, var_b=traced.variance)
+    report = "\n".join(stats.lines())
+    assert stats.z_pass_fraction >= 0.9975, report
+    assert abs(stats.rel_bias) <= 4 * stats.rel_bias_se + 1e-3, report
+
+
+def test_regression_detects_a_wrong_exponent(clean):
+    """The comparison has teeth: exponent 50 -> 60 in the analytic render fails the z-test."""
+    import mitsuba as mi
+    name = "plane_rect"
+    ref_path = os.path.join(REFS, name + ".exr")
+    if not os.path.exists(ref_path):
+        pytest.fail(f"missing reference {ref_path}: run 'make references'")
+    ref_mean, ref_var = exrio.image_arrays(exrio.read_exr(ref_path)[0])
+    h, w = ref_mean.shape[:2]
+    scene = reference.load_scene(os.path.join(ROOT, "scenes", name + ".xml"), resolution=(w, h),
+                                 params={"sampler": "stratified"})
+    params = mi.traverse(scene)
+    key = [k for k in params.keys() if k.endswith("bsdf.exponent")][0]
+    params[key] = 60.0
+    params.update()
+    img = reference.render(scene, integrator="hintegral", spp=256, variance=True)
+    stats = compare.compare(img.mean, ref_mean, var_a=img.variance, var_b=ref_var)
+    assert stats.z_pass_fraction < 0.9975
+    del params, scene
