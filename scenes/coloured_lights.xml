@@ -1,4 +1,5 @@
-<!-- Several coloured lights (two rectangles and an L-shaped mesh) over a glossy plane. -->
+<!-- Several coloured lights (two rectangles and an L-shaped mesh) over a glossy plane. All three lie
+     in the plane z = 1.4 facing down, so none can shadow another (hintegral models no shadows). -->
 <scene version="3.0.0">
     <integrator type="hintegral"/>
     <default name="res" value="128"/>
@@ -30,15 +31,15 @@
         <transform name="to_world">
             <scale x="0.4" y="0.3"/>
             <rotate x="1" angle="180"/>
-            <translate x="-1.2" y="0.5" z="1.3"/>
+            <translate x="-1.2" y="0.5" z="1.4"/>
         </transform>
         <emitter type="ttarea"><rgb name="radiance" value="8, 1, 1"/></emitter>
     </shape>
     <shape type="rectangle">
         <transform name="to_world">
             <scale x="0.3" y="0.5"/>
-            <rotate x="1" angle="160"/>
-            <translate x="1.2" y="0.8" z="1.2"/>
+            <rotate x="1" angle="180"/>
+            <translate x="1.2" y="0.8" z="1.4"/>
         </transform>
         <emitter type="ttarea"><rgb name="radiance" value="1, 6, 1"/></emitter>
     </shape>
@@ -48,7 +49,7 @@
         <transform name="to_world">
             <scale value="0.3"/>
             <rotate x="1" angle="180"/>
-            <translate x="0" y="1.5" z="1.6"/>
+            <translate x="0" y="1.5" z="1.4"/>
         </transform>
         <emitter type="ttarea"><rgb name="radiance" value="1, 1, 7"/></emitter>
     </shape>
