@@ -1,0 +1,62 @@
+"""Entry point of ``make bench``: the kernel and render benchmarks, and results/SUMMARY.md.
+
+    python benchmarks/run.py [--quick] [--only kernel|render]
+
+Writes ``benchmarks/results/{kernel,render}.json``, ``kernel_error.png``, ``render_rmse.png`` and
+``SUMMARY.md`` (a Markdown section for the README, built from whichever JSON files exist, so
+``--only`` refreshes one half and keeps the other). See the docstrings of ``kernel_bench.py`` and
+``render_bench.py`` for what is measured and how.
+"""
+import argparse
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import _util  # noqa: E402
+
+
+def summary(kernel, render, command, seconds):
+    """SUMMARY.md from the result dicts (either may be None)."""
+    import kernel_bench
+    import render_bench
+    m = (kernel or render)["machine"]
+    lines = ["## Benchmarks", "",
+             f"Machine: {m['cpu']}, {m['cores']} cores (Dr.Jit {m['drjit']} LLVM backend, "
+             f"{m['drjit_threads']} threads), Mitsuba {m['mitsuba']}, variant `{m['variant']}`, numpy "
+             f"{m['numpy']}. Date: {m['date']}. Command: `{command}` ({seconds:.0f} s). The machine was "
+             f"shared with other jobs (load average {m['load_avg_at_start']:.1f} at start): kernel times "
+             "are the minimum over repetitions, and comparisons are between rows of one run.", ""]
+    if kernel:
+        lines += [kernel_bench.markdown(kernel), ""]
+    if render:
+        lines += [render_bench.markdown(render), ""]
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="short run (fewer lanes, spp, repetitions)")
+    ap.add_argument("--only", choices=("kernel", "render"), help="run one benchmark only")
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    kernel = render = None
+    if args.only in (None, "kernel"):
+        import kernel_bench
+        kernel = kernel_bench.run(quick=args.quick)
+        print(f"kernel benchmark: {kernel['seconds']:.0f} s", flush=True)
+    if args.only in (None, "render"):
+        import render_bench
+        render = render_bench.run(quick=args.quick)
+        print(f"render benchmark: {render['seconds']:.0f} s", flush=True)
+    kernel = kernel or _util.read_json(os.path.join(_util.RESULTS, "kernel.json"))
+    render = render or _util.read_json(os.path.join(_util.RESULTS, "render.json"))
+    command = "python benchmarks/run.py" + "".join(
+        f" {a}" for a in (["--quick"] if args.quick else []) + (["--only", args.only] if args.only else []))
+    text = summary(kernel, render, command, time.perf_counter() - t0)
+    _util.write_text(os.path.join(_util.RESULTS, "SUMMARY.md"), text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
