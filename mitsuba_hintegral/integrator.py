@@ -133,6 +133,19 @@ def check_bsdfs(scene):
                              "analytically (use 'ttphong' or 'diffuse')")
 
 
+def _owned(T, values):
+    """``values`` (numpy) as an array of type ``T`` in memory Dr.Jit allocated itself.
+
+    Dr.Jit specializes a kernel on whether each input pointer is aligned; arrays made from numpy
+    buffers may or may not be, which would make renders compile extra kernel variants at random.
+    """
+    x = T(np.ascontiguousarray(values))
+    y = dr.empty(T, dr.width(x))
+    dr.scatter(y, x, dr.arange(dr.uint32_array_t(T), dr.width(x)))
+    dr.eval(y)
+    return y
+
+
 def define():
     """Build the ``hintegral`` class for the active variant."""
 
@@ -163,10 +176,9 @@ def define():
             E = len(buf["last"])
             if E == 0:
                 return None
-            f = lambda k: mi.Vector3f(*(mi.Float(np.ascontiguousarray(buf[k][:, j], dtype=np.float32))
-                                         for j in range(3)))
+            f = lambda k: mi.Vector3f(*(_owned(mi.Float, buf[k][:, j]) for j in range(3)))
             return dict(a=f("a"), b=f("b"), normal=f("normal"), radiance=f("radiance"),
-                        last=mi.Bool(buf["last"]), count=dr.opaque(mi.UInt32, E))
+                        last=_owned(mi.Bool, buf["last"]), count=dr.opaque(mi.UInt32, E))
 
         def sample(self, scene, sampler, ray, medium=None, active=True):
             edges = self._edges(scene)

@@ -488,10 +488,17 @@ def _jit_launches(fn):
 def test_no_recompilation_when_n_or_tol_change(name):
     T = _T(name)
     rng = np.random.default_rng(3)
-    a = _arr(name, rng.uniform(0, HALF_PI, 1000))
-    b1 = _arr(name, rng.uniform(0, 0.7, 1000))
-    b2 = _arr(name, rng.uniform(0.7, HALF_PI, 1000))
-    n_arr = [T(np.full(1000, v)) for v in (3.0, 17.0, 12345.0)]
+    # Inputs in Dr.Jit-allocated memory: Dr.Jit specializes kernels on whether an input pointer
+    # is aligned, and arrays built from numpy buffers may or may not be (a different kernel, not
+    # a recompilation caused by n or tol).
+    def own(x):
+        y = dr.empty(type(x), dr.width(x))
+        dr.scatter(y, x, dr.arange(dr.uint32_array_t(type(x)), dr.width(x)))
+        return y
+    a = own(_arr(name, rng.uniform(0, HALF_PI, 1000)))
+    b1 = own(_arr(name, rng.uniform(0, 0.7, 1000)))
+    b2 = own(_arr(name, rng.uniform(0.7, HALF_PI, 1000)))
+    n_arr = [own(T(np.full(1000, v))) for v in (3.0, 17.0, 12345.0)]
     dr.eval(a, b1, b2, *n_arr)
     old = dr.flag(dr.JitFlag.KernelHistory)
     dr.set_flag(dr.JitFlag.KernelHistory, True)
