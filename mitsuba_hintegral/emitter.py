@@ -75,6 +75,7 @@ def define():
             super().__init__(props)
             if not mi.variant().endswith("_rgb") and not mi.variant().endswith("_mono"):
                 raise ValueError(f"ttarea: variant {mi.variant()} is not supported (use an *_rgb variant)")
+            props.get("hintegral_instance", 0)  # set by mitsuba_hintegral's load_dict (plugins.py)
             value = props.get("radiance", 1.0)
             self.radiance = mi.Color3f(*constant_radiance(value))
             dr.make_opaque(self.radiance)

@@ -82,3 +82,18 @@ def test_xml_load(clean):
         </scene>""")
     assert len(scene.emitters()) == 1
     del scene
+
+
+def test_identical_light_dicts_stay_separate(clean):
+    """Mitsuba 3.9.1's dict parser would merge identical Python-plugin nodes into one emitter
+    shared by two shapes; mitsuba_hintegral's load_dict keeps them apart (plugins.py)."""
+    light = lambda z: {"type": "rectangle", "to_world": T().translate([0, 0, z]).rotate([1, 0, 0], 180),
+                       "emitter": {"type": "ttarea", "radiance": 2.0}}
+    d = {"type": "scene", "a": light(1.0), "b": light(2.0)}
+    scene = mi.load_dict(d)
+    assert len(scene.emitters()) == 2
+    assert "hintegral_instance" not in d["a"]["emitter"]  # the user's dict is not modified
+    del scene
+
+
+T = mi.ScalarTransform4f
