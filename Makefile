@@ -37,3 +37,7 @@ clean:
 # Regenerate the reference EXRs of tests/references/ with Mitsuba's path tracer (minutes).
 references: $(STAMP)
 	@$(RUN) $(PY) scripts/make_references.py
+
+# The README gallery: every shipped scene analytic beside path-traced, error against spp (~0.5-2 min).
+gallery: $(STAMP)
+	@$(RUN) $(PY) scripts/gallery.py

@@ -5,10 +5,21 @@
     hintegral render SCENE.xml -o OUT.exr [--integrator hintegral|path|NAME] [--spp N]
                      [--seed S] [--variant V] [--max-depth D] [--resolution WxH] [--variance]
     hintegral reference SCENE.xml -o REF.exr --spp N [--seed S] [--spp-per-pass K]
-                     [--resolution WxH] [--variant V] [--max-depth D]
-    hintegral compare A.exr B.exr [--png DIFF.png] [--check] [--json] [--z 4]
-                     [--rel-floor 1e-3] [--abs-floor 1e-3] [--min-pass 0.9975]
+                     [--resolution WxH] [--variant V] [--max-depth D] [-D NAME=VALUE]
+                     [--resume | --restart] [--scheduler tcp://HOST:8786] [--quiet]
+                     [--progress-interval S] [--checkpoint PATH] [--discard-checkpoint]
+    hintegral compare A.exr B.exr [--png DIFF.png] [--figure FIG.png] [--check] [--json]
+                     [--z 4] [--rel-floor 1e-3] [--abs-floor 1e-3] [--min-pass 0.9975]
                      [--bias-k 1] [--bias-tol 1e-3]
+
+``reference`` keeps a checkpoint beside its output (``REF.exr.ckpt.npz``: running float64 sums,
+passes and seeds done, scene hash, resolution, variant; written atomically after every pass,
+see :mod:`mitsuba_hintegral.checkpoint`); ``--resume`` continues it (a killed run loses at most
+the passes in flight; a checkpoint of another scene, resolution, variant, integrator, seed or
+pass size is refused), ``--restart`` discards it. ``--scheduler`` renders the passes on a Dask
+distributed cluster (:mod:`mitsuba_hintegral.distributed`); the result is bit-identical to an
+in-process run with the same seeds. Progress: a tqdm bar on a terminal, plain lines otherwise,
+nothing with ``--quiet``.
 
 Also ``python -m mitsuba_hintegral.cli ...``. Exit status: 0 success, 1 ``compare --check``
 found a failed check, 2 a usage error or an error the user can cause (missing or bad file,
@@ -18,6 +29,7 @@ one). Outputs are written atomically (temporary file + rename). The variant is s
 any scene or plugin is used (``--variant``, default ``llvm_ad_rgb``).
 """
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -45,6 +57,13 @@ def _resolution(text):
     if not m or int(m.group(1)) < 1 or int(m.group(2)) < 1:
         raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, e.g. 128x128, got {text!r}")
     return int(m.group(1)), int(m.group(2))
+
+
+def _define(text):
+    name, sep, value = text.partition("=")
+    if not sep or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name.strip()):
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    return name.strip(), value
 
 
 def _positive_int(text):
@@ -108,6 +127,10 @@ def build_parser():
                        help="samples per pixel per pass (bounds memory; default: automatic)")
         p.add_argument("--float32", action="store_true",
                        help="store the image as 32-bit floats (default: half floats)")
+        p.add_argument("-D", "--define", action="append", type=_define, default=[],
+                       metavar="NAME=VALUE",
+                       help="set a $NAME <default> of the scene file (repeatable), e.g. "
+                            "-D sampler=stratified")
 
     p = sub.add_parser("render", help="render one image (default: the analytic integrator)")
     scene_options(p, "hintegral")
@@ -120,12 +143,32 @@ def build_parser():
     p = sub.add_parser("reference", help="Monte Carlo reference with per-pixel variance")
     scene_options(p, "path")
     p.add_argument("--spp", type=_positive_int, required=True, help="total samples per pixel")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--resume", action="store_true",
+                      help="continue from the checkpoint REF.exr.ckpt.npz if there is one")
+    mode.add_argument("--restart", action="store_true",
+                      help="discard an existing checkpoint and start at pass 0")
+    p.add_argument("--checkpoint", default=None, metavar="PATH",
+                   help="checkpoint file (default: OUTPUT.ckpt.npz)")
+    p.add_argument("--discard-checkpoint", action="store_true",
+                   help="delete the checkpoint once the EXR is written (default: keep it, so "
+                        "the reference can be extended with --resume and a larger --spp)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="render the passes on a Dask distributed cluster (tcp://HOST:8786)")
+    p.add_argument("--connect-timeout", type=_nonneg_float, default=30.0, metavar="S",
+                   help="seconds to wait for the --scheduler to answer (default 30)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument("--progress-interval", type=_nonneg_float, default=10.0, metavar="S",
+                   help="seconds between progress lines when stderr is not a terminal "
+                        "(default 10)")
     p.set_defaults(func=_cmd_reference)
 
     p = sub.add_parser("compare", help="statistics of image A against reference B")
     p.add_argument("a", metavar="A.exr", help="image to test")
     p.add_argument("b", metavar="B.exr", help="reference (with var.* channels for the z-test)")
     p.add_argument("--png", default=None, metavar="DIFF.png", help="write a difference heat map")
+    p.add_argument("--figure", default=None, metavar="FIG.png",
+                   help="write a 4-panel figure: A | B | A - B | z, colour bars, numbers")
     p.add_argument("--json", action="store_true", help="print the statistics as JSON")
     p.add_argument("--check", action="store_true",
                    help="exit with status 1 unless the z-test and the bias check pass")
@@ -150,14 +193,26 @@ def build_parser():
 
 
 def _check_output(path):
-    """Fail before rendering when the output cannot be written where asked."""
+    """Fail before rendering when the output cannot be written where asked.
+
+    Creates and removes a temporary file in the output's directory: permission bits say nothing
+    for root, and a read-only mount or an immutable directory only shows when one writes.
+    """
+    import tempfile
+
     if os.path.isdir(path):
         raise UserError(f"{path}: is a directory")
     directory = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(directory):
-        raise UserError(f"{path}: directory {directory} does not exist")
-    if not os.access(directory, os.W_OK):
-        raise UserError(f"{path}: directory {directory} is not writable")
+        what = "is not a directory" if os.path.exists(directory) else "does not exist"
+        raise UserError(f"{path}: directory {directory} {what}")
+    try:
+        fd, probe = tempfile.mkstemp(dir=directory, prefix=".hintegral-probe-")
+    except OSError as e:
+        raise UserError(f"{path}: directory {directory} is not writable "
+                        f"({e.strerror or e})") from None
+    os.close(fd)
+    os.unlink(probe)
 
 
 def _write(args, image):
@@ -177,37 +232,79 @@ def _cmd_render(args):
     reference.set_variant(args.variant)
     image = reference.render(args.scene, integrator=args.integrator, spp=args.spp,
                              seed=args.seed, max_depth=args.max_depth, variance=args.variance,
-                             spp_per_pass=args.spp_per_pass, resolution=args.resolution)
+                             spp_per_pass=args.spp_per_pass, resolution=args.resolution,
+                             params=dict(args.define) or None)
     _write(args, image)
     return EXIT_OK
 
 
+@contextlib.contextmanager
+def _terminate_as_interrupt():
+    """While rendering, SIGTERM (batch schedulers, ``kill``) stops a reference like Ctrl-C: the
+    note about the checkpoint is printed and the exit status is 130. The checkpoint is safe
+    either way (it is replaced atomically); only the passes in flight are lost."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def _cmd_reference(args):
-    from . import reference
+    from . import job, reference
 
     _check_output(args.output)
+    if args.checkpoint:
+        _check_output(args.checkpoint)
     if args.spp < 2:
         raise UserError("reference: --spp must be >= 2 to estimate a variance")
     reference.set_variant(args.variant)
-    image = reference.render_reference(args.scene, spp=args.spp, seed=args.seed,
-                                       spp_per_pass=args.spp_per_pass,
-                                       integrator=args.integrator, max_depth=args.max_depth,
-                                       resolution=args.resolution)
-    _write(args, image)
+    executor = None
+    if args.scheduler:
+        from .distributed import DaskExecutor
+
+        executor = DaskExecutor(args.scheduler, timeout=args.connect_timeout)
+    with _terminate_as_interrupt():
+        image, info = job.run_reference(
+            args.scene, args.output, spp=args.spp, seed=args.seed,
+            spp_per_pass=args.spp_per_pass, integrator=args.integrator,
+            max_depth=args.max_depth, resolution=args.resolution,
+            params=dict(args.define) or None, resume=args.resume, restart=args.restart,
+            executor=executor, quiet=args.quiet, progress_interval=args.progress_interval,
+            half=not args.float32, checkpoint=args.checkpoint,
+            keep_checkpoint=not args.discard_checkpoint)
+    m = image.metadata
+    kept = "" if args.discard_checkpoint else f"; checkpoint {info['checkpoint']}"
+    print(f"wrote {args.output} ({m['resolution']}, {m['spp']} spp in {m['passes']} passes, "
+          f"{m['integrator']} + variance, {m['render_seconds']:.2f} s"
+          f"{', resumed at %d spp' % info['resumed_from'] if info['resumed_from'] else ''}"
+          f"{kept})")
     return EXIT_OK
 
 
 def _cmd_compare(args):
     from . import compare
 
-    if args.png is not None:
-        _check_output(args.png)
+    for out in (args.png, args.figure):
+        if out is not None:
+            _check_output(out)
     options = {k: v for k, v in (("z_threshold", args.z), ("rel_floor", args.rel_floor),
                                  ("abs_floor", args.abs_floor),
                                  ("min_pass_fraction", args.min_pass),
                                  ("bias_k", args.bias_k), ("bias_tol", args.bias_tol))
                if v is not None}
-    stats, _, _ = compare.compare_files(args.a, args.b, png=args.png, **options)
+    stats, _, _ = compare.compare_files(args.a, args.b, png=args.png, figure=args.figure,
+                                        **options)
     if args.json:
         record = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
                   for k, v in stats.as_dict().items()}
@@ -215,8 +312,9 @@ def _cmd_compare(args):
     else:
         print(f"A: {args.a}\nB: {args.b}")
         print("\n".join(stats.lines()))
-        if args.png is not None:
-            print(f"wrote {args.png}")
+        for out in (args.png, args.figure):
+            if out is not None:
+                print(f"wrote {out}")
     if args.check:
         if not stats.has_variance:
             raise UserError(f"compare --check: {args.b} has no variance channels")
@@ -244,10 +342,14 @@ def _one_line(exc):
 def main(argv=None):
     """Run the command line; returns the exit status (the console script exits with it)."""
     args = build_parser().parse_args(argv)
+    from .checkpoint import CheckpointError
+    from .distributed import DistributedError
     from .exrio import ExrError
+    from .job import JobError
     from .reference import SceneError
 
-    user_errors = (UserError, ExrError, SceneError, ValueError, OSError, RuntimeError)
+    user_errors = (UserError, ExrError, SceneError, CheckpointError, DistributedError, JobError,
+                   ValueError, OSError, RuntimeError)
     try:
         return args.func(args)
     except KeyboardInterrupt:

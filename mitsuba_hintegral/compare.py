@@ -210,8 +210,10 @@ def compare(a, b, var_a=None, var_b=None, z_threshold=Z_THRESHOLD, rel_floor=REL
     return stats
 
 
-def compare_files(path_a, path_b, png=None, **options):
-    """:func:`compare` two EXR files (:func:`exrio.read_exr`); optionally write the heat map.
+def compare_files(path_a, path_b, png=None, figure=None, **options):
+    """:func:`compare` two EXR files (:func:`exrio.read_exr`); optionally write the heat map
+    (``png``) and the four-panel figure A | B | A − B | z (``figure``,
+    :func:`mitsuba_hintegral.figures.write_comparison_figure`).
 
     Returns ``(stats, metadata_a, metadata_b)``. Raises :class:`exrio.ExrError` for unusable
     files and ``ValueError`` for mismatched sizes.
@@ -221,12 +223,21 @@ def compare_files(path_a, path_b, png=None, **options):
     a, var_a = image_arrays(ch_a)
     b, var_b = image_arrays(ch_b)
     stats = compare(a, b, var_a, var_b, **options)
-    if png is not None:
+    if png is not None or figure is not None:
         zkeys = ("rel_floor", "abs_floor")
         z = (z_scores(a, b, var_b, var_a, **{k: options[k] for k in zkeys if k in options})
              if var_b is not None else None)
-        write_heatmap(png, a, b, z=z, z_threshold=options.get("z_threshold", Z_THRESHOLD),
-                      title=f"{path_a}  vs  {path_b}")
+        threshold = options.get("z_threshold", Z_THRESHOLD)
+    if png is not None:
+        write_heatmap(png, a, b, z=z, z_threshold=threshold, title=f"{path_a}  vs  {path_b}")
+    if figure is not None:
+        from .figures import write_comparison_figure
+
+        names = [meta.get("integrator") or "" for meta in (meta_a, meta_b)]
+        write_comparison_figure(
+            figure, a, b, stats, z=z, z_threshold=threshold,
+            label_a=f"A: {names[0] or 'analytic'}", label_b=f"B: {names[1] or 'Monte Carlo'}",
+            title=f"{path_a}  vs  {path_b}")
     return stats, meta_a, meta_b
 
 

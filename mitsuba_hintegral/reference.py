@@ -11,13 +11,23 @@ resumed or distributed by shipping :class:`MomentSums` around. From the merged s
     sample variance s² = (Σx² − (Σx)²/N) / (N − 1)        (unbiased)
     variance of mean   = s² / N                            (what the EXR's var.* channels hold)
 
+How a pass is computed: :func:`trace_samples` runs Mitsuba's camera-sample loop itself and
+returns every sample (float32 RGB), and :func:`sums_of_samples` adds them per pixel in float64 in
+a fixed order. So a pass's sums are a pure function of (scene, integrator, spp, seed): bit-identical
+whatever Dr.Jit's thread count, in any process, and on any machine with the same CPU type and
+software (``mi.render``'s film instead adds a pixel's samples with float32 atomics from several
+threads, whose order, and so whose rounding, changes from call to call). This is what lets a
+killed-and-resumed or a distributed reference equal an uninterrupted one exactly. The squares are
+formed in float64 from the float32 samples (exact), so ``Σx² − (Σx)²/N`` only loses precision
+where the relative standard deviation of a pixel is below ~1e-7 (the film-based way below loses it
+below ~2.4e-4, float32's epsilon, because it averages x² in float32).
+
 Why not Mitsuba's ``moment`` integrator: in Mitsuba 3.9 its first/second-moment channels are
 **CIE XYZ**, not RGB (``moment.cpp`` converts each sample with ``srgb_to_xyz`` before squaring),
-and without the cross moments the per-channel RGB variance cannot be recovered from them. This
-module therefore wraps the nested integrator in a 20-line Python integrator
-(:func:`rgb_moment_integrator`) with six AOVs, the RGB samples and their squares; its image is
-the nested integrator's (same random numbers; equal up to float rounding, ~1 ulp, because the
-compiled kernel differs).
+and without the cross moments the per-channel RGB variance cannot be recovered from them.
+:func:`rgb_moment_integrator` is a film-based alternative kept for use with ``mi.render``: a
+20-line Python integrator with six AOVs, the RGB samples and their squares; its image is the
+nested integrator's (same random numbers; equal up to float rounding, ~1 ulp).
 
 Requirements for the variance to be right: the film's reconstruction filter must be ``box``
 (radius 0.5), so that every sample lands in exactly one pixel with weight 1 and the per-pixel
@@ -46,7 +56,8 @@ __all__ = [
     "DEFAULT_VARIANT", "MAX_LANES_PER_PASS", "SceneError", "MomentSums", "Image",
     "mitsuba_message", "set_variant", "load_scene", "set_resolution", "scene_sha256",
     "scene_spp", "make_integrator", "rgb_moment_integrator", "check_box_filter",
-    "plan_passes", "default_spp_per_pass", "pass_seed", "render_pass", "accumulate",
+    "plan_passes", "default_spp_per_pass", "pass_seed", "trace_samples", "sums_of_samples",
+    "render_pass", "accumulate",
     "render_reference", "render",
 ]
 
@@ -341,14 +352,87 @@ def pass_seed(seed, index):
     return int(state[0])
 
 
-def render_pass(scene, moment_integrator, spp, seed, sensor=0):
-    """One pass with an :func:`rgb_moment_integrator`: its :class:`MomentSums` (``spp`` samples)."""
+def trace_samples(scene, integrator, spp, seed, sensor=0):
+    """Trace one pass and return its samples: an ``H x W x spp x 3`` float32 array (linear RGB).
+
+    This is Mitsuba's own camera-sample loop (``SamplingIntegrator::render`` for a box filter
+    of radius 0.5), written out so that the samples come back instead of being splatted into a
+    film: the sensor's sampler is forked, given ``spp`` samples per pixel and seeded with
+    ``(seed, W*H*spp)``; lane ``p*spp + j`` is sample ``j`` of pixel ``p`` (row-major); it takes
+    the pixel position ``next_2d``, then an aperture sample, a shutter time and a wavelength
+    sample where the sensor needs them, scales the ray differentials by ``1/sqrt(spp)`` and
+    calls ``integrator.sample()``. The per-pixel mean therefore equals ``mi.render(scene,
+    integrator, spp=spp, seed=seed)`` up to float rounding (checked to ~3e-7 in the tests).
+
+    Why not ``mi.render``: its film adds the samples of a pixel with float32 atomic adds from
+    several threads, so the result depends on how Dr.Jit split the launch (thread count, block
+    boundaries inside a pixel) and was seen to differ between two identical calls in one
+    process. Each lane here is computed independently, so the samples are bit-identical for
+    the same seed whatever the thread count, process or (identical) machine.
+    """
+    import drjit as dr
     import mitsuba as mi
 
-    image = np.array(mi.render(scene, integrator=moment_integrator, spp=int(spp),
-                               seed=int(seed), sensor=sensor), dtype=np.float64)
-    m1, m2 = image[..., -6:-3], image[..., -3:]
-    return MomentSums.from_moments(spp, m1, m2)
+    spp = int(spp)
+    sensor = scene.sensors()[sensor]
+    film = sensor.film()
+    width, height = (int(v) for v in film.crop_size())
+    sampler = sensor.sampler().fork()
+    sampler.set_sample_count(spp)
+    sampler.set_samples_per_wavefront(spp)
+    if int(sampler.sample_count()) != spp:
+        raise SceneError(f"the scene's {type(sampler).__name__} sampler turns {spp} samples per "
+                         f"pass into {sampler.sample_count()}; use an 'independent' sampler "
+                         f"(or a pass size it accepts) for references")
+    lanes = width * height * spp
+    sampler.seed(int(seed), lanes)
+    pixel = dr.arange(mi.UInt32, lanes) // spp
+    pos = mi.Vector2f(mi.Float(pixel % width), mi.Float(pixel // width))
+    film_pos = (pos + sampler.next_2d()) / mi.ScalarVector2f(width, height)
+    aperture = sampler.next_2d() if sensor.needs_aperture_sample() else mi.Point2f(0.5)
+    time = mi.Float(sensor.shutter_open())
+    if sensor.shutter_open_time() > 0:
+        time += sampler.next_1d() * sensor.shutter_open_time()
+    wavelength = sampler.next_1d() if mi.is_spectral else mi.Float(0.0)
+    ray, ray_weight = sensor.sample_ray_differential(time, wavelength, film_pos, aperture)
+    if ray.has_differentials:
+        ray.scale_differential(dr.rsqrt(mi.ScalarFloat(spp)))
+    value, _, _ = integrator.sample(scene, sampler, ray, sensor.get_medium(), True)
+    rgb = _to_rgb(mi, ray_weight * value, ray, True)
+    dr.eval(rgb)
+    samples = np.stack([np.asarray(rgb.x), np.asarray(rgb.y), np.asarray(rgb.z)], axis=-1)
+    return samples.reshape(height, width, spp, 3)
+
+
+def sums_of_samples(samples):
+    """:class:`MomentSums` of an ``H x W x n x 3`` sample array, in float64, deterministically:
+    sample ``j`` of every pixel is added in order ``j = 0, 1, ...`` (no pairwise or threaded
+    reduction whose order could depend on the array's shape), and squares are formed in float64
+    (exact for float32 samples)."""
+    samples = np.asarray(samples)
+    h, w, n, c = samples.shape
+    total = np.zeros((h, w, c))
+    total_sq = np.zeros((h, w, c))
+    for j in range(n):
+        x = samples[:, :, j, :].astype(np.float64)
+        total += x
+        total_sq += x * x
+    return MomentSums(n, total, total_sq)
+
+
+def render_pass(scene, integrator, spp, seed, sensor=0):
+    """One pass: the :class:`MomentSums` of ``spp`` samples per pixel with ``seed``.
+
+    ``integrator`` is an ``mi.SamplingIntegrator`` (an :func:`rgb_moment_integrator` wrapper
+    is unwrapped to its nested integrator). Deterministic: see :func:`trace_samples`.
+    """
+    import mitsuba as mi
+
+    integrator = getattr(integrator, "nested", integrator)
+    if not isinstance(integrator, mi.SamplingIntegrator):
+        raise SceneError(f"per-pixel variance needs a sampling integrator, got "
+                         f"{type(integrator).__name__}")
+    return sums_of_samples(trace_samples(scene, integrator, spp, seed, sensor))
 
 
 def accumulate(scene, integrator, spp, seed=0, spp_per_pass=None, sensor=0, start=None,
@@ -365,7 +449,7 @@ def accumulate(scene, integrator, spp, seed=0, spp_per_pass=None, sensor=0, star
     spp_per_pass = int(spp_per_pass or default_spp_per_pass(w, h))
     plan = plan_passes(spp, spp_per_pass)
     check_box_filter(scene, sensor)
-    wrapper = rgb_moment_integrator(make_integrator(integrator))
+    integ = make_integrator(integrator)
 
     total = start if start is not None else MomentSums.zeros(h, w)
     done, first = 0, 0
@@ -377,7 +461,7 @@ def accumulate(scene, integrator, spp, seed=0, spp_per_pass=None, sensor=0, star
                          f"{spp_per_pass}")
     seeds = [pass_seed(seed, i) for i in range(len(plan))]
     for index in range(first, len(plan)):
-        part = render_pass(scene, wrapper, plan[index], seeds[index], sensor)
+        part = render_pass(scene, integ, plan[index], seeds[index], sensor)
         total = total.merge(part)
         if on_pass is not None:
             on_pass(index, part, total)
@@ -405,8 +489,9 @@ class Image:
         return image_channels(self.mean, self.variance)
 
 
-def _prepare(scene, variant, resolution):
-    """(scene, scene path or None, active variant); loads a path, applies a resolution."""
+def _prepare(scene, variant, resolution, params=None):
+    """(scene, scene path or None, active variant); loads a path (with ``$name`` ``params``),
+    applies a resolution."""
     import mitsuba as mi
 
     if not isinstance(scene, (str, os.PathLike)) and variant and variant != mi.variant():
@@ -416,7 +501,9 @@ def _prepare(scene, variant, resolution):
     path = None
     if isinstance(scene, (str, os.PathLike)):
         path = os.fspath(scene)
-        scene = load_scene(path, resolution)
+        scene = load_scene(path, resolution, params)
+    elif params:
+        raise SceneError("scene parameters need a scene file, not a loaded scene")
     elif resolution is not None:
         set_resolution(scene, resolution)
     return scene, path, active
@@ -452,7 +539,7 @@ _VARIANCE_NOTE = "var.* = unbiased per-pixel sample variance / spp (variance of 
 
 
 def render_reference(scene, spp, seed=0, spp_per_pass=None, integrator="path", max_depth=2,
-                     variant=None, resolution=None, sensor=0, on_pass=None):
+                     variant=None, resolution=None, sensor=0, on_pass=None, params=None):
     """A Monte Carlo reference: per-pixel mean and variance of the mean, in passes.
 
     Parameters
@@ -473,6 +560,8 @@ def render_reference(scene, spp, seed=0, spp_per_pass=None, integrator="path", m
         Film size override.
     on_pass : callable, optional
         See :func:`accumulate`.
+    params : dict, optional
+        ``$name`` substitutions for a scene file (:func:`load_scene`).
 
     Returns
     -------
@@ -482,7 +571,7 @@ def render_reference(scene, spp, seed=0, spp_per_pass=None, integrator="path", m
     """
     if int(spp) < 2:
         raise ValueError(f"a reference needs spp >= 2 for its variance, got {spp}")
-    scene, path, active = _prepare(scene, variant, resolution)
+    scene, path, active = _prepare(scene, variant, resolution, params)
     spec, label = _integrator_spec(integrator, max_depth)
     spp_per_pass = int(spp_per_pass or default_spp_per_pass(*_resolution(scene, sensor)))
     t0 = time.perf_counter()
@@ -516,7 +605,7 @@ def _rgb_channels(scene, image, sensor):
 
 
 def render(scene, integrator="hintegral", spp=None, seed=0, max_depth=2, variance=False,
-           spp_per_pass=None, variant=None, resolution=None, sensor=0):
+           spp_per_pass=None, variant=None, resolution=None, sensor=0, params=None):
     """Render one image, by default with this package's analytic ``hintegral`` integrator.
 
     ``spp`` defaults to the scene's own sampler count (read before rendering and passed to
@@ -524,11 +613,12 @@ def render(scene, integrator="hintegral", spp=None, seed=0, max_depth=2, varianc
     (:func:`render_reference`: passes, box filter required, integrator must implement
     ``sample()``), so it carries its own per-pixel variance; useful for a z-test of an image
     whose pixels still vary with the sub-pixel position. Other arguments as for
-    :func:`render_reference`. Returns an :class:`Image` (``variance`` ``None`` unless asked).
+    :func:`render_reference`; ``params`` are ``$name`` substitutions for a scene file. Returns
+    an :class:`Image` (``variance`` ``None`` unless asked).
     """
     import mitsuba as mi
 
-    scene, path, active = _prepare(scene, variant, resolution)
+    scene, path, active = _prepare(scene, variant, resolution, params)
     spp = scene_spp(scene, sensor) if spp is None else int(spp)
     if spp < 1:
         raise ValueError(f"spp must be >= 1, got {spp}")

@@ -382,7 +382,8 @@ def test_cli_reference_render_compare(tmp_path):
     proc = _cli("compare", img, ref, "--png", png)
     assert proc.returncode == 0, proc.stderr
     assert "z-test pass" in proc.stdout and "relative bias" in proc.stdout and png.exists()
-    assert sorted(os.listdir(tmp_path)) == ["diff.png", "img.exr", "ref.exr"]
+    # The reference keeps its checkpoint (running sums) beside it: it can be extended later.
+    assert sorted(os.listdir(tmp_path)) == ["diff.png", "img.exr", "ref.exr", "ref.exr.ckpt.npz"]
 
 
 def test_cli_user_errors_are_one_line(tmp_path):
