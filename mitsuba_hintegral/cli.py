@@ -336,7 +336,8 @@ def _one_line(exc):
         text = mitsuba_message(exc)
     else:
         text = str(exc) or type(exc).__name__
-    return " ".join(text.split())
+    text = " ".join(text.split())
+    return text[len(PROG) + 2:] if text.startswith(PROG + ": ") else text
 
 
 def main(argv=None):

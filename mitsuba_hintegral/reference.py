@@ -73,9 +73,30 @@ class SceneError(Exception):
     """A scene, integrator or render parameter that cannot be used; ``str()`` is one line."""
 
 
+def root_cause(exc):
+    """The innermost exception of ``exc``'s cause chain when ``exc`` only wraps it.
+
+    ``mi.render`` re-raises any error from inside the render (e.g. the analytic integrator's
+    ``SceneError`` naming an unsupported emitter) as "drjit.custom(...): error while performing a
+    custom differentiable operation. (see above)"; the useful message is its cause.
+    """
+    seen = set()
+    while "(see above)" in str(exc) and id(exc) not in seen:
+        seen.add(id(exc))
+        inner = exc.__cause__ or exc.__context__
+        if inner is None:
+            break
+        exc = inner
+    return exc
+
+
 def mitsuba_message(exc):
-    """One line from a Mitsuba exception: source-location tags removed, whitespace collapsed."""
+    """One line from a Mitsuba exception: source-location tags and Python tracebacks that Mitsuba
+    embeds for errors raised in Python plugins removed, whitespace collapsed."""
+    exc = root_cause(exc)
     text = re.sub(r"\[[A-Za-z0-9_]+\.(?:cpp|h|py):\d+\]\s*", "", str(exc))
+    text = re.sub(r"Traceback \(most recent call last\):.*?\b(?:[A-Z]\w*(?:Error|Exception)): ", "",
+                  text, flags=re.S)
     return " ".join(text.split()) or type(exc).__name__
 
 

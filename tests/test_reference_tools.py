@@ -399,6 +399,26 @@ def test_cli_user_errors_are_one_line(tmp_path):
     assert not (tmp_path / "x.exr").exists()
 
 
+def test_cli_analytic_render_errors_are_one_line(tmp_path, clean):
+    """Errors raised inside mi.render (wrapped by Dr.Jit) and inside a Python plugin's
+    constructor (Mitsuba embeds its traceback) still come out as the plugin's one-line message."""
+    cases = [
+        ("<emitter type='constant'/><shape type='rectangle'/>", "ConstantBackgroundEmitter cannot be integrated"),
+        ("<shape type='rectangle'><bsdf type='conductor'/></shape>"
+         "<shape type='rectangle'><emitter type='area'/></shape>", "cannot be evaluated analytically"),
+        ("<shape type='rectangle'><bsdf type='ttphong'><float name='exponent' value='0.5'/></bsdf></shape>",
+         "'exponent' must be a finite float >= 1, got 0.5"),
+    ]
+    for i, (body, fragment) in enumerate(cases):
+        scene = tmp_path / f"s{i}.xml"
+        scene.write_text(f"<scene version='3.0.0'><sensor type='perspective'><film type='hdrfilm'>"
+                         f"<integer name='width' value='8'/><integer name='height' value='8'/></film>"
+                         f"</sensor>{body}</scene>")
+        proc = _cli("render", scene, "-o", tmp_path / "x.exr")
+        _assert_one_line_error(proc, fragment)
+        assert "hintegral: error: hintegral:" not in proc.stderr
+
+
 def test_cli_usage_errors_are_one_line(capsys):
     for argv, fragment in ((["render", STOCK_SCENE, "-o", "x.exr", "--spp", "many"], "--spp"),
                            (["reference", STOCK_SCENE, "-o", "x.exr"], "--spp"),
