@@ -44,7 +44,6 @@ def main(argv=None):
         out = os.path.join(out_dir, name + ".exr")
         exrio.write_exr(out, img.channels(), img.metadata)
         print(f"{name:20s} {spp:6d} spp  {time.time() - t:6.1f} s  -> {os.path.relpath(out, ROOT)}", flush=True)
-    reference.clean_up() if hasattr(reference, "clean_up") else None
 
 
 if __name__ == "__main__":
