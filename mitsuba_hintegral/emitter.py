@@ -8,8 +8,9 @@ Tanaka-Takahashi area light (:monosp:`ttarea`)
 
  * - radiance
    - |spectrum|
-   - Emitted radiance (a constant: a float or an RGB colour; default 1). A textured radiance is
-     an error because the analytic integrator needs one value per light.
+   - Emitted radiance (a constant: a float, an RGB colour or a ``<spectrum>``, converted as
+     Mitsuba's ``area`` converts it; default 1). A textured radiance is an error because the
+     analytic integrator needs one value per light.
    - |exposed|, |differentiable|
 
 A one-sided Lambertian area light attached to a ``rectangle`` or a flat-shaded triangle mesh
@@ -41,12 +42,25 @@ Emission is on the side of the faces' normals only, as for ``area``.
 """
 import drjit as dr
 import mitsuba as mi
+import numpy as np
 
 
 def constant_radiance(value, name="radiance"):
     """A Python RGB triple from a property value (float, colour, or a constant texture)."""
     if isinstance(value, (int, float)):
         rgb = [float(value)] * 3
+    elif hasattr(value, "is_uniform") and hasattr(value, "wavelengths"):
+        # A <spectrum> (uniform or sampled): convert it exactly as Mitsuba's own 'area' emitter
+        # does in this variant (e.g. a uniform spectrum is an equal-energy, not a grey, colour in
+        # sRGB), by letting an 'area' emitter read it.
+        spec = (float(list(value.values)[0]) if value.is_uniform()
+                else [(float(w), float(v)) for w, v in zip(value.wavelengths, value.values)])
+        if (np.min(spec) if value.is_uniform() else min(v for _, v in spec)) < 0:
+            raise ValueError(f"ttarea: '{name}' must be >= 0, got a negative spectrum value")
+        probe = mi.load_dict({"type": "area", "radiance": {"type": "spectrum", "value": spec}})
+        v = mi.traverse(probe)["radiance.value"]
+        vals = [float(dr.slice(v[i], 0)) for i in range(len(v))] if dr.size_v(v) != 1 else [float(dr.slice(v, 0))]
+        rgb = vals * 3 if len(vals) == 1 else vals[:3]
     elif isinstance(value, mi.Texture) or (hasattr(value, "is_spatially_varying") and not hasattr(value, "__len__")):
         if value.is_spatially_varying():
             raise ValueError(f"ttarea: '{name}' must be constant (a float or an RGB colour); "

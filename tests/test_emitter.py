@@ -97,3 +97,17 @@ def test_identical_light_dicts_stay_separate(clean):
 
 
 T = mi.ScalarTransform4f
+
+
+@pytest.mark.parametrize("spectrum", [2.5, [(400.0, 1.0), (550.0, 3.0), (700.0, 2.0)]])
+def test_spectrum_radiance_like_area(clean, spectrum):
+    """A <spectrum> radiance is converted to RGB exactly as the stock emitter converts it."""
+    imgs = []
+    for em in ("area", "ttarea"):
+        d = scene_dict(em)
+        d["light"]["emitter"]["radiance"] = {"type": "spectrum", "value": spectrum}
+        scene = mi.load_dict(d)
+        imgs.append(np.array(mi.render(scene, integrator=mi.load_dict({"type": "direct"}), spp=8, seed=1)))
+        del scene
+    assert imgs[0].mean() > 0.01
+    np.testing.assert_allclose(imgs[1], imgs[0], rtol=1e-5, atol=1e-6)
