@@ -83,15 +83,27 @@ def _is_plugin(obj, name):
 
 
 def _area_radiance(emitter):
-    """Constant RGB radiance of a stock 'area' emitter (error if textured)."""
-    params = mi.traverse(emitter)
-    keys = [k for k in params.keys() if k.startswith("radiance.")]
-    if keys != ["radiance.value"]:
+    """Constant RGB radiance of a stock 'area' emitter (error if it varies over the surface).
+
+    The radiance is evaluated through the emitter itself (so uniform, sRGB, sampled or blackbody
+    spectra are converted as Mitsuba converts them) at two different surface points; a bitmap or
+    procedural texture, or any value that differs between them, is an error.
+    """
+    keys = [k for k in mi.traverse(emitter).keys() if k.startswith("radiance.")]
+    textured = any(k.endswith(".data") or ".color" in k or "to_uv" in k for k in keys)
+    values = []
+    for uv, p in (((0.13, 0.71), (0.3, -0.2, 0.1)), ((0.87, 0.29), (-0.6, 0.4, 0.9))):
+        si = dr.zeros(mi.SurfaceInteraction3f)
+        si.wi = mi.Vector3f(0, 0, 1)
+        si.uv = mi.Point2f(*uv)
+        si.p = mi.Point3f(*p)
+        si.wavelengths = dr.zeros(mi.UnpolarizedSpectrum) if not mi.is_rgb else si.wavelengths
+        v = mi.Color3f(emitter.eval(si)) if mi.is_rgb else mi.Color3f(emitter.eval(si)[0])
+        values.append([float(dr.slice(v[c], 0)) for c in range(3)])
+    if textured or any(abs(a - b) > 1e-6 * max(abs(a), abs(b), 1e-30) for a, b in zip(*values)):
         raise SceneError(f"hintegral: emitter {_name(emitter)} has a textured radiance "
                          f"({', '.join(keys) or 'none'}); only a constant radiance can be integrated")
-    v = params["radiance.value"]
-    vals = [float(dr.slice(v[i], 0)) for i in range(len(v))] if dr.size_v(v) != 1 else [float(dr.slice(v, 0))]
-    return vals * 3 if len(vals) == 1 else vals[:3]
+    return values[0]
 
 
 def scene_lights(scene):
