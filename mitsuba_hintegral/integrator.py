@@ -124,7 +124,7 @@ def scene_lights(scene):
             raise SceneError(f"hintegral: the light on shape {_name(shape)} is not a triangle mesh; "
                              "use a 'rectangle' or a flat-shaded mesh (ply/obj)")
         P, F = polygons.mesh_arrays(shape)
-        for normal, loops in polygons.boundary_polygons(P, F):
+        for normal, loops in polygons.boundary_polygons_cached(P, F):
             groups.append((normal, loops, rgb))
     others = [e for e in scene.emitters() if not (e.flags() & mi.EmitterFlags.Surface)]
     if others or seen != len(scene.emitters()):

@@ -7,6 +7,9 @@ not coplanar with a neighbour are polygons of their own. Loops are oriented coun
 about the group's front normal (the faces' winding, i.e. the side Mitsuba's area lights emit to);
 holes come out clockwise, so a group's loops sum to the region with holes removed.
 """
+import hashlib
+from collections import OrderedDict
+
 import numpy as np
 
 
@@ -98,6 +101,27 @@ def boundary_polygons(P, F, angle_tol=1e-5, dist_tol=1e-6):
         if loops:
             out.append((normal, loops))
     return out
+
+
+_cache = OrderedDict()
+_CACHE_SIZE = 32
+
+
+def boundary_polygons_cached(P, F):
+    """:func:`boundary_polygons`, remembered by the bytes of ``P`` and ``F`` (the integrator calls
+    this at every render; re-rendering with changed parameters but the same geometry, as in an
+    optimisation loop, then costs one hash per light)."""
+    P = np.ascontiguousarray(P, dtype=np.float64)
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    key = hashlib.blake2b(P.tobytes() + b"|" + F.tobytes(), digest_size=16).digest()
+    if key in _cache:
+        _cache.move_to_end(key)
+        return _cache[key]
+    groups = boundary_polygons(P, F)
+    _cache[key] = groups
+    if len(_cache) > _CACHE_SIZE:
+        _cache.popitem(last=False)
+    return groups
 
 
 def _drop_collinear(V, tol=1e-9):

@@ -99,3 +99,12 @@ def test_edge_buffer_marks_group_ends():
     assert buf["a"].shape == (9, 3)
     assert buf["last"].tolist() == [False, False, True] + [False] * 5 + [True]
     np.testing.assert_array_equal(buf["radiance"][-1], [4, 5, 6])
+
+
+def test_cache_returns_same_groups_and_tracks_geometry():
+    P = np.array([(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)], float)
+    F = np.array([(0, 1, 2), (0, 2, 3)])
+    a = polygons.boundary_polygons_cached(P, F)
+    assert polygons.boundary_polygons_cached(P.copy(), F.copy()) is a
+    moved = polygons.boundary_polygons_cached(P + [0, 0, 1], F)
+    assert moved is not a and moved[0][1][0][0][2] == 1
