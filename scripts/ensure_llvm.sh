@@ -24,7 +24,8 @@ if p=$(find_llvm); then echo "$p"; exit 0; fi
 if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
     echo "ensure_llvm: no LLVM >= 16 found; installing Debian's libllvm19" >&2
     apt-get update -qq >&2 || true
-    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libllvm19 >&2
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libllvm19 >&2 \
+        || echo "ensure_llvm: 'apt-get install libllvm19' failed" >&2
     if p=$(find_llvm); then echo "$p"; exit 0; fi
 fi
 
