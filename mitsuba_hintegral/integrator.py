@@ -97,8 +97,7 @@ def _area_radiance(emitter):
         si.wi = mi.Vector3f(0, 0, 1)
         si.uv = mi.Point2f(*uv)
         si.p = mi.Point3f(*p)
-        si.wavelengths = dr.zeros(mi.UnpolarizedSpectrum) if not mi.is_rgb else si.wavelengths
-        v = mi.Color3f(emitter.eval(si)) if mi.is_rgb else mi.Color3f(emitter.eval(si)[0])
+        v = _rgb(emitter.eval(si))
         values.append([float(dr.slice(v[c], 0)) for c in range(3)])
     if textured or any(abs(a - b) > 1e-6 * max(abs(a), abs(b), 1e-30) for a, b in zip(*values)):
         raise SceneError(f"hintegral: emitter {_name(emitter)} has a textured radiance "
@@ -143,6 +142,16 @@ def check_bsdfs(scene):
         if not (_is_plugin(b, "ttphong") or b.class_name() == "SmoothDiffuse"):
             raise SceneError(f"hintegral: BSDF {_name(b)} of shape {_name(shape)} cannot be evaluated "
                              "analytically (use 'ttphong' or 'diffuse')")
+
+
+def _rgb(x):
+    """A colour as ``mi.Color3f`` (a monochrome value is repeated in R, G, B)."""
+    return mi.Color3f(x) if dr.size_v(type(x)) == 3 else mi.Color3f(x[0])
+
+
+def _spectrum(rgb):
+    """The integrator's RGB sum as the variant's spectrum (luminance in monochrome variants)."""
+    return mi.Spectrum(rgb) if mi.is_rgb else mi.Spectrum(mi.luminance(rgb))
 
 
 def _owned(T, values):
@@ -202,19 +211,19 @@ def define():
             # --- Emitters seen directly --------------------------------------------------------
             if not self.hide_emitters:
                 em = si.emitter(scene, valid)
-                result += mi.Color3f(dr.select(valid & (em != None), em.eval(si, valid), 0))  # noqa: E711
+                result += _rgb(dr.select(valid & (em != None), em.eval(si, valid), 0))  # noqa: E711
 
             if edges is None:
-                return mi.Spectrum(result), valid, []
+                return _spectrum(result), valid, []
 
             # --- BSDF parameters per lane ------------------------------------------------------
             bsdf = si.bsdf(ray)
             front_side = mi.Frame3f.cos_theta(si.wi) > 0
             shade = valid & front_side
-            kd = mi.Color3f(bsdf.eval_diffuse_reflectance(si, shade))
+            kd = _rgb(bsdf.eval_diffuse_reflectance(si, shade))
             has_spec = shade & bsdf.has_attribute("exponent", shade)
             n = dr.select(has_spec, bsdf.eval_attribute_1("exponent", si, has_spec), 1)
-            ks = dr.select(has_spec, mi.Color3f(bsdf.eval_attribute_3("specular_reflectance", si, has_spec)), 0)
+            ks = dr.select(has_spec, _rgb(bsdf.eval_attribute_3("specular_reflectance", si, has_spec)), 0)
             has_spec &= dr.max(ks) > 0
             n1 = n + 1
 
@@ -260,6 +269,6 @@ def define():
                 cond=lambda i, Td, Ts, Ps, acc: i < edges["count"],
                 body=body, labels=("i", "Td", "Ts", "Ps", "acc"), label="hintegral_edges")
             result += dr.select(shade, acc, 0)
-            return mi.Spectrum(result), valid, []
+            return _spectrum(result), valid, []
 
     return HIntegralIntegrator

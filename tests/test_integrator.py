@@ -164,3 +164,22 @@ def test_parameter_changes_do_not_recompile(clean):
     # and the changes took effect
     assert not np.allclose(images[0], first) and not np.allclose(images[1], images[0])
     del params, scene, integ
+
+
+def test_monochrome_variant_matches_path(clean):
+    """The same plugins in llvm_ad_mono: the analytic image agrees with Mitsuba's path tracer."""
+    import os
+    from mitsuba_hintegral import compare, reference
+    scene = os.path.join(os.path.dirname(__file__), "..", "scenes", "plane_rect.xml")
+    try:
+        traced = reference.render_reference(scene, spp=2048, seed=5, resolution=(32, 32),
+                                            variant="llvm_ad_mono")
+        analytic = reference.render(scene, integrator="hintegral", spp=64, variance=True,
+                                    resolution=(32, 32), variant="llvm_ad_mono",
+                                    params={"sampler": "stratified"})
+        assert mi.variant() == "llvm_ad_mono"
+    finally:
+        mi.set_variant("llvm_ad_rgb")
+    stats = compare.compare(analytic.mean, traced.mean, var_a=analytic.variance, var_b=traced.variance)
+    assert stats.z_pass_fraction >= 0.9975, "\n".join(stats.lines())
+    assert abs(stats.rel_bias) <= 4 * stats.rel_bias_se + 1e-3, "\n".join(stats.lines())
