@@ -122,8 +122,8 @@ def scene_lights(scene):
         if not shape.is_mesh():
             raise SceneError(f"hintegral: the light on shape {_name(shape)} is not a triangle mesh; "
                              "use a 'rectangle' or a flat-shaded mesh (ply/obj)")
-        P, F = polygons.mesh_arrays(shape)
-        for normal, loops in polygons.boundary_polygons_cached(P, F):
+        P, F, Nv = polygons.mesh_arrays(shape)
+        for normal, loops in polygons.boundary_polygons_cached(P, F, Nv):
             groups.append((normal, loops, rgb))
     others = [e for e in scene.emitters() if not (e.flags() & mi.EmitterFlags.Surface)]
     if others or seen != len(scene.emitters()):

@@ -14,10 +14,14 @@ import numpy as np
 
 
 def mesh_arrays(mesh):
-    """(positions V x 3, faces F x 3) of a Mitsuba mesh, in world space, as numpy arrays."""
+    """(positions V x 3, faces F x 3, vertex normals V x 3 or None) of a Mitsuba mesh, in world
+    space, as numpy arrays."""
     P = np.asarray(mesh.vertex_positions_buffer(), dtype=np.float64).reshape(-1, 3)
     F = np.asarray(mesh.faces_buffer(), dtype=np.int64).reshape(-1, 3)
-    return P, F
+    Nv = None
+    if mesh.has_vertex_normals():
+        Nv = np.asarray(mesh.vertex_normals_buffer(), dtype=np.float64).reshape(-1, 3)
+    return P, F, Nv
 
 
 def _face_planes(P, F):
@@ -29,11 +33,16 @@ def _face_planes(P, F):
     return n, area2
 
 
-def boundary_polygons(P, F, angle_tol=1e-5, dist_tol=1e-6):
+def boundary_polygons(P, F, vertex_normals=None, angle_tol=1e-5, dist_tol=1e-6):
     """Merge coplanar adjacent faces and return their boundary loops.
 
     Returns a list of groups ``(normal, loops)``: ``normal`` the unit front normal (3,), ``loops``
     a list of (K, 3) arrays of corner positions. Zero-area faces are dropped.
+
+    The front is the side of the faces' winding, unless ``vertex_normals`` are given: Mitsuba's
+    area lights emit towards the (interpolated) shading normal, which a mirroring ``to_world``
+    (negative scale) puts on the other side of the winding; a group whose vertex normals point
+    the other way is turned around.
     """
     P = np.asarray(P, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
@@ -98,6 +107,11 @@ def boundary_polygons(P, F, angle_tol=1e-5, dist_tol=1e-6):
             loop = _drop_collinear(P[np.array(loop)])
             if len(loop) >= 3:
                 loops.append(loop)
+        if vertex_normals is not None:
+            vn = np.asarray(vertex_normals, dtype=np.float64)[F[faces].ravel()]
+            if np.sum(vn @ normal) < 0:
+                normal = -normal
+                loops = [V[::-1] for V in loops]
         if loops:
             out.append((normal, loops))
     return out
@@ -107,17 +121,19 @@ _cache = OrderedDict()
 _CACHE_SIZE = 32
 
 
-def boundary_polygons_cached(P, F):
+def boundary_polygons_cached(P, F, vertex_normals=None):
     """:func:`boundary_polygons`, remembered by the bytes of ``P`` and ``F`` (the integrator calls
     this at every render; re-rendering with changed parameters but the same geometry, as in an
     optimisation loop, then costs one hash per light)."""
     P = np.ascontiguousarray(P, dtype=np.float64)
     F = np.ascontiguousarray(F, dtype=np.int64)
-    key = hashlib.blake2b(P.tobytes() + b"|" + F.tobytes(), digest_size=16).digest()
+    Nv = None if vertex_normals is None else np.ascontiguousarray(vertex_normals, dtype=np.float64)
+    key = hashlib.blake2b(P.tobytes() + b"|" + F.tobytes() + b"|"
+                          + (b"" if Nv is None else Nv.tobytes()), digest_size=16).digest()
     if key in _cache:
         _cache.move_to_end(key)
         return _cache[key]
-    groups = boundary_polygons(P, F)
+    groups = boundary_polygons(P, F, Nv)
     _cache[key] = groups
     if len(_cache) > _CACHE_SIZE:
         _cache.popitem(last=False)

@@ -183,3 +183,14 @@ def test_monochrome_variant_matches_path(clean):
     stats = compare.compare(analytic.mean, traced.mean, var_a=analytic.variance, var_b=traced.variance)
     assert stats.z_pass_fraction >= 0.9975, "\n".join(stats.lines())
     assert abs(stats.rel_bias) <= 4 * stats.rel_bias_se + 1e-3, "\n".join(stats.lines())
+
+
+@pytest.mark.parametrize("scale", [[0.5, 0.5, 0.5], [0.5, -0.5, 0.5], [0.5, 0.5, -0.5], [-0.5, 0.5, 0.5]])
+def test_mirrored_light_emits_where_mitsuba_does(clean, scale):
+    """Negative scales flip the face winding; the emitting side is the vertex normals' (as path)."""
+    d = {"type": "scene", "sensor": cam(res=16), "floor": floor({"type": "diffuse"}),
+         "light": light(T().translate([0, 0, 1.5]).rotate([1, 0, 0], 180).scale(scale), (3, 3, 3))}
+    a = render(d, {"type": "hintegral", "hide_emitters": True}, spp=4).mean()
+    p = render(d, {"type": "path", "max_depth": 2, "hide_emitters": True}, spp=1024).mean()
+    assert (a > 0) == (p > 0)
+    assert a == pytest.approx(p, rel=0.03)

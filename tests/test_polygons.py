@@ -21,8 +21,8 @@ def loop_area(V, normal):
 
 def test_rectangle_is_four_edges(clean):
     shape = mi.load_dict({"type": "rectangle", "to_world": mi.ScalarTransform4f().scale([2, 3, 1])})
-    P, F = polygons.mesh_arrays(shape)
-    groups = polygons.boundary_polygons(P, F)
+    P, F, Nv = polygons.mesh_arrays(shape)
+    groups = polygons.boundary_polygons(P, F, Nv)
     assert len(groups) == 1
     normal, loops = groups[0]
     assert len(loops) == 1 and len(loops[0]) == 4
@@ -108,3 +108,12 @@ def test_cache_returns_same_groups_and_tracks_geometry():
     assert polygons.boundary_polygons_cached(P.copy(), F.copy()) is a
     moved = polygons.boundary_polygons_cached(P + [0, 0, 1], F)
     assert moved is not a and moved[0][1][0][0][2] == 1
+
+
+def test_front_follows_vertex_normals_under_mirroring(clean):
+    """A mirroring to_world flips the winding but not Mitsuba's (vertex-normal) emitting side."""
+    for scale, front_z in (([1, 1, 1], 1.0), ([1, -1, 1], 1.0), ([1, 1, -1], -1.0)):
+        shape = mi.load_dict({"type": "rectangle", "to_world": mi.ScalarTransform4f().scale(scale)})
+        (normal, loops), = polygons.boundary_polygons(*polygons.mesh_arrays(shape))
+        assert normal[2] == pytest.approx(front_z)
+        assert loop_area(loops[0], normal) == pytest.approx(4.0)  # still counter-clockwise about it
