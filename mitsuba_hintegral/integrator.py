@@ -123,8 +123,9 @@ def scene_lights(scene):
             raise SceneError(f"hintegral: the light on shape {_name(shape)} is not a triangle mesh; "
                              "use a 'rectangle' or a flat-shaded mesh (ply/obj)")
         P, F, Nv = polygons.mesh_arrays(shape)
+        flip = shape.has_flipped_normals()  # flip_normals=true: Mitsuba emits to the other side
         for normal, loops in polygons.boundary_polygons_cached(P, F, Nv):
-            groups.append((normal, loops, rgb))
+            groups.append((-normal, [V[::-1] for V in loops], rgb) if flip else (normal, loops, rgb))
     others = [e for e in scene.emitters() if not (e.flags() & mi.EmitterFlags.Surface)]
     if others or seen != len(scene.emitters()):
         bad = others[0] if others else None

@@ -194,3 +194,21 @@ def test_mirrored_light_emits_where_mitsuba_does(clean, scale):
     p = render(d, {"type": "path", "max_depth": 2, "hide_emitters": True}, spp=1024).mean()
     assert (a > 0) == (p > 0)
     assert a == pytest.approx(p, rel=0.03)
+
+
+@pytest.mark.parametrize("flip", [False, True])
+@pytest.mark.parametrize("shape", ["rectangle", "star"])
+def test_flip_normals_emits_where_mitsuba_does(clean, flip, shape):
+    import os
+    tw = T().translate([0, 0, 1.5]).rotate([1, 0, 0], 180).scale(0.5)
+    if shape == "rectangle":
+        lt = {"type": "rectangle", "to_world": tw}
+    else:
+        lt = {"type": "ply", "filename": os.path.join(os.path.dirname(__file__), "..", "scenes", "meshes", "star.ply"),
+              "face_normals": True, "to_world": tw}
+    lt.update({"flip_normals": flip, "emitter": {"type": "ttarea", "radiance": 3.0}})
+    d = {"type": "scene", "sensor": cam(res=16), "floor": floor({"type": "diffuse"}), "light": lt}
+    a = render(d, {"type": "hintegral", "hide_emitters": True}, spp=4).mean()
+    p = render(d, {"type": "path", "max_depth": 2, "hide_emitters": True}, spp=1024).mean()
+    assert (a > 0) == (p > 0) and (p > 0) == (not flip)
+    assert a == pytest.approx(p, rel=0.03)
