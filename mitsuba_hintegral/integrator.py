@@ -33,9 +33,9 @@ converges to with the ``ttphong`` BSDF, so the two can be compared pixel by pixe
 
 Supported: lights ``ttarea`` and stock ``area`` (constant radiance) on ``rectangle`` shapes and
 flat-shaded triangle meshes (coplanar faces are merged into boundary loops); BSDFs ``ttphong``
-and stock ``diffuse`` (its reflectance as :math:`k_d`). Anything else (an environment, point or
+and stock ``diffuse`` (its reflectance as :math:`k_d`), and ``twosided`` wrappers of them. Anything else (an environment, point or
 spot light, a textured area light, another BSDF) is an error at the first render, naming the
-object. Shading is front side only, like the two BSDFs.
+object. Shading is front side only, like the two BSDFs (both sides under ``twosided``).
 
 **Not modelled: shadows.** Every light is assumed fully visible from every shading point that
 faces it (the paper's model); occluders between a surface and a light are ignored.
@@ -53,6 +53,7 @@ faces it (the paper's model); occluders between a surface and a light are ignore
         'integrator': {'type': 'hintegral', 'tol': 1e-5}
 """
 import math
+import re
 
 import drjit as dr
 import mitsuba as mi
@@ -135,14 +136,27 @@ def scene_lights(scene):
     return groups
 
 
+_ANALYTIC_BSDFS = ("SmoothDiffuse", "TTPhongBSDF")
+
+
+def _analytic_bsdf(b):
+    """Whether the integrator can shade BSDF ``b``: ttphong, diffuse, or twosided of those."""
+    if _is_plugin(b, "ttphong") or b.class_name() == "SmoothDiffuse":
+        return True
+    if b.class_name() == "TwoSidedBRDF":  # its nested BSDFs, from its description
+        inner = re.findall(r"brdf\[\d\] = (\w+)\[", str(b))
+        return bool(inner) and all(name in _ANALYTIC_BSDFS for name in inner)
+    return False
+
+
 def check_bsdfs(scene):
     for shape in scene.shapes():
         b = shape.bsdf()
         if b is None:
             continue
-        if not (_is_plugin(b, "ttphong") or b.class_name() == "SmoothDiffuse"):
+        if not _analytic_bsdf(b):
             raise SceneError(f"hintegral: BSDF {_name(b)} of shape {_name(shape)} cannot be evaluated "
-                             "analytically (use 'ttphong' or 'diffuse')")
+                             "analytically (use 'ttphong' or 'diffuse', or 'twosided' of them)")
 
 
 def _rgb(x):
@@ -219,8 +233,10 @@ def define():
 
             # --- BSDF parameters per lane ------------------------------------------------------
             bsdf = si.bsdf(ray)
-            front_side = mi.Frame3f.cos_theta(si.wi) > 0
-            shade = valid & front_side
+            # one-sided BSDFs shade the front only; 'twosided' ones mirror the frame for the back
+            cos_o = mi.Frame3f.cos_theta(si.wi)
+            back = valid & (cos_o < 0) & mi.has_flag(bsdf.flags(), mi.BSDFFlags.BackSide)
+            shade = valid & ((cos_o > 0) | back)
             kd = _rgb(bsdf.eval_diffuse_reflectance(si, shade))
             has_spec = shade & bsdf.has_attribute("exponent", shade)
             n = dr.select(has_spec, bsdf.eval_attribute_1("exponent", si, has_spec), 1)
@@ -229,7 +245,7 @@ def define():
             n1 = n + 1
 
             x = si.p
-            N = si.sh_frame.n
+            N = dr.select(back, -si.sh_frame.n, si.sh_frame.n)
             wo = si.to_world(si.wi)
             R = dr.normalize(2 * dr.dot(N, wo) * N - wo)
             tol, method = self.tol, self.method

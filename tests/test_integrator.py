@@ -190,7 +190,7 @@ def test_mirrored_light_emits_where_mitsuba_does(clean, scale):
     """Negative scales flip the face winding; the emitting side is the vertex normals' (as path)."""
     d = {"type": "scene", "sensor": cam(res=16), "floor": floor({"type": "diffuse"}),
          "light": light(T().translate([0, 0, 1.5]).rotate([1, 0, 0], 180).scale(scale), (3, 3, 3))}
-    a = render(d, {"type": "hintegral", "hide_emitters": True}, spp=4).mean()
+    a = render(d, {"type": "hintegral", "hide_emitters": True}, spp=64).mean()
     p = render(d, {"type": "path", "max_depth": 2, "hide_emitters": True}, spp=1024).mean()
     assert (a > 0) == (p > 0)
     assert a == pytest.approx(p, rel=0.03)
@@ -208,7 +208,35 @@ def test_flip_normals_emits_where_mitsuba_does(clean, flip, shape):
               "face_normals": True, "to_world": tw}
     lt.update({"flip_normals": flip, "emitter": {"type": "ttarea", "radiance": 3.0}})
     d = {"type": "scene", "sensor": cam(res=16), "floor": floor({"type": "diffuse"}), "light": lt}
-    a = render(d, {"type": "hintegral", "hide_emitters": True}, spp=4).mean()
+    a = render(d, {"type": "hintegral", "hide_emitters": True}, spp=64).mean()
     p = render(d, {"type": "path", "max_depth": 2, "hide_emitters": True}, spp=1024).mean()
     assert (a > 0) == (p > 0) and (p > 0) == (not flip)
     assert a == pytest.approx(p, rel=0.03)
+
+
+@pytest.mark.parametrize("inner", [
+    {"type": "diffuse", "reflectance": 0.6},
+    {"type": "ttphong", "diffuse_reflectance": 0.3, "specular_reflectance": 0.5, "exponent": 40.0},
+])
+def test_twosided_matches_path_from_both_sides(clean, inner):
+    """A 'twosided' plane lit from below and seen from below shades like path; one-sided: black."""
+    lt = light(T().translate([0.2, 0.3, -1.2]).scale(0.5), (4, 4, 4))  # below, facing up
+    base = {"type": "scene", "sensor": cam(res=16, origin=(0, -3, -2.5)), "light": lt}
+    two = dict(base, floor=floor({"type": "twosided", "b": inner}))
+    # (256 spp for the analytic image too: at 4 spp its pixel-footprint sampling alone moves the
+    # mean of this 16 x 16 image by ~1 %)
+    a = render(two, {"type": "hintegral", "hide_emitters": True}, spp=256)
+    p = render(two, {"type": "path", "max_depth": 2, "hide_emitters": True}, spp=4096)
+    assert p.mean() > 1e-3
+    assert a.mean() == pytest.approx(p.mean(), rel=0.01)
+    one = dict(base, floor=floor(inner))
+    assert render(one, {"type": "hintegral", "hide_emitters": True}, spp=4).max() == 0
+
+
+def test_twosided_of_unsupported_bsdf_is_an_error(clean):
+    from mitsuba_hintegral.integrator import SceneError, check_bsdfs
+    scene = mi.load_dict({"type": "scene", "s": {"type": "rectangle",
+                          "bsdf": {"type": "twosided", "b": {"type": "conductor"}}}})
+    with pytest.raises(SceneError, match="twosided"):
+        check_bsdfs(scene)
+    del scene
