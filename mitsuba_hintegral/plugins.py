@@ -74,7 +74,7 @@ def _variant_callback(old, new):
 #    ``hintegral_instance`` property (the emitter accepts and ignores it) on a copy of the dict.
 # 2. The parallel scene loader intermittently corrupts memory while Python plugin constructors run
 #    (measured: 5 of 60 loads of scenes/plane_rect.xml failed with std::bad_alloc or
-#    "basic_string::_M_create" while instantiating a C++ rectangle or film; 0 of 80 with
+#    "basic_string::_M_create" while instantiating a C++ rectangle or film; 0 of 70 with
 #    parallel=False). Scenes that use this package's plugins therefore load with parallel=False
 #    unless the caller asks for ``parallel=True``; other scenes load as before.
 # Everything else is passed through to Mitsuba's own functions unchanged.
