@@ -73,7 +73,7 @@ def _variant_callback(old, new):
 #    only be attached to a single shape"). ``load_dict`` below gives each ``ttarea`` node a distinct
 #    ``hintegral_instance`` property (the emitter accepts and ignores it) on a copy of the dict.
 # 2. The parallel scene loader intermittently corrupts memory while Python plugin constructors run
-#    (measured: 5 of 60 loads of scenes/plane_rect.xml failed with std::bad_alloc or
+#    (measured: 15 of 170 fresh-process loads of scenes/plane_rect.xml failed with std::bad_alloc or
 #    "basic_string::_M_create" while instantiating a C++ rectangle or film; 0 of 70 with
 #    parallel=False). Scenes that use this package's plugins therefore load with parallel=False
 #    unless the caller asks for ``parallel=True``; other scenes load as before.
