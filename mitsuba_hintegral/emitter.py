@@ -128,11 +128,15 @@ def define():
         def sample_ray(self, time, sample1, sample2, sample3, active=True):
             ps = self.get_shape().sample_position(time, sample2, active)
             local = mi.warp.square_to_cosine_hemisphere(sample3)
-            d = mi.Frame3f(ps.n).to_world(local)
-            ray = mi.Ray3f(ps.p, d, time)
+            si = mi.SurfaceInteraction3f(ps, dr.zeros(mi.SurfaceInteraction3f).wavelengths)
+            ray = si.spawn_ray(si.to_world(local))  # offset: not hitting the light itself at t = 0
             # radiance * area * pi (cosine-weighted hemisphere sampling of a Lambertian emitter)
             weight = self._spectrum() * dr.pi / dr.select(ps.pdf > 0, ps.pdf, 1)
             return ray, dr.select(active & (ps.pdf > 0), weight, 0)
+
+        def sample_wavelengths(self, si, sample, active=True):
+            # RGB / monochrome variants: no wavelengths to sample, the weight is the radiance
+            return dr.zeros(type(si.wavelengths)), dr.select(active, self._spectrum(), 0)
 
         def pdf_position(self, ps, active=True):
             return self.get_shape().pdf_position(ps, active)

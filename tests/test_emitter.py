@@ -28,7 +28,7 @@ def scene_dict(emitter_type, light_shape="rectangle"):
     }
 
 
-@pytest.mark.parametrize("integrator", ["path", "direct", "volpath"])
+@pytest.mark.parametrize("integrator", ["path", "direct", "volpath", "ptracer"])
 @pytest.mark.parametrize("shape", ["rectangle", "star"])
 def test_renders_like_area(clean, integrator, shape):
     imgs = []
