@@ -77,10 +77,7 @@ def _name(obj):
 
 def _is_plugin(obj, name):
     from .plugins import plugin_class
-    try:
-        return isinstance(obj, plugin_class(name))
-    except ModuleNotFoundError:
-        return False
+    return isinstance(obj, plugin_class(name))
 
 
 def _area_radiance(emitter):

@@ -49,12 +49,6 @@ def register(variant=None):
     if variant in _registered:
         return True
     for name, module, fn in PLUGINS:
-        try:
-            importlib.import_module(module)
-        except ModuleNotFoundError as e:  # plugin not written yet
-            if e.name == module:
-                continue
-            raise
         cls = plugin_class(name, variant)
         getattr(mi, fn)(name, lambda props, _cls=cls: _cls(props))
     _registered.add(variant)
