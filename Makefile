@@ -10,7 +10,7 @@ STAMP   := $(VENV)/.installed-stamp
 # Every recipe that runs Dr.Jit goes through $(RUN): it finds (or installs) LLVM >= 16 first.
 RUN     := DRJIT_LIBLLVM_PATH="$$(scripts/ensure_llvm.sh)" && export DRJIT_LIBLLVM_PATH &&
 
-.PHONY: all test test-fast demo bench references gallery clean venv
+.PHONY: all test test-fast demo bench references gallery device-check clean venv
 
 all: test
 
@@ -41,3 +41,7 @@ references: $(STAMP)
 # The README gallery: every shipped scene analytic beside path-traced, error against spp (~0.5-2 min).
 gallery: $(STAMP)
 	@$(RUN) $(PY) scripts/gallery.py
+
+# On a machine with a GPU: the package in cuda_ad_rgb (kernel accuracy, every scene vs its reference).
+device-check: $(STAMP)
+	@$(RUN) $(PY) scripts/device_check.py --variant cuda_ad_rgb
