@@ -10,7 +10,7 @@ STAMP   := $(VENV)/.installed-stamp
 # Every recipe that runs Dr.Jit goes through $(RUN): it finds (or installs) LLVM >= 16 first.
 RUN     := DRJIT_LIBLLVM_PATH="$$(scripts/ensure_llvm.sh)" && export DRJIT_LIBLLVM_PATH &&
 
-.PHONY: all test test-fast demo bench references gallery device-check clean venv
+.PHONY: all test demo bench references gallery device-check clean venv
 
 all: test
 
