@@ -45,6 +45,29 @@ import mitsuba as mi
 import numpy as np
 
 
+def _rgb_list(v):
+    """Lane 0 of a colour (3 channels, or 1 repeated) as a Python RGB list."""
+    if dr.size_v(type(v)) == 3:
+        return [float(dr.slice(v[c], 0)) for c in range(3)]
+    x = v[0] if dr.size_v(type(v)) == 1 else v
+    return [float(dr.slice(x, 0))] * 3
+
+
+def emitted_radiance(emitter):
+    """(RGB radiance, varies over the surface) of an area-like emitter, read through its own
+    ``eval`` on the front side at two different surface points, so that every kind of constant
+    radiance (uniform, sRGB, sampled spectrum) comes out exactly as Mitsuba converts it."""
+    values = []
+    for uv, p in (((0.13, 0.71), (0.3, -0.2, 0.1)), ((0.87, 0.29), (-0.6, 0.4, 0.9))):
+        si = dr.zeros(mi.SurfaceInteraction3f)
+        si.wi = mi.Vector3f(0, 0, 1)
+        si.uv = mi.Point2f(*uv)
+        si.p = mi.Point3f(*p)
+        values.append(_rgb_list(emitter.eval(si)))
+    varies = any(abs(a - b) > 1e-6 * max(abs(a), abs(b), 1e-30) for a, b in zip(*values))
+    return values[0], varies
+
+
 def constant_radiance(value, name="radiance"):
     """A Python RGB triple from a property value (float, colour, or a constant texture)."""
     if isinstance(value, (int, float)):
@@ -58,17 +81,13 @@ def constant_radiance(value, name="radiance"):
         if (np.min(spec) if value.is_uniform() else min(v for _, v in spec)) < 0:
             raise ValueError(f"ttarea: '{name}' must be >= 0, got a negative spectrum value")
         probe = mi.load_dict({"type": "area", "radiance": {"type": "spectrum", "value": spec}})
-        v = mi.traverse(probe)["radiance.value"]
-        vals = [float(dr.slice(v[i], 0)) for i in range(len(v))] if dr.size_v(v) != 1 else [float(dr.slice(v, 0))]
-        rgb = vals * 3 if len(vals) == 1 else vals[:3]
+        rgb, _ = emitted_radiance(probe)
     elif isinstance(value, mi.Texture) or (hasattr(value, "is_spatially_varying") and not hasattr(value, "__len__")):
         if value.is_spatially_varying():
             raise ValueError(f"ttarea: '{name}' must be constant (a float or an RGB colour); "
                              f"a spatially varying texture ({value.class_name()}) cannot be "
                              "integrated analytically")
-        si = dr.zeros(mi.SurfaceInteraction3f)
-        v = value.eval(si)
-        rgb = [float(dr.slice(v[i], 0)) for i in range(3)] if dr.size_v(v) == 3 else [float(dr.slice(v[0], 0))] * 3
+        rgb = _rgb_list(value.eval(dr.zeros(mi.SurfaceInteraction3f)))
     else:
         try:
             rgb = [float(value[i]) for i in range(3)]
@@ -146,14 +165,14 @@ def define():
             callback.put("radiance", self.radiance, mi.ParamFlags.Differentiable)
 
         def parameters_changed(self, keys=[]):
-            r = [float(dr.slice(self.radiance[i], 0)) for i in range(3)] if dr.width(self.radiance) == 1 else None
+            r = _rgb_list(self.radiance) if dr.width(self.radiance) == 1 else None
             if r is not None and any(not (c >= 0) for c in r):
                 raise ValueError(f"ttarea: 'radiance' must be >= 0, got {r}")
             dr.make_opaque(self.radiance)
 
         def radiance_rgb(self):
             """The constant radiance as a Python RGB list (for the analytic integrator)."""
-            return [float(dr.slice(self.radiance[i], 0)) for i in range(3)]
+            return _rgb_list(self.radiance)
 
         def to_string(self):
             return f"TTAreaEmitter[radiance={self.radiance_rgb()}]"

@@ -60,6 +60,7 @@ import mitsuba as mi
 import numpy as np
 
 from . import polygons
+from .emitter import emitted_radiance
 from .geometry import clipped_edge_terms, close_polygon, horizon_center
 from .kernel.arc import level
 
@@ -81,26 +82,15 @@ def _is_plugin(obj, name):
 
 
 def _area_radiance(emitter):
-    """Constant RGB radiance of a stock 'area' emitter (error if it varies over the surface).
-
-    The radiance is evaluated through the emitter itself (so uniform, sRGB, sampled or blackbody
-    spectra are converted as Mitsuba converts them) at two different surface points; a bitmap or
-    procedural texture, or any value that differs between them, is an error.
-    """
+    """Constant RGB radiance of a stock 'area' emitter; a textured one is an error (a bitmap or
+    procedural texture by its parameters, anything else by differing values, see
+    :func:`mitsuba_hintegral.emitter.emitted_radiance`)."""
     keys = [k for k in mi.traverse(emitter).keys() if k.startswith("radiance.")]
-    textured = any(k.endswith(".data") or ".color" in k or "to_uv" in k for k in keys)
-    values = []
-    for uv, p in (((0.13, 0.71), (0.3, -0.2, 0.1)), ((0.87, 0.29), (-0.6, 0.4, 0.9))):
-        si = dr.zeros(mi.SurfaceInteraction3f)
-        si.wi = mi.Vector3f(0, 0, 1)
-        si.uv = mi.Point2f(*uv)
-        si.p = mi.Point3f(*p)
-        v = _rgb(emitter.eval(si))
-        values.append([float(dr.slice(v[c], 0)) for c in range(3)])
-    if textured or any(abs(a - b) > 1e-6 * max(abs(a), abs(b), 1e-30) for a, b in zip(*values)):
+    rgb, varies = emitted_radiance(emitter)
+    if varies or any(k.endswith(".data") or ".color" in k or "to_uv" in k for k in keys):
         raise SceneError(f"hintegral: emitter {_name(emitter)} has a textured radiance "
                          f"({', '.join(keys) or 'none'}); only a constant radiance can be integrated")
-    return values[0]
+    return rgb
 
 
 def scene_lights(scene):

@@ -26,17 +26,6 @@ def float_type(*args, default=None):
     return default
 
 
-def is_double(T):
-    return dr.type_v(T) == dr.VarType.Float64
-
-
-def as_float(T, x):
-    """Convert ``x`` (Python number or any JIT array) to float array type ``T``."""
-    if isinstance(x, T):
-        return x
-    return T(x)
-
-
 def opaque(T, value):
     """A scalar ``T`` that is a kernel input, not a literal (changing it does not recompile)."""
     return dr.opaque(T, value)
