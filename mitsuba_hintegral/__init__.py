@@ -13,14 +13,15 @@ __all__ = ["L", "L_arc", "lobe_integral", "register", "__version__"]
 def __getattr__(name):
     # geometry imports mitsuba; keep ``import mitsuba_hintegral.kernel`` light.
     if name == "lobe_integral":
-        from .geometry import lobe_integral
+        from .render.geometry import lobe_integral
         return lobe_integral
     raise AttributeError(name)
 
 
 def register():
     """Register the plugins for the active variant (done automatically on import)."""
-    from . import plugins
+    from .render import plugins
+
     plugins.install()
 
 

@@ -14,10 +14,10 @@
 
 ``reference`` keeps a checkpoint beside its output (``REF.exr.ckpt.npz``: running float64 sums,
 passes and seeds done, scene hash, resolution, variant; written atomically after every pass,
-see :mod:`mitsuba_hintegral.checkpoint`); ``--resume`` continues it (a killed run loses at most
+see :mod:`mitsuba_hintegral.reference.checkpoint`); ``--resume`` continues it (a killed run loses at most
 the passes in flight; a checkpoint of another scene, resolution, variant, integrator, seed or
 pass size is refused), ``--restart`` discards it. ``--scheduler`` renders the passes on a Dask
-distributed cluster (:mod:`mitsuba_hintegral.distributed`); the result is bit-identical to an
+distributed cluster (:mod:`mitsuba_hintegral.reference.distributed`); the result is bit-identical to an
 in-process run with the same seeds. Progress: a tqdm bar on a terminal, plain lines otherwise,
 nothing with ``--quiet``.
 
@@ -36,12 +36,10 @@ import os
 import re
 import sys
 
+from .errors import UsageError
+
 PROG = "hintegral"
 EXIT_OK, EXIT_CHECK_FAILED, EXIT_USAGE = 0, 1, 2
-
-
-class UserError(Exception):
-    """An error in what the user asked for; reported as one line, exit status 2."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -201,22 +199,22 @@ def _check_output(path):
     import tempfile
 
     if os.path.isdir(path):
-        raise UserError(f"{path}: is a directory")
+        raise UsageError(f"{path}: is a directory")
     directory = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(directory):
         what = "is not a directory" if os.path.exists(directory) else "does not exist"
-        raise UserError(f"{path}: directory {directory} {what}")
+        raise UsageError(f"{path}: directory {directory} {what}")
     try:
         fd, probe = tempfile.mkstemp(dir=directory, prefix=".hintegral-probe-")
     except OSError as e:
-        raise UserError(f"{path}: directory {directory} is not writable "
+        raise UsageError(f"{path}: directory {directory} is not writable "
                         f"({e.strerror or e})") from None
     os.close(fd)
     os.unlink(probe)
 
 
 def _write(args, image):
-    from .exrio import write_exr
+    from .io.exrio import write_exr
 
     write_exr(args.output, image.channels(), image.metadata, half=not args.float32)
     m = image.metadata
@@ -261,17 +259,18 @@ def _terminate_as_interrupt():
 
 
 def _cmd_reference(args):
-    from . import job, reference
+    from . import reference
+    from .reference import job
 
     _check_output(args.output)
     if args.checkpoint:
         _check_output(args.checkpoint)
     if args.spp < 2:
-        raise UserError("reference: --spp must be >= 2 to estimate a variance")
+        raise UsageError("reference: --spp must be >= 2 to estimate a variance")
     reference.set_variant(args.variant)
     executor = None
     if args.scheduler:
-        from .distributed import DaskExecutor
+        from .reference.distributed import DaskExecutor
 
         executor = DaskExecutor(args.scheduler, timeout=args.connect_timeout)
     with _terminate_as_interrupt():
@@ -293,7 +292,7 @@ def _cmd_reference(args):
 
 
 def _cmd_compare(args):
-    from . import compare
+    from .analysis import compare
 
     for out in (args.png, args.figure):
         if out is not None:
@@ -317,7 +316,7 @@ def _cmd_compare(args):
                 print(f"wrote {out}")
     if args.check:
         if not stats.has_variance:
-            raise UserError(f"compare --check: {args.b} has no variance channels")
+            raise UsageError(f"compare --check: {args.b} has no variance channels")
         return EXIT_OK if stats.ok else EXIT_CHECK_FAILED
     return EXIT_OK
 
@@ -328,7 +327,7 @@ def _cmd_compare(args):
 
 def _one_line(exc):
     """The message of a user-caused exception as one line."""
-    from .reference import mitsuba_message
+    from .errors import mitsuba_message
 
     if isinstance(exc, OSError) and exc.filename is not None:
         text = f"{exc.filename}: {exc.strerror or exc}"
@@ -343,14 +342,9 @@ def _one_line(exc):
 def main(argv=None):
     """Run the command line; returns the exit status (the console script exits with it)."""
     args = build_parser().parse_args(argv)
-    from .checkpoint import CheckpointError
-    from .distributed import DistributedError
-    from .exrio import ExrError
-    from .job import JobError
-    from .reference import SceneError
+    from .errors import HIntegralError
 
-    user_errors = (UserError, ExrError, SceneError, CheckpointError, DistributedError, JobError,
-                   ValueError, OSError, RuntimeError)
+    user_errors = (HIntegralError, ValueError, OSError, RuntimeError)
     try:
         return args.func(args)
     except KeyboardInterrupt:

@@ -17,24 +17,6 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 DEFAULT_SCENE = os.path.join(HERE, "..", "scenes", "plane_rect.xml")
 
 
-def tonemap(x):
-    import numpy as np
-    x = np.clip(np.nan_to_num(x), 0, None)
-    return (np.clip(x / (1 + x), 0, 1) ** (1 / 2.2) * 255 + 0.5).astype(np.uint8)
-
-
-def side_by_side(path, analytic, traced):
-    """analytic | path | 8 x |difference| as one PNG (written atomically)."""
-    import numpy as np
-    from PIL import Image
-    from .exrio import atomic_output
-    diff = 8 * np.abs(analytic - traced)
-    gap = np.full((analytic.shape[0], 4, 3), 255, np.uint8)
-    row = np.concatenate([tonemap(analytic), gap, tonemap(traced), gap, tonemap(diff)], axis=1)
-    with atomic_output(path, ".png") as tmp:
-        Image.fromarray(row).save(tmp, format="PNG")
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="hintegral-demo", description=__doc__.splitlines()[0])
     ap.add_argument("outdir", nargs="?", default="demo-out")
@@ -46,7 +28,8 @@ def main(argv=None):
 
     from . import reference
     reference.set_variant(args.variant)
-    from . import compare, exrio
+    from .analysis import compare, figures
+    from .io import exrio
 
     os.makedirs(args.outdir, exist_ok=True)
     res = (args.res, args.res)
@@ -63,7 +46,7 @@ def main(argv=None):
     exrio.write_exr(files["analytic"], analytic.channels(), analytic.metadata)
     exrio.write_exr(files["path"], traced.channels(), traced.metadata)
     png = os.path.join(args.outdir, "side_by_side.png")
-    side_by_side(png, analytic.mean, traced.mean)
+    figures.write_side_by_side(png, analytic.mean, traced.mean)
 
     stats = compare.compare(analytic.mean, traced.mean, var_a=analytic.variance, var_b=traced.variance)
     print(f"analytic (hintegral, 16 spp for pixel antialiasing): {ta:6.2f} s (incl. kernel compilation)")

@@ -6,7 +6,8 @@ Runs in the given variant (default ``cuda_ad_rgb``):
    Float32 inputs at tol 1e-5 and Float64 inputs at tol 1e-6, max relative error must be <= tol;
 2. every shipped scene rendered analytically (``hintegral``) and compared with its stored
    path-traced reference (tests/references/*.exr) by the regression criteria
-   (>= 99.75 % of pixels in the 4 sigma z-test, bias within SE + 1e-3);
+   (:attr:`mitsuba_hintegral.analysis.compare.Stats.ok`: >= 99.75 % of pixels in the 4 sigma
+   z-test, bias within the combined SE + 1e-3, no non-finite pixel);
 3. the time of a 512^2 analytic frame of scenes/plane_rect.xml (kernel time, after warm-up).
 
 Prints one line per check and exits 1 if any fails. Run: ``python scripts/device_check.py
@@ -51,8 +52,7 @@ def scene_checks(reference, compare, exrio):
                                      params={"sampler": "stratified"})
         img = reference.render(scene, integrator="hintegral", spp=256, variance=True)
         st = compare.compare(img.mean, ref_mean, var_a=img.variance, var_b=ref_var)
-        passed = (st.nonfinite_pixels == 0 and st.z_pass_fraction >= 0.9975
-                  and abs(st.rel_bias) <= st.rel_bias_se_ref + 1e-3)
+        passed = bool(st.ok)  # the package's acceptance rule (analysis.compare.Stats.ok)
         ok &= passed
         print(f"scene  {name:16s}: z-pass {100 * st.z_pass_fraction:7.3f} %  bias {st.rel_bias:+.2e}  "
               f"{'PASS' if passed else 'FAIL'}")
@@ -89,7 +89,9 @@ def main():
         print(f"device_check: cannot use variant {args.variant}: {e}")
         return 2
     import mitsuba_hintegral as mh
-    from mitsuba_hintegral import compare, exrio, reference
+    from mitsuba_hintegral import reference
+    from mitsuba_hintegral.analysis import compare
+    from mitsuba_hintegral.io import exrio
     print(f"variant {mi.variant()}, mitsuba {mi.__version__}, drjit {dr.__version__}")
     ok = kernel_check(mi, mh)
     ok &= scene_checks(reference, compare, exrio)

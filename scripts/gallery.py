@@ -81,7 +81,7 @@ def run_scene(path, res, analytic_spp, max_path_spp):
     if analytic_spp not in images:
         images[analytic_spp], _ = _timed_render(mi, scene_p, path_integ, analytic_spp, seed=5)
 
-    from mitsuba_hintegral.figures import fit_inverse_sqrt
+    from mitsuba_hintegral.analysis.figures import fit_inverse_sqrt
 
     fit = [(s, e) for s, e in zip(spps, errors) if s <= 256]
     c = fit_inverse_sqrt([s for s, _ in fit], [e for _, e in fit])
@@ -101,7 +101,7 @@ def run_scene(path, res, analytic_spp, max_path_spp):
 
 
 def write_outputs(results, out_dir, analytic_spp, max_path_spp):
-    from mitsuba_hintegral import figures
+    from mitsuba_hintegral.analysis import figures
 
     os.makedirs(out_dir, exist_ok=True)
     rows = []

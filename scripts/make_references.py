@@ -30,7 +30,7 @@ def main(argv=None):
     sys.path.insert(0, ROOT)
     from mitsuba_hintegral import reference
     reference.set_variant("llvm_ad_rgb")
-    from mitsuba_hintegral import exrio
+    from mitsuba_hintegral.io import exrio
 
     scenes = args.scenes or sorted(glob.glob(os.path.join(ROOT, "scenes", "*.xml")))
     out_dir = os.path.join(ROOT, "tests", "references")

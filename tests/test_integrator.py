@@ -79,7 +79,7 @@ def test_hide_emitters(clean):
 ])
 def test_unsupported_is_a_clear_error(clean, what, d, match):
     """The SceneError reaches the user as the cause of mi.render's wrapper exception."""
-    from mitsuba_hintegral.integrator import SceneError
+    from mitsuba_hintegral.errors import SceneError
     scene_d = {"type": "scene", "sensor": cam(), "floor": floor(), **d}
     with pytest.raises(Exception) as info:
         render(scene_d)
@@ -169,7 +169,8 @@ def test_parameter_changes_do_not_recompile(clean):
 def test_monochrome_variant_matches_path(clean):
     """The same plugins in llvm_ad_mono: the analytic image agrees with Mitsuba's path tracer."""
     import os
-    from mitsuba_hintegral import compare, reference
+    from mitsuba_hintegral import reference
+    from mitsuba_hintegral.analysis import compare
     scene = os.path.join(os.path.dirname(__file__), "..", "scenes", "plane_rect.xml")
     try:
         traced = reference.render_reference(scene, spp=2048, seed=5, resolution=(32, 32),
@@ -234,7 +235,8 @@ def test_twosided_matches_path_from_both_sides(clean, inner):
 
 
 def test_twosided_of_unsupported_bsdf_is_an_error(clean):
-    from mitsuba_hintegral.integrator import SceneError, check_bsdfs
+    from mitsuba_hintegral.errors import SceneError
+    from mitsuba_hintegral.render.scene_support import check_bsdfs
     scene = mi.load_dict({"type": "scene", "s": {"type": "rectangle",
                           "bsdf": {"type": "twosided", "b": {"type": "conductor"}}}})
     with pytest.raises(SceneError, match="twosided"):

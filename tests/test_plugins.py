@@ -4,7 +4,7 @@ import os
 import mitsuba as mi
 import pytest
 
-from mitsuba_hintegral import plugins
+from mitsuba_hintegral.render import loader, plugins
 
 HERE = os.path.dirname(__file__)
 
@@ -13,7 +13,7 @@ HERE = os.path.dirname(__file__)
 def recorder(monkeypatch):
     calls = []
     for name in ("load_file", "load_string", "load_dict"):
-        monkeypatch.setitem(plugins._mitsuba, name,
+        monkeypatch.setitem(loader._mitsuba, name,
                             lambda *args, _n=name, **kw: calls.append((_n, args, kw)))
     return calls
 

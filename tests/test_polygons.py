@@ -5,7 +5,7 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
-from mitsuba_hintegral import polygons
+from mitsuba_hintegral.render import polygons
 
 HERE = os.path.dirname(__file__)
 SCENES = os.path.join(HERE, "..", "scenes")

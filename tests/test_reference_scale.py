@@ -17,8 +17,12 @@ import time
 import numpy as np
 import pytest
 
-from mitsuba_hintegral import checkpoint, cli, exrio, job, progress, reference
-from mitsuba_hintegral.checkpoint import Checkpoint, CheckpointError, RunIdentity
+from mitsuba_hintegral import cli, reference
+from mitsuba_hintegral.errors import CheckpointError
+from mitsuba_hintegral.io import exrio
+from mitsuba_hintegral.io.atomic import write_npz_atomic
+from mitsuba_hintegral.reference import checkpoint, job, progress
+from mitsuba_hintegral.reference.checkpoint import Checkpoint, RunIdentity
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 STOCK_SCENE = os.path.join(HERE, "scenes", "stock_quad.xml")
@@ -156,7 +160,7 @@ def test_checkpoint_identity_and_corrupt_files(tmp_path):
     # A consistent-looking file whose seeds are not the plan's is refused.
     arrays = ck.arrays()
     arrays["pass_seeds"] = arrays["pass_seeds"] + np.uint32(1)
-    checkpoint.write_npz_atomic(tmp_path / "seeds.ckpt.npz", arrays)
+    write_npz_atomic(tmp_path / "seeds.ckpt.npz", arrays)
     with pytest.raises(CheckpointError, match="seed"):
         Checkpoint.load(tmp_path / "seeds.ckpt.npz")
     assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == []
@@ -169,10 +173,10 @@ def test_scene_assets_are_part_of_the_fingerprint(tmp_path):
     scene.write_text('<scene version="3.0.0"><shape type="ply">'
                      '<string name="filename" value="m.ply"/></shape>'
                      '<shape type="ply"><string name="filename" value="$x"/></shape></scene>')
-    assert checkpoint.scene_assets(scene) == [str(mesh)]
-    before = checkpoint.assets_sha256(scene)
+    assert reference.scene_assets(scene) == [str(mesh)]
+    before = reference.assets_sha256(scene)
     mesh.write_bytes(b"ply v2")
-    assert checkpoint.assets_sha256(scene) != before
+    assert reference.assets_sha256(scene) != before
 
 
 # --------------------------------------------------------------------------------------------
@@ -364,7 +368,7 @@ def cluster():
 
 
 def test_distributed_equals_local_exactly(tmp_path, cluster, clean):
-    from mitsuba_hintegral.distributed import DaskExecutor
+    from mitsuba_hintegral.reference.distributed import DaskExecutor
 
     kw = dict(spp=160, seed=21, spp_per_pass=16, progress="quiet")
     dist, info = job.run_reference(STOCK_SCENE, tmp_path / "d.exr",
@@ -381,7 +385,7 @@ def test_distributed_equals_local_exactly(tmp_path, cluster, clean):
 
 
 def test_distributed_worker_death_is_retried_and_counted_once(tmp_path, cluster, clean):
-    from mitsuba_hintegral.distributed import DaskExecutor, render_pass_task
+    from mitsuba_hintegral.reference.distributed import DaskExecutor, render_pass_task
 
     marker = str(tmp_path / "died")
 
@@ -537,7 +541,7 @@ def test_compare_figure_and_bad_reference_files(tmp_path):
 
 
 def test_gallery_figures_from_synthetic_data(tmp_path):
-    from mitsuba_hintegral import figures
+    from mitsuba_hintegral.analysis import figures
 
     spp = np.array([1, 2, 4, 8, 16, 32])
     err = 0.3 / np.sqrt(spp)

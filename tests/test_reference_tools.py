@@ -11,7 +11,10 @@ import sys
 import numpy as np
 import pytest
 
-from mitsuba_hintegral import cli, compare, exrio, reference
+from mitsuba_hintegral import cli, reference
+from mitsuba_hintegral.analysis import compare, figures
+from mitsuba_hintegral.errors import SceneError
+from mitsuba_hintegral.io import exrio
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 STOCK_SCENE = os.path.join(HERE, "scenes", "stock_quad.xml")
@@ -239,7 +242,7 @@ def test_reference_needs_box_filter_and_resolution_override(clean):
                             "rfilter": {"type": "gaussian"}}},
         "floor": {"type": "rectangle"},
     })
-    with pytest.raises(reference.SceneError, match="rfilter to be 'box'"):
+    with pytest.raises(SceneError, match="rfilter to be 'box'"):
         reference.render_reference(scene, spp=4)
     del scene
     img = reference.render(STOCK_SCENE, integrator="path", spp=4, resolution=(20, 10))
@@ -250,12 +253,12 @@ def test_reference_needs_box_filter_and_resolution_override(clean):
 def test_scene_errors_are_one_line(tmp_path, clean):
     bad = tmp_path / "bad.xml"
     bad.write_text(open(STOCK_SCENE).read().replace('type="diffuse"', 'type="nosuchbsdf"'))
-    with pytest.raises(reference.SceneError, match='nosuchbsdf') as info:
+    with pytest.raises(SceneError, match='nosuchbsdf') as info:
         reference.load_scene(bad)
     assert "\n" not in str(info.value) and "parser.cpp" not in str(info.value)
-    with pytest.raises(reference.SceneError, match="no such file"):
+    with pytest.raises(SceneError, match="no such file"):
         reference.load_scene(tmp_path / "none.xml")
-    with pytest.raises(reference.SceneError, match="nosuchintegrator"):
+    with pytest.raises(SceneError, match="nosuchintegrator"):
         reference.make_integrator("nosuchintegrator")
 
 
@@ -333,8 +336,8 @@ def test_heatmap_png_written_atomically(tmp_path):
     a[3:6, 3:6] += 0.3
     z = compare.z_scores(a, b, var_b)
     png = tmp_path / "diff.png"
-    compare.write_heatmap(png, a, b, z=z)
-    compare.write_heatmap(png, a, b)  # overwrite
+    figures.write_heatmap(png, a, b, z=z)
+    figures.write_heatmap(png, a, b)  # overwrite
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert sorted(os.listdir(tmp_path)) == ["diff.png"]
 

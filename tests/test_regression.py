@@ -6,7 +6,9 @@ passes when
 
 * >= 99.75 % of pixels pass the z-test |A - B| <= 4 sqrt(var_A + var_B + floor), floor =
   (1e-3 |B|)^2 + (1e-3 mean|B|)^2 (see mitsuba_hintegral.compare), and
-* the relative bias of the image mean is within the reference's own standard error + 1e-3.
+* the relative bias of the image mean is within its standard error (both images' noise) + 1e-3,
+
+with no non-finite pixel: the acceptance rule of ``mitsuba_hintegral.analysis.compare.Stats.ok``.
 
 A live path render (short, small) guards against stale references hiding a broken BSDF.
 """
@@ -15,7 +17,9 @@ import os
 
 import pytest
 
-from mitsuba_hintegral import compare, exrio, reference
+from mitsuba_hintegral import reference
+from mitsuba_hintegral.analysis import compare
+from mitsuba_hintegral.io import exrio
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 SCENES = sorted(glob.glob(os.path.join(ROOT, "scenes", "*.xml")))
@@ -52,10 +56,7 @@ def test_analytic_matches_reference(clean, name):
     h, w = ref_mean.shape[:2]
     img = analytic(scene, (w, h))
     stats = compare.compare(img.mean, ref_mean, var_a=img.variance, var_b=ref_var)
-    report = "\n".join(stats.lines())
-    assert stats.nonfinite_pixels == 0, report
-    assert stats.z_pass_fraction >= 0.9975, report
-    assert abs(stats.rel_bias) <= stats.rel_bias_se_ref + 1e-3, report
+    assert stats.ok, "\n".join(stats.lines())
 
 
 def test_live_path_render_agrees(clean):
@@ -64,10 +65,10 @@ def test_live_path_render_agrees(clean):
     res = (32, 32)
     traced = reference.render_reference(scene, spp=1024, seed=7, resolution=res)
     img = analytic(scene, res)
-    stats = compare.compare(img.mean, traced.mean, var_a=img.variance, var_b=traced.variance)
-    report = "\n".join(stats.lines())
-    assert stats.z_pass_fraction >= 0.9975, report
-    assert abs(stats.rel_bias) <= 4 * stats.rel_bias_se + 1e-3, report
+    # 32 x 32 pixels at 1024 spp: the bias check is allowed 4 standard errors here.
+    stats = compare.compare(img.mean, traced.mean, var_a=img.variance, var_b=traced.variance,
+                            bias_k=4)
+    assert stats.ok, "\n".join(stats.lines())
 
 
 def test_regression_detects_a_wrong_exponent(clean):
@@ -87,5 +88,5 @@ def test_regression_detects_a_wrong_exponent(clean):
     params.update()
     img = reference.render(scene, integrator="hintegral", spp=256, variance=True)
     stats = compare.compare(img.mean, ref_mean, var_a=img.variance, var_b=ref_var)
-    assert stats.z_pass_fraction < 0.9975
+    assert stats.z_pass_fraction < 0.9975 and not stats.ok
     del params, scene

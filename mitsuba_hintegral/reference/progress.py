@@ -17,6 +17,8 @@ samples rendered in this session (a resumed run starts its clock at the checkpoi
 import sys
 import time
 
+from ..errors import ParameterError
+
 __all__ = ["Progress", "make_progress", "format_seconds"]
 
 
@@ -42,7 +44,7 @@ class Progress:
             isatty = getattr(self.stream, "isatty", None)
             mode = "bar" if isatty is not None and isatty() else "lines"
         if mode not in ("bar", "lines", "quiet"):
-            raise ValueError(f"progress mode must be auto, bar, lines or quiet, got {mode!r}")
+            raise ParameterError(f"progress mode must be auto, bar, lines or quiet, got {mode!r}")
         self.mode, self.total, self.initial, self.done = mode, int(total), int(initial), int(initial)
         self.pixels, self.interval, self.label, self.clock = int(pixels), float(interval), label, clock
         self.start = clock()

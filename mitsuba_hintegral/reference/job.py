@@ -11,8 +11,8 @@
 
 A run holds an exclusive lock (``fcntl.flock`` on ``OUT.exr.ckpt.npz.lock``, released by the
 kernel even on SIGKILL) so two runs never work on one checkpoint. Every error a user can cause
-is raised as an exception whose ``str()`` is one line (:class:`JobError`,
-:class:`~mitsuba_hintegral.checkpoint.CheckpointError`, ...), and says what is kept.
+is raised as an exception whose ``str()`` is one line (:class:`~mitsuba_hintegral.errors.JobError`,
+:class:`~mitsuba_hintegral.errors.CheckpointError`, ...), and says what is kept.
 """
 import contextlib
 import dataclasses
@@ -25,16 +25,17 @@ import time
 
 import numpy as np
 
-from . import reference
-from .checkpoint import Checkpoint, CheckpointError, RunIdentity, assets_sha256, checkpoint_path
-from .distributed import LocalExecutor, PassJob, _scene_and_integrator, release_scene
+from ..errors import CheckpointError, JobError, ParameterError, SceneError
+from ..io.exrio import write_exr
+from .checkpoint import Checkpoint, RunIdentity, checkpoint_path
+from .distributed import LocalExecutor, PassJob, release_scene, scene_and_integrator
+from .images import Image, image_metadata
+from .integrators import integrator_spec
+from .passes import default_spp_per_pass, pass_seed
 from .progress import make_progress
+from .scene import assets_sha256, film_size, scene_sha256, set_variant
 
-__all__ = ["JobError", "run_reference"]
-
-
-class JobError(Exception):
-    """A reference run that cannot go on; ``str()`` is one line."""
+__all__ = ["run_reference"]
 
 
 @contextlib.contextmanager
@@ -84,13 +85,13 @@ def run_reference(scene, output, spp, seed=0, spp_per_pass=None, integrator="pat
     ``resume``: continue from the checkpoint if there is one (else start at pass 0);
     ``restart``: ignore an existing checkpoint (it is replaced after the first new pass).
     Without either, an existing checkpoint is an error (so hours of passes are never
-    overwritten by accident). ``executor``: :class:`~mitsuba_hintegral.distributed.LocalExecutor`
-    (default) or :class:`~mitsuba_hintegral.distributed.DaskExecutor`. ``progress``: ``auto``,
-    ``bar``, ``lines`` or ``quiet`` (:mod:`mitsuba_hintegral.progress`). ``checkpoint``: its
+    overwritten by accident). ``executor``: :class:`~.distributed.LocalExecutor` (default) or
+    :class:`~.distributed.DaskExecutor`. ``progress``: ``auto``, ``bar``, ``lines`` or
+    ``quiet`` (:mod:`~.progress`). ``checkpoint``: its
     path (default ``output + '.ckpt.npz'``). ``keep_checkpoint=False`` deletes it once the EXR
     is written (by default it stays, so the reference can be extended with a larger ``spp``).
 
-    Returns ``(image, info)``: the :class:`~mitsuba_hintegral.reference.Image` and a dict with
+    Returns ``(image, info)``: the :class:`~.images.Image` and a dict with
     ``checkpoint``, ``passes``, ``passes_rendered`` (this session), ``resumed_from`` (spp).
     """
     try:
@@ -102,30 +103,28 @@ def run_reference(scene, output, spp, seed=0, spp_per_pass=None, integrator="pat
 def _run(scene, output, spp, seed, spp_per_pass, integrator, max_depth, variant, resolution,
          params, sensor, resume, restart, executor, progress, quiet, progress_interval,
          progress_stream, half, checkpoint, keep_checkpoint, write):
-    from .exrio import write_exr
-
     if int(spp) < 2:
-        raise ValueError(f"a reference needs spp >= 2 for its variance, got {spp}")
+        raise ParameterError(f"a reference needs spp >= 2 for its variance, got {spp}")
     if resume and restart:
-        raise ValueError("--resume and --restart exclude each other")
+        raise ParameterError("--resume and --restart exclude each other")
     output = os.fspath(output)
     ckpt_path = os.fspath(checkpoint) if checkpoint else checkpoint_path(output)
-    active = reference.set_variant(variant)
+    active = set_variant(variant)
     path = os.path.abspath(os.fspath(scene))
-    spec, label = reference._integrator_spec(integrator, max_depth)
+    spec, label = integrator_spec(integrator, max_depth)
     if spec is None:
-        raise ValueError("run_reference needs the integrator as a plugin name or a dict")
+        raise ParameterError("run_reference needs the integrator as a plugin name or a dict")
     if not os.path.isfile(path):
-        raise reference.SceneError(f"{scene}: no such file" if not os.path.isdir(path)
+        raise SceneError(f"{scene}: no such file" if not os.path.isdir(path)
                                    else f"{scene}: is a directory, not a scene file")
-    base_job = PassJob(scene=path, scene_sha256=reference.scene_sha256(path),
+    base_job = PassJob(scene=path, scene_sha256=scene_sha256(path),
                        assets_sha256=assets_sha256(path),
                        resolution=tuple(int(v) for v in resolution) if resolution else None,
                        params=_params_tuple(params), variant=active,
                        integrator=json.dumps(spec, sort_keys=True), sensor=int(sensor),
                        index=0, spp=1, seed=0)
-    scene_obj, _ = _scene_and_integrator(base_job)   # errors now, before any rendering
-    width, height = reference._resolution(scene_obj, sensor)
+    scene_obj, _ = scene_and_integrator(base_job)   # errors now, before any rendering
+    width, height = film_size(scene_obj, sensor)
 
     import drjit as dr
     import mitsuba as mi
@@ -140,7 +139,7 @@ def _run(scene, output, spp, seed, spp_per_pass, integrator, max_depth, variant,
             ck = Checkpoint.load(ckpt_path)
             if spp_per_pass is None:
                 spp_per_pass = ck.identity.spp_per_pass
-        spp_per_pass = int(spp_per_pass or reference.default_spp_per_pass(width, height))
+        spp_per_pass = int(spp_per_pass or default_spp_per_pass(width, height))
         identity = RunIdentity(
             scene_sha256=base_job.scene_sha256, assets_sha256=base_job.assets_sha256,
             resolution=f"{width}x{height}", variant=active, integrator=label,
@@ -185,7 +184,7 @@ def _run(scene, output, spp, seed, spp_per_pass, integrator, max_depth, variant,
             bar.update(sums.count)
 
         jobs = [dataclasses.replace(base_job, index=i, spp=plan[i],
-                                    seed=reference.pass_seed(seed, i)) for i in todo]
+                                    seed=pass_seed(seed, i)) for i in todo]
         try:
             executor.run(jobs, on_result)
         except KeyboardInterrupt:
@@ -207,21 +206,13 @@ def _run(scene, output, spp, seed, spp_per_pass, integrator, max_depth, variant,
                                       f"({e.strerror or e})") from None
 
         sums = ck.total()
-        meta = reference._base_metadata("reference", scene_obj, path, active, label, spp, seed,
-                                        sensor)
-        meta.update({
-            "passes": len(plan),
-            "spp_per_pass": min(spp_per_pass, int(spp)),
-            "pass_seeds": [reference.pass_seed(seed, i) for i in range(len(plan))],
-            "variance": reference._VARIANCE_NOTE,
-            "render_seconds": round(ck.render_seconds, 3),
-            "sessions": ck.sessions,
-            "assets_sha256": identity.assets_sha256,
-            "checkpoint": os.path.basename(ckpt_path),
-        })
+        meta = image_metadata(
+            "reference", scene_obj, path, active, label, spp, seed, sensor, ck.render_seconds,
+            spp_per_pass, sessions=ck.sessions, assets_sha256=identity.assets_sha256,
+            checkpoint=os.path.basename(ckpt_path))
         if params:
             meta["scene_params"] = dict(base_job.params)
-        image = reference.Image(sums.mean().astype(np.float32),
+        image = Image(sums.mean().astype(np.float32),
                                 sums.variance_of_mean().astype(np.float32), meta, sums)
         if write:
             try:

@@ -18,7 +18,7 @@ A one-sided Lambertian area light attached to a ``rectangle`` or a flat-shaded t
 ``eval``, ``sample_direction``, ``pdf_direction``, ``eval_direction``, ``sample_ray`` and
 ``sample_position``, so ``path``, ``direct``, ``volpath`` and ``ptracer`` render it as they render
 ``area``), and it additionally tells the analytic integrator ``hintegral`` its boundary
-polygons (:func:`mitsuba_hintegral.polygons.boundary_polygons`): coplanar adjacent faces are merged
+polygons (:func:`mitsuba_hintegral.render.polygons.boundary_polygons`): coplanar adjacent faces are merged
 into boundary loops (a rectangle is 4 edges, not 6), other faces are polygons of their own.
 
 Emission is on the side of the faces' normals only, as for ``area``.
@@ -43,6 +43,8 @@ Emission is on the side of the faces' normals only, as for ``area``.
 import drjit as dr
 import mitsuba as mi
 import numpy as np
+
+from ..errors import ParameterError
 
 
 def _rgb_list(v):
@@ -79,12 +81,12 @@ def constant_radiance(value, name="radiance"):
         spec = (float(list(value.values)[0]) if value.is_uniform()
                 else [(float(w), float(v)) for w, v in zip(value.wavelengths, value.values)])
         if (np.min(spec) if value.is_uniform() else min(v for _, v in spec)) < 0:
-            raise ValueError(f"ttarea: '{name}' must be >= 0, got a negative spectrum value")
+            raise ParameterError(f"ttarea: '{name}' must be >= 0, got a negative spectrum value")
         probe = mi.load_dict({"type": "area", "radiance": {"type": "spectrum", "value": spec}})
         rgb, _ = emitted_radiance(probe)
     elif isinstance(value, mi.Texture) or (hasattr(value, "is_spatially_varying") and not hasattr(value, "__len__")):
         if value.is_spatially_varying():
-            raise ValueError(f"ttarea: '{name}' must be constant (a float or an RGB colour); "
+            raise ParameterError(f"ttarea: '{name}' must be constant (a float or an RGB colour); "
                              f"a spatially varying texture ({value.class_name()}) cannot be "
                              "integrated analytically")
         rgb = _rgb_list(value.eval(dr.zeros(mi.SurfaceInteraction3f)))
@@ -92,9 +94,9 @@ def constant_radiance(value, name="radiance"):
         try:
             rgb = [float(value[i]) for i in range(3)]
         except Exception as e:  # pragma: no cover - unexpected property type
-            raise ValueError(f"ttarea: '{name}' must be a float or an RGB colour, got {value!r}") from e
+            raise ParameterError(f"ttarea: '{name}' must be a float or an RGB colour, got {value!r}") from e
     if any(not (c >= 0) or c == float("inf") for c in rgb):
-        raise ValueError(f"ttarea: '{name}' must be finite and >= 0, got {rgb}")
+        raise ParameterError(f"ttarea: '{name}' must be finite and >= 0, got {rgb}")
     return rgb
 
 
@@ -107,7 +109,7 @@ def define():
         def __init__(self, props):
             super().__init__(props)
             if not mi.variant().endswith("_rgb") and not mi.variant().endswith("_mono"):
-                raise ValueError(f"ttarea: variant {mi.variant()} is not supported (use an *_rgb variant)")
+                raise ParameterError(f"ttarea: variant {mi.variant()} is not supported (use an *_rgb variant)")
             props.get("hintegral_instance", 0)  # set by mitsuba_hintegral's load_dict (plugins.py)
             value = props.get("radiance", 1.0)
             self.radiance = mi.Color3f(*constant_radiance(value))
@@ -167,7 +169,7 @@ def define():
         def parameters_changed(self, keys=[]):
             r = _rgb_list(self.radiance) if dr.width(self.radiance) == 1 else None
             if r is not None and any(not (c >= 0) for c in r):
-                raise ValueError(f"ttarea: 'radiance' must be >= 0, got {r}")
+                raise ParameterError(f"ttarea: 'radiance' must be >= 0, got {r}")
             dr.make_opaque(self.radiance)
 
         def radiance_rgb(self):

@@ -1,7 +1,7 @@
 """Figures: the comparison figure, the gallery grid and the error-versus-spp plot (matplotlib).
 
 All figures use matplotlib's object API with the Agg canvas (no pyplot, no display needed) and
-are written atomically (:func:`mitsuba_hintegral.exrio.atomic_output`).
+are written atomically (:func:`mitsuba_hintegral.io.atomic.atomic_output`).
 
 Display of linear RGB images: divided by a *white point* shared by the images of one figure
 (the 99.5th percentile of the reference's brightest channel, so a few highlights do not darken
@@ -12,10 +12,11 @@ import math
 
 import numpy as np
 
-from .exrio import atomic_output
+from ..io.atomic import atomic_output
+from .compare import Z_THRESHOLD
 
 __all__ = ["srgb", "white_point", "display", "write_comparison_figure", "write_gallery",
-           "write_rmse_plot", "fit_inverse_sqrt"]
+           "write_rmse_plot", "fit_inverse_sqrt", "write_heatmap", "write_side_by_side"]
 
 
 def srgb(x):
@@ -75,16 +76,46 @@ def _summary(stats):
     return ",  ".join(parts)
 
 
+def _difference_panel(fig, ax, a, b):
+    """The signed difference A − B (mean over R, G, B): diverging map (red: A brighter),
+    symmetric limits at the 99.5th percentile of ``|A − B|`` so a few outliers do not wash out
+    the rest, colour bar."""
+    diff = np.mean(a - b, axis=-1)
+    finite = np.abs(diff[np.isfinite(diff)])
+    limit = float(np.percentile(finite, 99.5)) if finite.size else 0.0
+    if not limit > 0:
+        limit = float(finite.max()) if finite.size and finite.max() > 0 else 1e-6
+    im = ax.imshow(diff, cmap="RdBu_r", vmin=-limit, vmax=limit, interpolation="nearest")
+    ax.set_title("A − B (mean of R, G, B)", fontsize=9)
+    bar = fig.colorbar(im, ax=ax, shrink=0.85)
+    bar.ax.tick_params(labelsize=7)
+
+
+def _z_panel(fig, ax, z, z_threshold):
+    """Per pixel the z-score of the channel with the largest ``|z|``, clipped to
+    ``±(z_threshold + 2)``, titled with the count of pixels over the threshold."""
+    clip = z_threshold + 2
+    z = np.asarray(z, np.float64)
+    worst_idx = np.argmax(np.where(np.isfinite(z), np.abs(z), np.inf), axis=-1)
+    worst = np.take_along_axis(z, worst_idx[..., None], axis=-1)[..., 0]
+    failed = int(np.count_nonzero(~np.all(np.abs(z) <= z_threshold, axis=-1)))
+    im = ax.imshow(np.clip(np.nan_to_num(worst, nan=clip), -clip, clip),
+                   cmap="RdBu_r", vmin=-clip, vmax=clip, interpolation="nearest")
+    ax.set_title(f"z (worst channel); |z| > {z_threshold:g}: {failed} px", fontsize=9)
+    bar = fig.colorbar(im, ax=ax, shrink=0.85)
+    bar.ax.tick_params(labelsize=7)
+
+
 def write_comparison_figure(path, a, b, stats, z=None, label_a="analytic",
                             label_b="Monte Carlo", title=None, z_threshold=4.0, dpi=110):
     """Four panels -- A | B | A − B | z -- each with a colour bar, the summary numbers of
-    ``stats`` (:class:`mitsuba_hintegral.compare.Stats`) in the title.
+    ``stats`` (:class:`mitsuba_hintegral.analysis.compare.Stats`) in the title.
 
     A and B share one white point (from B). The difference is the mean over R, G, B with
     symmetric limits at its 99.5th percentile (diverging map, red: A brighter); the z-map shows
     per pixel the z-score of the channel with the largest ``|z|``, clipped to
     ``±(z_threshold + 2)``, with the count of pixels over the threshold (``z`` from
-    :func:`mitsuba_hintegral.compare.z_scores`; ``None`` when B has no variance).
+    :func:`mitsuba_hintegral.analysis.compare.z_scores`; ``None`` when B has no variance).
     """
     a = np.asarray(a, np.float64)
     b = np.asarray(b, np.float64)
@@ -98,27 +129,9 @@ def write_comparison_figure(path, a, b, stats, z=None, label_a="analytic",
         ax.set_title(name, fontsize=9)
         _grey_colorbar(fig, ax, white)
 
-    diff = np.mean(a - b, axis=-1)
-    finite = np.abs(diff[np.isfinite(diff)])
-    limit = float(np.percentile(finite, 99.5)) if finite.size else 0.0
-    if not limit > 0:
-        limit = float(finite.max()) if finite.size and finite.max() > 0 else 1e-6
-    im = axes[2].imshow(diff, cmap="RdBu_r", vmin=-limit, vmax=limit, interpolation="nearest")
-    axes[2].set_title("A − B (mean of R, G, B)", fontsize=9)
-    bar = fig.colorbar(im, ax=axes[2], shrink=0.85)
-    bar.ax.tick_params(labelsize=7)
-
-    clip = z_threshold + 2
+    _difference_panel(fig, axes[2], a, b)
     if z is not None:
-        z = np.asarray(z, np.float64)
-        worst_idx = np.argmax(np.where(np.isfinite(z), np.abs(z), np.inf), axis=-1)
-        worst = np.take_along_axis(z, worst_idx[..., None], axis=-1)[..., 0]
-        failed = int(np.count_nonzero(~np.all(np.abs(z) <= z_threshold, axis=-1)))
-        im = axes[3].imshow(np.clip(np.nan_to_num(worst, nan=clip), -clip, clip),
-                            cmap="RdBu_r", vmin=-clip, vmax=clip, interpolation="nearest")
-        axes[3].set_title(f"z (worst channel); |z| > {z_threshold:g}: {failed} px", fontsize=9)
-        bar = fig.colorbar(im, ax=axes[3], shrink=0.85)
-        bar.ax.tick_params(labelsize=7)
+        _z_panel(fig, axes[3], z, z_threshold)
     else:
         axes[3].text(0.5, 0.5, "no var.* channels in B:\nno z-map", ha="center",
                      va="center", fontsize=9, transform=axes[3].transAxes)
@@ -206,3 +219,37 @@ def write_rmse_plot(path, curves, columns=4, dpi=100):
     for k in range(n, rows * cols):
         axes[k // cols, k % cols].set_axis_off()
     _save(fig, path)
+
+
+def write_heatmap(path, a, b, z=None, z_threshold=Z_THRESHOLD, title=None, dpi=100):
+    """A PNG heat map of the signed difference A − B (:func:`_difference_panel`) and, with ``z``
+    (:func:`~mitsuba_hintegral.analysis.compare.z_scores`), the z-map beside it
+    (:func:`_z_panel`); written atomically."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    panels = 1 if z is None else 2
+    h, w = b.shape[:2]
+    fig = _figure(4.2 * panels, 3.6 * h / w + 0.8, dpi)
+    axes = fig.subplots(1, panels, squeeze=False)[0]
+    _difference_panel(fig, axes[0], a, b)
+    if z is not None:
+        _z_panel(fig, axes[1], z, z_threshold)
+    for ax in axes:
+        ax.set_axis_off()
+    if title:
+        fig.suptitle(title, fontsize=8)
+    _save(fig, path)
+
+
+def write_side_by_side(path, analytic, traced, gain=8):
+    """``analytic | traced | gain·|difference|`` as one PNG with a white gap between the panels
+    (the demo's picture), all three shown with :func:`display` and the white point of
+    ``traced``; written atomically."""
+    from PIL import Image
+
+    analytic, traced = np.asarray(analytic, np.float64), np.asarray(traced, np.float64)
+    white = white_point(traced)
+    panels = [analytic, traced, gain * np.abs(analytic - traced)]
+    gap = np.ones((analytic.shape[0], 4, 3))
+    row = np.concatenate([x for p in panels for x in (display(p, white), gap)][:-1], axis=1)
+    with atomic_output(path, ".png") as tmp:
+        Image.fromarray((row * 255 + 0.5).astype(np.uint8)).save(tmp, format="PNG")

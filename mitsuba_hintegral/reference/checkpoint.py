@@ -1,13 +1,13 @@
 """Checkpoints of a reference render: the running sums of its passes, on disk, resumable.
 
-A reference (:func:`mitsuba_hintegral.reference.render_reference`) is a sum over passes; pass
-``i`` has a fixed size (:func:`~mitsuba_hintegral.reference.plan_passes`) and a fixed seed
-(:func:`~mitsuba_hintegral.reference.pass_seed`), and its :class:`MomentSums` are a pure function
-of (scene, integrator, size, seed) (:func:`~mitsuba_hintegral.reference.trace_samples`). A
+A reference (:func:`mitsuba_hintegral.reference.images.render_reference`) is a sum over passes; pass
+``i`` has a fixed size (:func:`~mitsuba_hintegral.reference.passes.plan_passes`) and a fixed seed
+(:func:`~mitsuba_hintegral.reference.passes.pass_seed`), and its :class:`MomentSums` are a pure function
+of (scene, integrator, size, seed) (:func:`~mitsuba_hintegral.reference.sampling.trace_samples`). A
 :class:`Checkpoint` keeps
 
 * ``folded``: the sums of passes ``0 .. next_index - 1`` added **in pass-index order**
-  (``((p0 + p1) + p2) + ...`` in float64, the order :func:`reference.accumulate` uses), and
+  (``((p0 + p1) + p2) + ...`` in float64, the order :func:`~mitsuba_hintegral.reference.passes.accumulate` uses), and
 * ``pending``: passes with a larger index that finished early (a cluster completes passes out of
   order); a pending pass is folded as soon as every pass before it is in.
 
@@ -40,81 +40,28 @@ differs in any of them is refused (:class:`CheckpointError`, naming the fields).
 ``spp`` may differ: a finished reference can be extended by resuming with a larger ``--spp`` as
 long as the passes done are passes of the new plan.
 """
-import contextlib
-import hashlib
 import json
 import os
-import xml.etree.ElementTree as ET
 from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
-from .exrio import atomic_output
-from .reference import MomentSums, pass_seed, plan_passes
+from ..errors import CheckpointError
+from ..io.atomic import write_npz_atomic
+from .passes import pass_seed, plan_passes
+from .sampling import MomentSums
 
 __all__ = [
-    "FORMAT", "CheckpointError", "RunIdentity", "Checkpoint", "checkpoint_path",
-    "scene_assets", "assets_sha256", "write_npz_atomic",
+    "FORMAT", "RunIdentity", "Checkpoint", "checkpoint_path",
 ]
 
 FORMAT = 1
 SUFFIX = ".ckpt.npz"
 
 
-class CheckpointError(Exception):
-    """A checkpoint that cannot be used (other run, corrupt, unwritable); ``str()`` is one line."""
-
-
 def checkpoint_path(output):
     """Where the checkpoint of the reference ``output`` lives: ``output + '.ckpt.npz'``."""
     return os.fspath(output) + SUFFIX
-
-
-# --------------------------------------------------------------------------------------------
-# Scene fingerprint
-
-
-def scene_assets(path):
-    """Files a scene file names (``filename`` properties, ``<include>``), recursively: a sorted
-    list of absolute paths that exist. ``$name`` substitutions cannot be resolved and are
-    skipped, as are files that do not exist (Mitsuba reports those when it loads the scene)."""
-    found, todo, seen = set(), [os.path.abspath(os.fspath(path))], set()
-    while todo:
-        current = todo.pop()
-        if current in seen:
-            continue
-        seen.add(current)
-        try:
-            root = ET.parse(current).getroot()
-        except (ET.ParseError, OSError):
-            continue
-        base = os.path.dirname(current)
-        for el in root.iter():
-            name = None
-            if el.tag == "include" or el.get("name") == "filename":
-                name = el.get("filename") if el.tag == "include" else el.get("value")
-            if not name or "$" in name:
-                continue
-            target = os.path.normpath(os.path.join(base, name))
-            if os.path.isfile(target):
-                found.add(target)
-                if el.tag == "include" or target.endswith(".xml"):
-                    todo.append(target)
-    return sorted(found)
-
-
-def assets_sha256(path):
-    """SHA-256 over (name relative to the scene, SHA-256) of every file in :func:`scene_assets`;
-    the empty-string hash when the scene names no files."""
-    base = os.path.dirname(os.path.abspath(os.fspath(path)))
-    h = hashlib.sha256()
-    for asset in scene_assets(path):
-        digest = hashlib.sha256()
-        with open(asset, "rb") as f:
-            for block in iter(lambda: f.read(1 << 20), b""):
-                digest.update(block)
-        h.update(f"{os.path.relpath(asset, base)}\0{digest.hexdigest()}\n".encode())
-    return h.hexdigest()
 
 
 # --------------------------------------------------------------------------------------------
@@ -168,29 +115,6 @@ class RunIdentity:
 
 # --------------------------------------------------------------------------------------------
 # Checkpoint
-
-
-def _fsync_dir(directory):
-    with contextlib.suppress(OSError):
-        fd = os.open(directory, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-
-
-def write_npz_atomic(path, arrays):
-    """``np.savez`` ``arrays`` to ``path`` atomically (temporary file, fsync, rename).
-
-    On any error (disk full, read-only directory) the previous file is untouched and the
-    temporary file removed; the ``OSError`` propagates.
-    """
-    with atomic_output(path, suffix=".npz") as tmp:
-        with open(tmp, "wb") as f:
-            np.savez(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-    _fsync_dir(os.path.dirname(os.path.abspath(path)))
 
 
 @dataclass

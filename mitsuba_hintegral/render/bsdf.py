@@ -20,13 +20,15 @@ Sampling (one-sample mixture, see ``TTPhongBSDF``): with probability p_d a cosin
 direction, otherwise a direction from the normalised cos^n lobe about R over R's whole
 hemisphere; a lobe sample below the surface is a failed sample (weight 0, pdf 0).
 
-The class is built per variant by :func:`define` (see ``mitsuba_hintegral.plugins``).
+The class is built per variant by :func:`define` (see ``mitsuba_hintegral.render.plugins``).
 """
 import math
 
 import drjit as dr
 import mitsuba as mi
 import numpy as np
+
+from ..errors import ParameterError
 
 PLUGIN_NAME = "ttphong"
 
@@ -48,7 +50,7 @@ def _as_texture(props, name, default):
     if isinstance(value, mi.Texture):
         return value
     if isinstance(value, (bool, str)):
-        raise ValueError(f"{PLUGIN_NAME}: '{name}' must be a float, an RGB color or a texture, "
+        raise ParameterError(f"{PLUGIN_NAME}: '{name}' must be a float, an RGB color or a texture, "
                          f"got {value!r}")
     if isinstance(value, (int, float)):
         _check_unit_range(name, np.array([float(value)]))
@@ -59,12 +61,12 @@ def _as_texture(props, name, default):
             v = float(list(value.values)[0])
             _check_unit_range(name, np.array([v]))
             return mi.load_dict({"type": "uniform", "value": v})
-        raise ValueError(f"{PLUGIN_NAME}: '{name}': a non-uniform <spectrum> is not supported, "
+        raise ParameterError(f"{PLUGIN_NAME}: '{name}': a non-uniform <spectrum> is not supported, "
                          f"use an <rgb> color or a texture")
     try:  # ScalarColor3d (from <rgb>, {'type': 'rgb', ...}), Array3f64 (a Python list), ...
         rgb = np.array([float(value[i]) for i in range(3)])
     except Exception as e:  # noqa: BLE001
-        raise ValueError(f"{PLUGIN_NAME}: '{name}' must be a float, an RGB color or a texture, "
+        raise ParameterError(f"{PLUGIN_NAME}: '{name}' must be a float, an RGB color or a texture, "
                          f"got {value!r}") from e
     _check_unit_range(name, rgb)
     return mi.load_dict({"type": "srgb", "color": mi.ScalarColor3f(*rgb)})
@@ -73,7 +75,7 @@ def _as_texture(props, name, default):
 def _check_unit_range(name, values):
     values = np.asarray(values, dtype=np.float64)
     if not np.all(np.isfinite(values)) or np.any(values < 0) or np.any(values > 1):
-        raise ValueError(f"{PLUGIN_NAME}: '{name}' must lie in [0, 1] in every channel, "
+        raise ParameterError(f"{PLUGIN_NAME}: '{name}' must lie in [0, 1] in every channel, "
                          f"got {_fmt(values)}")
 
 
@@ -116,16 +118,16 @@ def _texture_bounds(tex):
 
 def _check_exponent(value):
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{PLUGIN_NAME}: 'exponent' must be a float >= 1 (a constant, not a "
+        raise ParameterError(f"{PLUGIN_NAME}: 'exponent' must be a float >= 1 (a constant, not a "
                          f"texture), got {value!r}")
     value = float(value)
     if not math.isfinite(value) or value < 1:
-        raise ValueError(f"{PLUGIN_NAME}: 'exponent' must be a finite float >= 1, got {value:g}")
+        raise ParameterError(f"{PLUGIN_NAME}: 'exponent' must be a finite float >= 1, got {value:g}")
     return value
 
 
 def _check_reflectances(kd, ks):
-    """Raise ValueError unless both reflectances lie in [0, 1] and kd + ks <= 1 per channel.
+    """Raise ParameterError unless both reflectances lie in [0, 1] and kd + ks <= 1 per channel.
 
     The sum check is exact when one reflectance is constant and the other is constant or a
     bitmap (the bound is attained). Otherwise (two spatially varying reflectances, or a texture
@@ -142,10 +144,10 @@ def _check_reflectances(kd, ks):
         bounds[name] = b
         lo, hi, _ = b
         if lo is not None and (not np.all(np.isfinite(lo)) or np.any(lo < 0)):
-            raise ValueError(f"{PLUGIN_NAME}: '{name}' must lie in [0, 1] in every channel, "
+            raise ParameterError(f"{PLUGIN_NAME}: '{name}' must lie in [0, 1] in every channel, "
                              f"got a minimum of {_fmt(lo)}")
         if not np.all(np.isfinite(hi)) or np.any(hi > 1 + _ENERGY_TOL):
-            raise ValueError(f"{PLUGIN_NAME}: '{name}' must lie in [0, 1] in every channel, "
+            raise ParameterError(f"{PLUGIN_NAME}: '{name}' must lie in [0, 1] in every channel, "
                              f"got a maximum of {_fmt(hi)}")
     if len(bounds) < 2:
         return
@@ -159,7 +161,7 @@ def _check_reflectances(kd, ks):
                 f"{total.flat[c]:.6g}" + (f" in channel {c}" if total.size > 1 else ""))
         kinds = {kind_d, kind_s}
         if "constant" in kinds and "max" not in kinds:  # the bound is attained
-            raise ValueError(f"{PLUGIN_NAME}: energy conservation requires "
+            raise ParameterError(f"{PLUGIN_NAME}: energy conservation requires "
                              f"diffuse_reflectance + specular_reflectance <= 1 in every "
                              f"channel, got {what}")
         mi.Log(mi.LogLevel.Warn, f"{PLUGIN_NAME}: max(diffuse_reflectance) + "
@@ -409,7 +411,7 @@ def define():
                 return self.m_kd
             if name == "specular_reflectance":
                 return self.m_ks
-            raise ValueError(f"{PLUGIN_NAME}: unknown attribute {name!r} (known: "
+            raise ParameterError(f"{PLUGIN_NAME}: unknown attribute {name!r} (known: "
                              f"{', '.join(self._ATTRIBUTES)})")
 
         def has_attribute(self, name, active=True):
@@ -440,7 +442,7 @@ def define():
         def parameters_changed(self, keys=[]):  # noqa: B006 (Mitsuba's signature)
             n = np.array(dr.detach(self.m_exponent), dtype=np.float64).reshape(-1)
             if n.size != 1:
-                raise ValueError(f"{PLUGIN_NAME}: 'exponent' must be a single value, got "
+                raise ParameterError(f"{PLUGIN_NAME}: 'exponent' must be a single value, got "
                                  f"{n.size} values")
             _check_exponent(float(n[0]))
             _check_reflectances(self.m_kd, self.m_ks)

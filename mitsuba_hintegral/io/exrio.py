@@ -20,7 +20,7 @@ where half keeps only a few significant bits.
 Writes are atomic: the file is written to a temporary file in the same directory and moved onto
 the target with :func:`os.replace`, so readers see the old file or the new one, never a partial
 one, and on any error the old file is untouched and the temporary file removed
-(:func:`atomic_output`, also used for the PNG heat maps).
+(:func:`mitsuba_hintegral.io.atomic.atomic_output`, also used for PNGs and checkpoints).
 """
 import contextlib
 import io
@@ -33,9 +33,12 @@ import threading
 import numpy as np
 import OpenEXR
 
+from ..errors import ExrError, ParameterError
+from .atomic import atomic_output
+
 __all__ = [
     "ExrError", "MEAN_CHANNELS", "VAR_CHANNELS", "METADATA_PREFIX",
-    "write_exr", "read_exr", "atomic_output",
+    "write_exr", "read_exr", "image_arrays", "image_channels",
 ]
 
 MEAN_CHANNELS = ("R", "G", "B")
@@ -43,46 +46,6 @@ VAR_CHANNELS = ("var.R", "var.G", "var.B")
 METADATA_PREFIX = "hintegral."
 
 _EXR_MAGIC = b"\x76\x2f\x31\x01"  # first four bytes of every OpenEXR file
-
-
-class ExrError(Exception):
-    """A file that cannot be used as an image: missing, not an EXR, truncated, wrong channels.
-
-    ``str(err)`` is one line naming the file and what is wrong with it.
-    """
-
-
-# --------------------------------------------------------------------------------------------
-# Atomic output
-
-
-@contextlib.contextmanager
-def atomic_output(path, suffix=".tmp"):
-    """Context manager yielding a temporary path next to ``path``; on success it replaces ``path``.
-
-    The temporary file lives in the target's directory (so :func:`os.replace` is an atomic
-    rename on the same file system) and is removed if the body raises; ``path`` is then left as
-    it was. The caller writes the temporary file by name (``suffix`` lets libraries that infer
-    the format from the extension see the right one).
-    """
-    path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(directory):
-        raise FileNotFoundError(f"{path}: output directory {directory} does not exist")
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix="." + os.path.basename(path) + ".",
-                               suffix=suffix)
-    os.close(fd)
-    try:
-        yield tmp
-        # mkstemp creates the file 0600; give the result the usual umask-based mode.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
 
 
 # --------------------------------------------------------------------------------------------
@@ -107,7 +70,7 @@ def _encode_value(key, value):
     try:
         return json.dumps(value, default=_json_default, allow_nan=True)
     except (TypeError, ValueError) as e:
-        raise ValueError(f"write_exr: metadata {key!r}: {e}") from None
+        raise ParameterError(f"write_exr: metadata {key!r}: {e}") from None
 
 
 def _decode_value(text):
@@ -123,22 +86,22 @@ def _decode_value(text):
 
 def _check_channels(channels):
     if not channels:
-        raise ValueError("write_exr: no channels given")
+        raise ParameterError("write_exr: no channels given")
     shape = None
     out = {}
     for name, data in channels.items():
         if not isinstance(name, str) or not name:
-            raise ValueError(f"write_exr: bad channel name {name!r}")
+            raise ParameterError(f"write_exr: bad channel name {name!r}")
         arr = np.asarray(data)
         if arr.ndim != 2 or arr.size == 0:
-            raise ValueError(f"write_exr: channel {name!r} must be a non-empty 2-D array, "
+            raise ParameterError(f"write_exr: channel {name!r} must be a non-empty 2-D array, "
                              f"got shape {arr.shape}")
         if not np.issubdtype(arr.dtype, np.floating) and not np.issubdtype(arr.dtype, np.integer):
-            raise ValueError(f"write_exr: channel {name!r} has non-numeric dtype {arr.dtype}")
+            raise ParameterError(f"write_exr: channel {name!r} has non-numeric dtype {arr.dtype}")
         if shape is None:
             shape = arr.shape
         elif arr.shape != shape:
-            raise ValueError(f"write_exr: channel {name!r} has shape {arr.shape}, "
+            raise ParameterError(f"write_exr: channel {name!r} has shape {arr.shape}, "
                              f"others have {shape}")
         out[name] = arr
     return out
@@ -181,7 +144,7 @@ def write_exr(path, channels, metadata=None, half=True):
         half_names = set(half)
         unknown = half_names - set(pixels)
         if unknown:
-            raise ValueError(f"write_exr: half= names unknown channels {sorted(unknown)}")
+            raise ParameterError(f"write_exr: half= names unknown channels {sorted(unknown)}")
     pixels = {name: np.ascontiguousarray(arr, dtype=np.float16 if name in half_names
                                          else np.float32)
               for name, arr in pixels.items()}
@@ -189,7 +152,7 @@ def write_exr(path, channels, metadata=None, half=True):
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     for key, value in (metadata or {}).items():
         if not isinstance(key, str) or not key:
-            raise ValueError(f"write_exr: bad metadata key {key!r}")
+            raise ParameterError(f"write_exr: bad metadata key {key!r}")
         header[METADATA_PREFIX + key] = _encode_value(key, value)
 
     with atomic_output(path, suffix=".exr") as tmp:
@@ -345,12 +308,12 @@ def image_channels(mean, variance=None):
     """The inverse of :func:`image_arrays`: H x W x 3 arrays -> channel dict for :func:`write_exr`."""
     mean = np.asarray(mean)
     if mean.ndim != 3 or mean.shape[-1] != 3:
-        raise ValueError(f"image must be H x W x 3, got shape {mean.shape}")
+        raise ParameterError(f"image must be H x W x 3, got shape {mean.shape}")
     out = {c: mean[..., i] for i, c in enumerate(MEAN_CHANNELS)}
     if variance is not None:
         variance = np.asarray(variance)
         if variance.shape != mean.shape:
-            raise ValueError(f"variance shape {variance.shape} differs from image {mean.shape}")
+            raise ParameterError(f"variance shape {variance.shape} differs from image {mean.shape}")
         out.update({c: variance[..., i] for i, c in enumerate(VAR_CHANNELS)})
     return out
 

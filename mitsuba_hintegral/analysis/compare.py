@@ -1,7 +1,7 @@
-"""Statistics of an image A against a reference B, and a difference heat map.
+"""Statistics of an image A against a reference B, and the one acceptance rule.
 
 Images are H x W x 3 arrays (RGB); variances are per-pixel variances of the pixel *mean* (what
-the ``var.*`` channels of :mod:`mitsuba_hintegral.exrio` files hold), for B and optionally A.
+the ``var.*`` channels of :mod:`mitsuba_hintegral.io.exrio` files hold), for B and optionally A.
 
 **z-test.** For every pixel and channel c::
 
@@ -33,11 +33,12 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .exrio import atomic_output, image_arrays, read_exr
+from ..errors import ParameterError
+from ..io.exrio import image_arrays, read_exr
 
 __all__ = [
     "Z_THRESHOLD", "REL_FLOOR", "ABS_FLOOR", "MIN_PASS_FRACTION", "BIAS_K", "BIAS_TOL",
-    "Stats", "variance_floor", "z_scores", "compare", "compare_files", "write_heatmap",
+    "Stats", "variance_floor", "z_scores", "compare", "compare_files",
 ]
 
 Z_THRESHOLD = 4.0
@@ -85,10 +86,12 @@ class Stats:
 
     @property
     def ok(self):
-        """Both checks passed (``None`` when the reference has no variance)."""
+        """The acceptance rule: every value finite, the z-test and the bias check passed
+        (``None`` when the reference has no variance). The one rule of the package, used by
+        ``hintegral compare --check``, the regression tests and ``scripts/device_check.py``."""
         if not self.has_variance:
             return None
-        return bool(self.z_ok and self.bias_ok)
+        return bool(self.nonfinite_pixels == 0 and self.z_ok and self.bias_ok)
 
     def as_dict(self):
         """The fields as a plain dict."""
@@ -129,7 +132,7 @@ class Stats:
 def _image(x, name):
     arr = np.asarray(x, dtype=np.float64)
     if arr.ndim != 3 or arr.shape[-1] != 3:
-        raise ValueError(f"{name} must be H x W x 3, got shape {arr.shape}")
+        raise ParameterError(f"{name} must be H x W x 3, got shape {arr.shape}")
     return arr
 
 
@@ -163,7 +166,7 @@ def compare(a, b, var_a=None, var_b=None, z_threshold=Z_THRESHOLD, rel_floor=REL
     """
     a, b = _image(a, "A"), _image(b, "B")
     if a.shape != b.shape:
-        raise ValueError(f"images differ in size: A is {a.shape[1]}x{a.shape[0]}, "
+        raise ParameterError(f"images differ in size: A is {a.shape[1]}x{a.shape[0]}, "
                          f"B is {b.shape[1]}x{b.shape[0]}")
     h, w, _ = a.shape
     diff = a - b
@@ -188,11 +191,11 @@ def compare(a, b, var_a=None, var_b=None, z_threshold=Z_THRESHOLD, rel_floor=REL
 
     var_b = _image(var_b, "var B")
     if var_b.shape != b.shape:
-        raise ValueError(f"variance of B has shape {var_b.shape}, B has {b.shape}")
+        raise ParameterError(f"variance of B has shape {var_b.shape}, B has {b.shape}")
     if var_a is not None:
         var_a = _image(var_a, "var A")
         if var_a.shape != a.shape:
-            raise ValueError(f"variance of A has shape {var_a.shape}, A has {a.shape}")
+            raise ParameterError(f"variance of A has shape {var_a.shape}, A has {a.shape}")
     n = b.size
     var_sum = var_b + (var_a if var_a is not None else 0.0)
     stats.noise_rmse = float(np.sqrt(np.mean(var_sum)))
@@ -211,12 +214,12 @@ def compare(a, b, var_a=None, var_b=None, z_threshold=Z_THRESHOLD, rel_floor=REL
 
 
 def compare_files(path_a, path_b, png=None, figure=None, **options):
-    """:func:`compare` two EXR files (:func:`exrio.read_exr`); optionally write the heat map
+    """:func:`compare` two EXR files (:func:`~mitsuba_hintegral.io.exrio.read_exr`); optionally write the heat map
     (``png``) and the four-panel figure A | B | A − B | z (``figure``,
-    :func:`mitsuba_hintegral.figures.write_comparison_figure`).
+    :func:`mitsuba_hintegral.analysis.figures.write_comparison_figure`).
 
-    Returns ``(stats, metadata_a, metadata_b)``. Raises :class:`exrio.ExrError` for unusable
-    files and ``ValueError`` for mismatched sizes.
+    Returns ``(stats, metadata_a, metadata_b)``. Raises :class:`~mitsuba_hintegral.errors.ExrError` for unusable
+    files and :class:`~mitsuba_hintegral.errors.ParameterError` for mismatched sizes.
     """
     ch_a, meta_a = read_exr(path_a)
     ch_b, meta_b = read_exr(path_b)
@@ -229,6 +232,8 @@ def compare_files(path_a, path_b, png=None, figure=None, **options):
              if var_b is not None else None)
         threshold = options.get("z_threshold", Z_THRESHOLD)
     if png is not None:
+        from .figures import write_heatmap
+
         write_heatmap(png, a, b, z=z, z_threshold=threshold, title=f"{path_a}  vs  {path_b}")
     if figure is not None:
         from .figures import write_comparison_figure
@@ -239,49 +244,3 @@ def compare_files(path_a, path_b, png=None, figure=None, **options):
             label_a=f"A: {names[0] or 'analytic'}", label_b=f"B: {names[1] or 'Monte Carlo'}",
             title=f"{path_a}  vs  {path_b}")
     return stats, meta_a, meta_b
-
-
-def write_heatmap(path, a, b, z=None, z_threshold=Z_THRESHOLD, title=None, dpi=100):
-    """Write a PNG heat map of the signed difference A − B (mean over R, G, B), atomically.
-
-    Diverging colour map (red: A brighter), symmetric limits at the 99.5th percentile of
-    ``|A − B|`` so that a few outliers do not wash out the rest, and a colour bar. With ``z``
-    (from :func:`z_scores`) a second panel shows, per pixel, the z-score of the channel with the
-    largest ``|z|``, clipped to ``±(z_threshold + 2)``, and counts the failing pixels.
-    """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    a, b = _image(a, "A"), _image(b, "B")
-    diff = np.mean(a - b, axis=-1)
-    finite = np.abs(diff[np.isfinite(diff)])
-    limit = float(np.percentile(finite, 99.5)) if finite.size else 0.0
-    limit = limit if limit > 0 else (float(finite.max()) if finite.size and finite.max() > 0
-                                     else 1e-6)
-
-    panels = 1 if z is None else 2
-    h, w = diff.shape
-    aspect = h / w
-    fig = Figure(figsize=(4.2 * panels, 3.6 * aspect + 0.8), dpi=dpi, layout="constrained")
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot(1, panels, 1)
-    im = ax.imshow(diff, cmap="RdBu_r", vmin=-limit, vmax=limit, interpolation="nearest")
-    ax.set_title("A − B (mean of R, G, B)", fontsize=9)
-    ax.set_axis_off()
-    fig.colorbar(im, ax=ax, shrink=0.9)
-    if z is not None:
-        z = np.asarray(z, dtype=np.float64)
-        worst_idx = np.argmax(np.where(np.isfinite(z), np.abs(z), np.inf), axis=-1)
-        worst = np.take_along_axis(z, worst_idx[..., None], axis=-1)[..., 0]
-        failed = int(np.count_nonzero(~np.all(np.abs(z) <= z_threshold, axis=-1)))
-        clip = z_threshold + 2
-        ax2 = fig.add_subplot(1, 2, 2)
-        im2 = ax2.imshow(np.clip(np.nan_to_num(worst, nan=clip), -clip, clip), cmap="RdBu_r",
-                         vmin=-clip, vmax=clip, interpolation="nearest")
-        ax2.set_title(f"z (worst channel); |z| > {z_threshold:g}: {failed} px", fontsize=9)
-        ax2.set_axis_off()
-        fig.colorbar(im2, ax=ax2, shrink=0.9)
-    if title:
-        fig.suptitle(title, fontsize=8)
-    with atomic_output(path, suffix=".png") as tmp:
-        fig.savefig(tmp, format="png")

@@ -3,8 +3,8 @@
 Both executors run the same task function, :func:`render_pass_task`, on a :class:`PassJob`
 (scene file, resolution, parameters, variant, integrator, pass index / size / seed) and hand
 ``(index, seed, MomentSums, seconds)`` back to the caller, which folds them into a
-:class:`~mitsuba_hintegral.checkpoint.Checkpoint` in pass-index order. A pass's sums depend only
-on the job (:func:`mitsuba_hintegral.reference.trace_samples` is deterministic), so the same
+:class:`~mitsuba_hintegral.reference.checkpoint.Checkpoint` in pass-index order. A pass's sums depend only
+on the job (:func:`mitsuba_hintegral.reference.sampling.trace_samples` is deterministic), so the same
 seeds give bit-identical references locally and on a cluster of identical machines.
 
 :class:`LocalExecutor` renders the passes one after the other in this process (the default).
@@ -35,12 +35,13 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-__all__ = ["PassJob", "DistributedError", "render_pass_task", "release_scene", "task_key",
+from ..errors import DistributedError, ParameterError, SceneError
+from .integrators import make_integrator
+from .sampling import MomentSums, render_pass
+from .scene import assets_sha256, check_box_filter, load_scene, scene_sha256, set_variant
+
+__all__ = ["PassJob", "render_pass_task", "scene_and_integrator", "release_scene", "task_key",
            "LocalExecutor", "DaskExecutor"]
-
-
-class DistributedError(Exception):
-    """The cluster could not be used (unreachable, lost tasks); ``str()`` is one line."""
 
 
 @dataclass(frozen=True)
@@ -77,27 +78,26 @@ def task_key(job):
 _cache = {}  # scene_key -> (scene, integrator); one entry at a time
 
 
-def _scene_and_integrator(job):
-    from . import reference
-    from .checkpoint import assets_sha256
-
+def scene_and_integrator(job):
+    """The loaded scene and integrator of ``job`` (cached for the next pass of the same run);
+    checks that the scene file and the files it names are the client's (SHA-256)."""
     key = job.scene_key()
     hit = _cache.get(key)
     if hit is not None:
         return hit
     _cache.clear()
-    reference.set_variant(job.variant)
+    set_variant(job.variant)
     if not os.path.isfile(job.scene):
-        raise reference.SceneError(f"{job.scene}: no such file on {socket.gethostname()}")
-    if reference.scene_sha256(job.scene) != job.scene_sha256:
-        raise reference.SceneError(f"{job.scene} on {socket.gethostname()} differs from the "
+        raise SceneError(f"{job.scene}: no such file on {socket.gethostname()}")
+    if scene_sha256(job.scene) != job.scene_sha256:
+        raise SceneError(f"{job.scene} on {socket.gethostname()} differs from the "
                                    f"client's file (SHA-256 mismatch); refusing to mix scenes")
     if assets_sha256(job.scene) != job.assets_sha256:
-        raise reference.SceneError(f"the files {job.scene} names differ on "
+        raise SceneError(f"the files {job.scene} names differ on "
                                    f"{socket.gethostname()} from the client's (SHA-256)")
-    scene = reference.load_scene(job.scene, job.resolution, dict(job.params) or None)
-    reference.check_box_filter(scene, job.sensor)
-    integrator = reference.make_integrator(json.loads(job.integrator))
+    scene = load_scene(job.scene, job.resolution, dict(job.params) or None)
+    check_box_filter(scene, job.sensor)
+    integrator = make_integrator(json.loads(job.integrator))
     _cache[key] = (scene, integrator)
     return scene, integrator
 
@@ -111,19 +111,15 @@ def release_scene():
 def render_pass_task(job):
     """Render pass ``job.index``; returns a dict of plain data: ``index``, ``seed``, ``count``,
     ``sum``, ``sum_sq`` (float64 H x W x 3), ``seconds``, ``host``, ``pid``."""
-    from . import reference
-
-    scene, integrator = _scene_and_integrator(job)
+    scene, integrator = scene_and_integrator(job)
     t0 = time.perf_counter()
-    sums = reference.render_pass(scene, integrator, job.spp, job.seed, job.sensor)
+    sums = render_pass(scene, integrator, job.spp, job.seed, job.sensor)
     return {"index": job.index, "seed": job.seed, "count": sums.count, "sum": sums.sum,
             "sum_sq": sums.sum_sq, "seconds": time.perf_counter() - t0,
             "host": socket.gethostname(), "pid": os.getpid()}
 
 
 def _deliver(job, result, on_result):
-    from .reference import MomentSums
-
     if result["index"] != job.index or result["seed"] != job.seed or result["count"] != job.spp:
         raise DistributedError(f"pass {job.index}: the task returned pass {result['index']} "
                                f"(seed {result['seed']}, {result['count']} spp)")
@@ -165,7 +161,7 @@ class DaskExecutor:
     def __init__(self, address=None, client=None, retries=2, window=None, timeout=30,
                  task=render_pass_task):
         if address is None and client is None:
-            raise ValueError("DaskExecutor needs a scheduler address or a client")
+            raise ParameterError("DaskExecutor needs a scheduler address or a client")
         self.address, self.client, self.retries = address, client, int(retries)
         self.window, self.timeout, self.task = window, timeout, task
 

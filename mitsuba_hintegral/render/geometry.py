@@ -27,7 +27,7 @@ import math
 
 import drjit as dr
 
-from .kernel.arc import arc_core, phi_span
+from ..kernel.arc import arc_core, phi_span
 
 HALF_PI = math.pi / 2
 
@@ -41,7 +41,7 @@ def _piece(method, n1, sigma, k, lam1, dlam, tol):
     """L over [lam1, lam1 + dlam] by the arc kernel or, for ``method='paper'``, Tsumagari's program."""
     if method == "arc":
         return arc_core(n1, sigma, k, lam1, dlam, None, tol)
-    from .kernel.paper import L_paper
+    from ..kernel.paper import L_paper
     lam2 = lam1 + dlam
     ok = sigma > 0
     s = dr.select(ok, sigma, 1)

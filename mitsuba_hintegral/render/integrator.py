@@ -53,97 +53,18 @@ faces it (the paper's model); occluders between a surface and a light are ignore
         'integrator': {'type': 'hintegral', 'tol': 1e-5}
 """
 import math
-import re
 
 import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from ..errors import ParameterError
+from ..kernel.arc import level
 from . import polygons
-from .emitter import emitted_radiance
 from .geometry import clipped_edge_terms, close_polygon, horizon_center
-from .kernel.arc import level
+from .scene_support import check_bsdfs, scene_lights
 
 METHODS = ("arc", "paper")
-
-
-class SceneError(ValueError):
-    """The scene holds something the analytic integrator cannot integrate."""
-
-
-def _name(obj):
-    i = obj.id()
-    return f"{obj.class_name()}" + (f" '{i}'" if i else "")
-
-
-def _is_plugin(obj, name):
-    from .plugins import plugin_class
-    return isinstance(obj, plugin_class(name))
-
-
-def _area_radiance(emitter):
-    """Constant RGB radiance of a stock 'area' emitter; a textured one is an error (a bitmap or
-    procedural texture by its parameters, anything else by differing values, see
-    :func:`mitsuba_hintegral.emitter.emitted_radiance`)."""
-    keys = [k for k in mi.traverse(emitter).keys() if k.startswith("radiance.")]
-    rgb, varies = emitted_radiance(emitter)
-    if varies or any(k.endswith(".data") or ".color" in k or "to_uv" in k for k in keys):
-        raise SceneError(f"hintegral: emitter {_name(emitter)} has a textured radiance "
-                         f"({', '.join(keys) or 'none'}); only a constant radiance can be integrated")
-    return rgb
-
-
-def scene_lights(scene):
-    """Light groups ``(normal, loops, rgb)`` of every supported emitter; errors for the rest."""
-    groups, seen = [], 0
-    for shape in scene.shapes():
-        em = shape.emitter()
-        if em is None:
-            continue
-        seen += 1
-        if _is_plugin(em, "ttarea"):
-            rgb = em.radiance_rgb()
-        elif em.class_name() == "AreaLight":
-            rgb = _area_radiance(em)
-        else:
-            raise SceneError(f"hintegral: emitter {_name(em)} is not supported (use 'ttarea' or 'area')")
-        if not shape.is_mesh():
-            raise SceneError(f"hintegral: the light on shape {_name(shape)} is not a triangle mesh; "
-                             "use a 'rectangle' or a flat-shaded mesh (ply/obj)")
-        P, F, Nv = polygons.mesh_arrays(shape)
-        flip = shape.has_flipped_normals()  # flip_normals=true: Mitsuba emits to the other side
-        for normal, loops in polygons.boundary_polygons_cached(P, F, Nv):
-            groups.append((-normal, [V[::-1] for V in loops], rgb) if flip else (normal, loops, rgb))
-    others = [e for e in scene.emitters() if not (e.flags() & mi.EmitterFlags.Surface)]
-    if others or seen != len(scene.emitters()):
-        bad = others[0] if others else None
-        what = _name(bad) if bad is not None else "an emitter not attached to a shape"
-        raise SceneError(f"hintegral: emitter {what} cannot be integrated analytically "
-                         "(only area lights on rectangles and meshes)")
-    return groups
-
-
-_ANALYTIC_BSDFS = ("SmoothDiffuse", "TTPhongBSDF")
-
-
-def _analytic_bsdf(b):
-    """Whether the integrator can shade BSDF ``b``: ttphong, diffuse, or twosided of those."""
-    if _is_plugin(b, "ttphong") or b.class_name() == "SmoothDiffuse":
-        return True
-    if b.class_name() == "TwoSidedBRDF":  # its nested BSDFs, from its description
-        inner = re.findall(r"brdf\[\d\] = (\w+)\[", str(b))
-        return bool(inner) and all(name in _ANALYTIC_BSDFS for name in inner)
-    return False
-
-
-def check_bsdfs(scene):
-    for shape in scene.shapes():
-        b = shape.bsdf()
-        if b is None:
-            continue
-        if not _analytic_bsdf(b):
-            raise SceneError(f"hintegral: BSDF {_name(b)} of shape {_name(shape)} cannot be evaluated "
-                             "analytically (use 'ttphong' or 'diffuse', or 'twosided' of them)")
 
 
 def _rgb(x):
@@ -181,10 +102,10 @@ def define():
             try:
                 level(self.tol)
             except ValueError as e:
-                raise ValueError(f"hintegral: {e}") from None
+                raise ParameterError(f"hintegral: {e}") from None
             self.method = str(props.get("method", "arc"))
             if self.method not in METHODS:
-                raise ValueError(f"hintegral: method must be one of {', '.join(METHODS)}, got {self.method!r}")
+                raise ParameterError(f"hintegral: method must be one of {', '.join(METHODS)}, got {self.method!r}")
             self.hide_emitters = bool(props.get("hide_emitters", False))
 
         def aov_names(self):

@@ -1,0 +1,93 @@
+"""Which scenes the analytic ``hintegral`` integrator accepts, and the lights it integrates.
+
+Lights: ``ttarea`` and stock ``area`` emitters of constant radiance on ``rectangle`` shapes and
+triangle meshes (:func:`scene_lights`, which merges coplanar faces into boundary loops with
+:mod:`.polygons` and honours ``flip_normals``). BSDFs: ``ttphong``, stock ``diffuse`` and
+``twosided`` wrappers of them (:func:`check_bsdfs`). Anything else is a
+:class:`~mitsuba_hintegral.errors.SceneError` naming the object.
+"""
+import re
+
+import mitsuba as mi
+
+from ..errors import SceneError
+from . import polygons
+from .emitter import emitted_radiance
+
+__all__ = ["scene_lights", "check_bsdfs"]
+
+
+def _name(obj):
+    i = obj.id()
+    return f"{obj.class_name()}" + (f" '{i}'" if i else "")
+
+
+def _is_plugin(obj, name):
+    from .plugins import plugin_class
+    return isinstance(obj, plugin_class(name))
+
+
+def _area_radiance(emitter):
+    """Constant RGB radiance of a stock 'area' emitter; a textured one is an error (a bitmap or
+    procedural texture by its parameters, anything else by differing values, see
+    :func:`mitsuba_hintegral.render.emitter.emitted_radiance`)."""
+    keys = [k for k in mi.traverse(emitter).keys() if k.startswith("radiance.")]
+    rgb, varies = emitted_radiance(emitter)
+    if varies or any(k.endswith(".data") or ".color" in k or "to_uv" in k for k in keys):
+        raise SceneError(f"hintegral: emitter {_name(emitter)} has a textured radiance "
+                         f"({', '.join(keys) or 'none'}); only a constant radiance can be integrated")
+    return rgb
+
+
+def scene_lights(scene):
+    """Light groups ``(normal, loops, rgb)`` of every supported emitter; errors for the rest."""
+    groups, seen = [], 0
+    for shape in scene.shapes():
+        em = shape.emitter()
+        if em is None:
+            continue
+        seen += 1
+        if _is_plugin(em, "ttarea"):
+            rgb = em.radiance_rgb()
+        elif em.class_name() == "AreaLight":
+            rgb = _area_radiance(em)
+        else:
+            raise SceneError(f"hintegral: emitter {_name(em)} is not supported (use 'ttarea' or 'area')")
+        if not shape.is_mesh():
+            raise SceneError(f"hintegral: the light on shape {_name(shape)} is not a triangle mesh; "
+                             "use a 'rectangle' or a flat-shaded mesh (ply/obj)")
+        P, F, Nv = polygons.mesh_arrays(shape)
+        flip = shape.has_flipped_normals()  # flip_normals=true: Mitsuba emits to the other side
+        for normal, loops in polygons.boundary_polygons_cached(P, F, Nv):
+            groups.append((-normal, [V[::-1] for V in loops], rgb) if flip else (normal, loops, rgb))
+    others = [e for e in scene.emitters() if not (e.flags() & mi.EmitterFlags.Surface)]
+    if others or seen != len(scene.emitters()):
+        bad = others[0] if others else None
+        what = _name(bad) if bad is not None else "an emitter not attached to a shape"
+        raise SceneError(f"hintegral: emitter {what} cannot be integrated analytically "
+                         "(only area lights on rectangles and meshes)")
+    return groups
+
+
+_ANALYTIC_BSDFS = ("SmoothDiffuse", "TTPhongBSDF")
+
+
+def _analytic_bsdf(b):
+    """Whether the integrator can shade BSDF ``b``: ttphong, diffuse, or twosided of those."""
+    if _is_plugin(b, "ttphong") or b.class_name() == "SmoothDiffuse":
+        return True
+    if b.class_name() == "TwoSidedBRDF":  # its nested BSDFs, from its description
+        inner = re.findall(r"brdf\[\d\] = (\w+)\[", str(b))
+        return bool(inner) and all(name in _ANALYTIC_BSDFS for name in inner)
+    return False
+
+
+def check_bsdfs(scene):
+    """Raise :class:`SceneError` for the first shape whose BSDF the integrator cannot shade."""
+    for shape in scene.shapes():
+        b = shape.bsdf()
+        if b is None:
+            continue
+        if not _analytic_bsdf(b):
+            raise SceneError(f"hintegral: BSDF {_name(b)} of shape {_name(shape)} cannot be evaluated "
+                             "analytically (use 'ttphong' or 'diffuse', or 'twosided' of them)")
