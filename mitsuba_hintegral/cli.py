@@ -22,10 +22,11 @@ in-process run with the same seeds. Progress: a tqdm bar on a terminal, plain li
 nothing with ``--quiet``.
 
 Also ``python -m mitsuba_hintegral.cli ...``. Exit status: 0 success, 1 ``compare --check``
-found a failed check, 2 a usage error or an error the user can cause (missing or bad file,
-Mitsuba XML/plugin/parameter errors, bad EXR), reported as one line
-``hintegral: error: ...`` on stderr without a traceback (set ``HINTEGRAL_TRACEBACK=1`` to get
-one). Outputs are written atomically (temporary file + rename). The variant is selected before
+found a failed check, 2 a usage error or an error the user can cause (a
+:class:`~mitsuba_hintegral.errors.HIntegralError`: missing or bad scene, Mitsuba XML/plugin/
+parameter errors, bad EXR or checkpoint; or an ``OSError`` on the user's files), reported as one
+line ``hintegral: error: ...`` on stderr without a traceback (set ``HINTEGRAL_TRACEBACK=1`` to
+get one). Any other exception is a bug: it keeps its traceback and the exit status is 1. Outputs are written atomically (temporary file + rename). The variant is selected before
 any scene or plugin is used (``--variant``, default ``llvm_ad_rgb``).
 """
 import argparse
@@ -327,12 +328,8 @@ def _cmd_compare(args):
 
 def _one_line(exc):
     """The message of a user-caused exception as one line."""
-    from .errors import mitsuba_message
-
     if isinstance(exc, OSError) and exc.filename is not None:
         text = f"{exc.filename}: {exc.strerror or exc}"
-    elif isinstance(exc, RuntimeError):
-        text = mitsuba_message(exc)
     else:
         text = str(exc) or type(exc).__name__
     text = " ".join(text.split())
@@ -340,11 +337,14 @@ def _one_line(exc):
 
 
 def main(argv=None):
-    """Run the command line; returns the exit status (the console script exits with it)."""
+    """Run the command line; returns the exit status (the console script exits with it).
+
+    :class:`~mitsuba_hintegral.errors.HIntegralError` and ``OSError`` are the user's: one line,
+    status 2. Everything else propagates with its traceback (a bug; status 1)."""
     args = build_parser().parse_args(argv)
     from .errors import HIntegralError
 
-    user_errors = (HIntegralError, ValueError, OSError, RuntimeError)
+    user_errors = (HIntegralError, OSError)
     try:
         return args.func(args)
     except KeyboardInterrupt:

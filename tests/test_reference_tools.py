@@ -411,6 +411,8 @@ def test_cli_analytic_render_errors_are_one_line(tmp_path, clean):
          "<shape type='rectangle'><emitter type='area'/></shape>", "cannot be evaluated analytically"),
         ("<shape type='rectangle'><bsdf type='ttphong'><float name='exponent' value='0.5'/></bsdf></shape>",
          "'exponent' must be a finite float >= 1, got 0.5"),
+        ("<integrator type='hintegral'><float name='tol' value='0.5'/></integrator>"
+         "<shape type='rectangle'><emitter type='area'/></shape>", "tol must be in [1e-08, 0.01], got 0.5"),
     ]
     for i, (body, fragment) in enumerate(cases):
         scene = tmp_path / f"s{i}.xml"
@@ -420,6 +422,45 @@ def test_cli_analytic_render_errors_are_one_line(tmp_path, clean):
         proc = _cli("render", scene, "-o", tmp_path / "x.exr")
         _assert_one_line_error(proc, fragment)
         assert "hintegral: error: hintegral:" not in proc.stderr
+
+
+def test_plugin_parameter_errors_are_hintegral_errors():
+    """A bad plugin parameter is a ParameterError (an HIntegralError, also a ValueError) in the
+    plugin, and a SceneError naming it after Mitsuba's wrapper exception."""
+    import mitsuba as mi
+
+    from mitsuba_hintegral.errors import HIntegralError, ParameterError
+    from mitsuba_hintegral.render import plugins
+
+    cls = plugins.plugin_class("hintegral")
+    assert cls(mi.Properties()).tol == 1e-5  # the default is fine
+    props = mi.Properties()
+    props["tol"] = 0.5
+    with pytest.raises(ParameterError, match="tol must be in"):
+        cls(props)
+    with pytest.raises(HIntegralError, match=r"integrator 'hintegral': .*hintegral: tol must be in"):
+        reference.make_integrator({"type": "hintegral", "tol": 0.5})
+
+
+def test_cli_bugs_keep_their_traceback(tmp_path, monkeypatch):
+    """Only HIntegralError and OSError are the user's: any other exception (a bug) propagates
+    out of cli.main, and the console command prints its traceback and exits with status 1."""
+    for exc in (ValueError("bug"), RuntimeError("bug"), TypeError("bug")):
+        def broken(*args, _exc=exc, **kwargs):
+            raise _exc
+        monkeypatch.setattr(reference, "render", broken)
+        with pytest.raises(type(exc), match="bug"):
+            cli.main(["render", STOCK_SCENE, "-o", str(tmp_path / "x.exr")])
+    env = dict(os.environ, DRJIT_LIBLLVM_PATH=os.environ.get(
+        "DRJIT_LIBLLVM_PATH", "/usr/lib/x86_64-linux-gnu/libLLVM-19.so"))
+    env.pop("HINTEGRAL_TRACEBACK", None)
+    code = ("import sys; from mitsuba_hintegral import cli, reference; "
+            "reference.render = lambda *a, **k: 1 / 0; sys.exit(cli.main(sys.argv[1:]))")
+    proc = subprocess.run([sys.executable, "-c", code, "render", STOCK_SCENE, "-o",
+                           str(tmp_path / "x.exr")], capture_output=True, text=True, env=env,
+                          timeout=120)
+    assert proc.returncode == 1 and "Traceback" in proc.stderr, proc.stderr
+    assert "ZeroDivisionError" in proc.stderr and "hintegral: error" not in proc.stderr
 
 
 def test_cli_usage_errors_are_one_line(capsys):
