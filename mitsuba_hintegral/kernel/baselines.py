@@ -72,19 +72,18 @@ def L_gauss_phi(n, alpha, beta1, beta2, dbeta, horizon, order):
     return _finish(L, alpha, dbeta)
 
 
+@dr.syntax
 def gauss_sum(T, M, m, s2, c2, beta1, dbeta):
     """dbeta * sum_{i<M} w_i (1 - f(beta1 + dbeta t_i)) for a per-lane order M (0 gives 0)."""
-    UInt = dr.uint32_array_t(T)
     nodes, weights = gauss.tables(T)
     base = gauss.offset(M, False)
-
-    def body(i, acc):
+    i = dr.uint32_array_t(T)(0)  # node index, 0 .. M-1
+    acc = T(0)                    # weighted sum of 1 - f at the nodes
+    while dr.hint(i < M, label="hintegral_gauss_phi"):
         t = dr.gather(T, nodes, base + i)
         w = dr.gather(T, weights, base + i)
-        return i + 1, dr.fma(w, one_minus_f(m, s2, c2, dr.fma(dbeta, t, beta1)), acc)
-
-    _, acc = dr.while_loop(state=(UInt(0), T(0)), cond=lambda i, acc: i < M, body=body,
-                           labels=("i", "acc"), label="hintegral_gauss_phi")
+        acc = dr.fma(w, one_minus_f(m, s2, c2, dr.fma(dbeta, t, beta1)), acc)
+        i += 1
     return dbeta * acc
 
 
@@ -150,35 +149,49 @@ def L_chebyshev(n, alpha, beta1, beta2, dbeta, horizon, order, precomputed=True)
     Mo = dr.opaque(UInt, M)
 
     if precomputed:
-        def body(i, acc):
-            ti = dr.gather(T, t, i)
-            wi = dr.gather(T, w, i)
-            return i + 1, dr.fma(wi, one_minus_f(m, s2, c2, dr.fma(dbeta, ti, beta1)), acc)
+        return _finish(dbeta * _fejer_sum(T, Mo, t, w, m, s2, c2, beta1, dbeta), alpha, dbeta)
+    g = _chebyshev_samples(T, M, Mo, t, m, s2, c2, beta1, dbeta)
+    return _finish(dbeta * _chebyshev_integral(T, Mo, ct, mom, g), alpha, dbeta)
 
-        _, acc = dr.while_loop(state=(UInt(0), T(0)), cond=lambda i, acc: i < Mo, body=body,
-                               labels=("i", "acc"), label="hintegral_chebyshev_fejer")
-        return _finish(dbeta * acc, alpha, dbeta)
 
-    # --- Samples g(x_i) into local memory ---------------------------------------------------------
-    g = dr.alloc_local(T, M, T(0))
+@dr.syntax
+def _fejer_sum(T, M, t, w, m, s2, c2, beta1, dbeta):
+    """sum_{i<M} w_i (1 - f(beta1 + dbeta t_i)): the C method with interpolation and integration
+    folded into Fejer weights ``w`` at the Chebyshev points ``t`` (on [0, 1])."""
+    i = dr.uint32_array_t(T)(0)  # point index, 0 .. M-1
+    acc = T(0)                    # weighted sum
+    while dr.hint(i < M, label="hintegral_chebyshev_fejer"):
+        ti = dr.gather(T, t, i)
+        wi = dr.gather(T, w, i)
+        acc = dr.fma(wi, one_minus_f(m, s2, c2, dr.fma(dbeta, ti, beta1)), acc)
+        i += 1
+    return acc
 
-    def sample(i, g):
+
+@dr.syntax
+def _chebyshev_samples(T, M_static, M, t, m, s2, c2, beta1, dbeta):
+    """The samples g(x_i) = 1 - f at the ``M`` Chebyshev points, in a local array of
+    ``M_static`` entries (its size must be static)."""
+    g = dr.alloc_local(T, M_static, T(0))  # the samples (local memory, a loop variable)
+    i = dr.uint32_array_t(T)(0)            # point index, 0 .. M-1
+    while dr.hint(i < M, label="hintegral_chebyshev_sample", include=[g]):
         g[i] = one_minus_f(m, s2, c2, dr.fma(dbeta, dr.gather(T, t, i), beta1))
-        return i + 1, g
+        i += 1
+    return g
 
-    _, g = dr.while_loop(state=(UInt(0), g), cond=lambda i, g: i < Mo, body=sample,
-                         labels=("i", "g"), label="hintegral_chebyshev_sample")
 
-    # --- Coefficients c_j (even j only: odd T_j integrate to 0) and their exact integral ---------
-    def coeff(j, g, acc):
-        def inner(i, cj, g):
-            return i + 1, dr.fma(dr.gather(T, ct, j * Mo + i), g[i], cj), g
-
-        _, cj, g = dr.while_loop(state=(UInt(0), T(0), g), cond=lambda i, cj, g: i < Mo,
-                                 body=inner, labels=("i", "cj", "g"),
-                                 label="hintegral_chebyshev_coeff")
-        return j + 2, g, dr.fma(dr.gather(T, mom, j), cj, acc)
-
-    _, g, acc = dr.while_loop(state=(UInt(0), g, T(0)), cond=lambda j, g, acc: j < Mo, body=coeff,
-                              labels=("j", "g", "acc"), label="hintegral_chebyshev_integrate")
-    return _finish(dbeta * acc, alpha, dbeta)
+@dr.syntax
+def _chebyshev_integral(T, M, ct, mom, g):
+    """sum over even j of moments_j c_j with c_j = sum_i cos_table[j, i] g_i: the exact integral
+    of the Chebyshev interpolant (odd T_j integrate to 0)."""
+    j = dr.uint32_array_t(T)(0)  # coefficient index, 0, 2, 4, ... < M
+    acc = T(0)                    # integral of the interpolant so far
+    while dr.hint(j < M, label="hintegral_chebyshev_integrate", include=[g]):
+        i = dr.uint32_array_t(T)(0)  # point index of the inner sum, 0 .. M-1
+        cj = T(0)                     # coefficient c_j (times M/2)
+        while dr.hint(i < M, label="hintegral_chebyshev_coeff", include=[g]):
+            cj = dr.fma(dr.gather(T, ct, j * M + i), g[i], cj)
+            i += 1
+        acc = dr.fma(dr.gather(T, mom, j), cj, acc)
+        j += 2
+    return acc

@@ -76,7 +76,7 @@ odd n = 101, beta2 = pi/2: fails for alpha < 0.008). The arc-length kernel (:mod
 such gap.
 
 Everything per lane: ``n`` (an integer-valued float array), ``eps`` and all thresholds enter the
-kernel as opaque values, loops with per-lane trip counts are symbolic ``dr.while_loop`` s.
+kernel as opaque values, loops with per-lane trip counts are symbolic (``@dr.syntax`` loops).
 """
 import math
 from functools import lru_cache
@@ -170,7 +170,6 @@ def _closed(D, n, alpha, lo, hi, sin_d, hi_horizon, active):
     even = dr.floor(half) == half
     N = UInt(dr.select(even, half, (n + 1) * 0.5))
     N = dr.select(active, N, 0)
-    trunc = D(_TRUNC)
 
     # --- Even n, eqs. (9)-(11) -------------------------------------------------------------------
     d1 = z1 * c + cl
@@ -179,49 +178,74 @@ def _closed(D, n, alpha, lo, hi, sin_d, hi_horizon, active):
     th2 = dr.select(d2 > 0, s2 * sh / dr.select(d2 > 0, d2, 1), 0)
     head = dr.atan(th2) - dr.atan(th1)
     Ne = dr.select(even, N, 0)
-    Nf = D(Ne)
+    L_even = head + _even_terms(D, Ne, s2, c * sl / z1s, c * sh / z2s, r1, r2, head)
 
-    def even_body(j, E, b, sj1, sj2, acc, last, done):
+    # --- Odd n, eqs. (12)-(14) -------------------------------------------------------------------
+    No = dr.select(even, 0, N)
+    O1 = 2 * s * dr.atan2(s * sin_d, dr.fma(s2 * sl, sh, cl * ch))
+    L_odd = 0.5 * _odd_terms(D, No, s2, c2 * sl * cl, c2 * sh * ch, r1, r2, O1)
+    return dr.select(even, L_even, L_odd)
+
+
+@dr.syntax
+def _even_terms(D, N, s2, sj1, sj2, r1, r2, head):
+    """The sum of the even-n closed form (9)-(11), n = 2N: sum_{j=1}^{N} -(-1)^j binom(N, j) E_j,
+    E_j by its recurrence from s_{k,j} of (10c) (``sj1``, ``sj2`` start at s_{k,1} and advance by
+    ``r_k`` = (s/zeta_k)^2). Stops per lane after N terms, or once the terms decrease and fall
+    below _TRUNC of ``head`` + the partial sum."""
+    trunc = D(_TRUNC)
+    Nf = D(N)
+    j = dr.uint32_array_t(D)(1)  # term index, 1 .. N
+    E = D(0)                      # E_j of (10b), E_0 = 0
+    b = D(1)                      # binom(N, j), by its product recurrence
+    acc = D(0)                    # partial sum
+    last = D(math.inf)            # |previous term|: stop only on decreasing terms
+    done = N == 0                 # lane finished
+    # sj1, sj2 (arguments) are loop variables too: s_{1,j}, s_{2,j} of (10c)
+    while dr.hint((j <= N) & ~done, label="hintegral_paper_closed_even"):
         jf = D(j)
         E = s2 / (2 * jf - 1) * (sj2 - sj1 + 2 * (jf - 1) * E)
         b = b * (Nf - jf + 1) / jf
         term = dr.select(j % 2 == 0, b, -b) * E
         acc = acc - term
         done = (dr.abs(term) <= trunc * dr.abs(head + acc)) & (dr.abs(term) <= last)
-        return j + 1, E, b, sj1 * r1, sj2 * r2, acc, dr.abs(term), done
+        sj1, sj2 = sj1 * r1, sj2 * r2
+        last = dr.abs(term)
+        j += 1
+    return acc
 
-    state = (UInt(1), D(0), D(1), c * sl / z1s, c * sh / z2s, D(0), D(math.inf), Ne == 0)
-    _, _, _, _, _, acc_e, _, _ = dr.while_loop(
-        state=state, cond=lambda j, E, b, sj1, sj2, acc, last, done: (j <= Ne) & ~done,
-        body=even_body, labels=("j", "E", "b", "sj1", "sj2", "acc", "last", "done"),
-        label="hintegral_paper_closed_even")
-    L_even = head + acc_e
 
-    # --- Odd n, eqs. (12)-(14) -------------------------------------------------------------------
-    No = dr.select(even, 0, N)
-    Nof = D(No)
-    O1 = 2 * s * dr.atan2(s * sin_d, dr.fma(s2 * sl, sh, cl * ch))
-
-    def odd_body(j, O, Op, b, sj1, sj2, acc, last, done):
+@dr.syntax
+def _odd_terms(D, N, s2, sj1, sj2, r1, r2, O1):
+    """The sum of the odd-n closed form (12)-(14), n = 2N - 1: sum_{j=1}^{N} (-1)^(j+1) binom(N, j)
+    O_j, O_1 = ``O1`` (the arctangent difference of (14a)) and O_j by its three-term recurrence
+    from s_{k,j} of (10c) (``sj1``, ``sj2`` start at s_{k,1} and advance by ``r_k`` from j = 2 on).
+    Stops like :func:`_even_terms`."""
+    trunc = D(_TRUNC)
+    Nf = D(N)
+    j = dr.uint32_array_t(D)(1)  # term index, 1 .. N
+    O = D(0)                      # O_{j-1} (O_j once the body has run)
+    Op = D(0)                     # O_{j-2} (O_{j-1} once the body has run)
+    b = D(1)                      # binom(N, j)
+    acc = D(0)                    # partial sum
+    last = D(math.inf)            # |previous term|
+    done = N == 0                 # lane finished
+    # sj1, sj2 (arguments) are loop variables too: s_{1,j}, s_{2,j} of (10c)
+    while dr.hint((j <= N) & ~done, label="hintegral_paper_closed_odd"):
         jf = D(j)
-        adv = j >= 2                     # s_{k,j} = (s/zeta_k)^2 s_{k,j-1}, (10c)
+        adv = j >= 2
         sj1 = dr.select(adv, sj1 * r1, sj1)
         sj2 = dr.select(adv, sj2 * r2, sj2)
         On = (sj1 - sj2 + (jf - 1.5) * (1 + s2) * O - (jf - 2) * s2 * Op) / dr.maximum(jf - 1, 1)
         On = dr.select(j == 1, O1, On)
-        b = b * (Nof - jf + 1) / jf
+        b = b * (Nf - jf + 1) / jf
         term = dr.select(j % 2 == 1, b, -b) * On
         acc = acc + term
         done = (dr.abs(term) <= trunc * dr.abs(acc)) & (dr.abs(term) <= last)
-        return j + 1, On, O, b, sj1, sj2, acc, dr.abs(term), done
-
-    state = (UInt(1), D(0), D(0), D(1), c2 * sl * cl, c2 * sh * ch, D(0), D(math.inf), No == 0)
-    _, _, _, _, _, _, acc_o, _, _ = dr.while_loop(
-        state=state, cond=lambda j, O, Op, b, sj1, sj2, acc, last, done: (j <= No) & ~done,
-        body=odd_body, labels=("j", "O", "Op", "b", "sj1", "sj2", "acc", "last", "done"),
-        label="hintegral_paper_closed_odd")
-    L_odd = 0.5 * acc_o
-    return dr.select(even, L_even, L_odd)
+        O, Op = On, O
+        last = dr.abs(term)
+        j += 1
+    return acc
 
 
 def _gauss_order(x, orders, T):
