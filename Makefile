@@ -1,5 +1,5 @@
 # mitsuba-hintegral: two commands for a fresh machine.
-#   make demo   render the demo scene analytically and with Mitsuba's path tracer
+#   make demo   render the demo scene analytically and with Mitsuba's path tracer (hintegral demo)
 #   make test   run the test suite
 # Both create .venv (pinned by constraints.txt) and make sure Dr.Jit finds an LLVM >= 16.
 
@@ -26,7 +26,7 @@ test: $(STAMP)
 	@$(RUN) $(PY) -m pytest -q
 
 demo: $(STAMP)
-	@$(RUN) $(PY) -m mitsuba_hintegral.demo
+	@$(RUN) $(VENV)/bin/hintegral demo -o demo-out
 
 bench: $(STAMP)
 	@$(RUN) $(PY) benchmarks/run.py

@@ -1,4 +1,4 @@
-"""The ``hintegral`` command line: ``render``, ``reference`` and ``compare``.
+"""The ``hintegral`` command line: ``render``, ``reference``, ``compare`` and ``demo``.
 
 ::
 
@@ -11,6 +11,7 @@
     hintegral compare A.exr B.exr [--png DIFF.png] [--figure FIG.png] [--check] [--json]
                      [--z 4] [--rel-floor 1e-3] [--abs-floor 1e-3] [--min-pass 0.9975]
                      [--bias-k 1] [--bias-tol 1e-3]
+    hintegral demo [-o DIR] [--scene NAME|SCENE.xml] [--res N] [--spp N] [--variant V]
 
 ``reference`` keeps a checkpoint beside its output (``REF.exr.ckpt.npz``: running float64 sums,
 passes and seeds done, scene hash, resolution, variant; written atomically after every pass,
@@ -184,6 +185,19 @@ def build_parser():
     p.add_argument("--bias-tol", type=_nonneg_float, default=None, metavar="TOL",
                    help="bias check tolerance TOL (default 1e-3)")
     p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser("demo", help="render a shipped scene analytically and with the path "
+                                    "tracer, and compare them")
+    p.add_argument("-o", "--output", default="demo-out", metavar="DIR",
+                   help="output folder (default demo-out)")
+    p.add_argument("--scene", default="plane_rect.xml", metavar="NAME|SCENE.xml",
+                   help="a shipped scene's name or a scene file (default plane_rect.xml)")
+    p.add_argument("--res", type=_positive_int, default=256, metavar="N",
+                   help="image size N x N (default 256)")
+    p.add_argument("--spp", type=_positive_int, default=256, metavar="N",
+                   help="path tracer samples per pixel (default 256)")
+    p.add_argument("--variant", default="llvm_ad_rgb", help="Mitsuba variant (default llvm_ad_rgb)")
+    p.set_defaults(func=_cmd_demo)
     return parser
 
 
@@ -320,6 +334,16 @@ def _cmd_compare(args):
             raise UsageError(f"compare --check: {args.b} has no variance channels")
         return EXIT_OK if stats.ok else EXIT_CHECK_FAILED
     return EXIT_OK
+
+
+def _cmd_demo(args):
+    from . import demo
+
+    if os.path.exists(args.output) and not os.path.isdir(args.output):
+        raise UsageError(f"{args.output}: is not a directory")
+    status = demo.run(args.output, scene=args.scene, res=args.res, spp=args.spp,
+                      variant=args.variant)
+    return EXIT_OK if status == 0 else EXIT_CHECK_FAILED
 
 
 # --------------------------------------------------------------------------------------------

@@ -1,62 +1,79 @@
-"""``make demo``: the demo scene rendered analytically and with Mitsuba's path tracer, compared.
+"""``hintegral demo``: the demo scene rendered analytically and with Mitsuba's path tracer, compared.
 
-Writes to ``demo-out/`` (or the folder given as the first argument):
+Writes to ``demo-out/`` (or the folder given with ``-o``):
 
 * ``analytic.exr`` -- ``hintegral`` (with per-pixel variance of its pixel-footprint integration),
 * ``path.exr``     -- Mitsuba's ``path`` integrator (max_depth=2) with per-pixel variance,
-* ``side_by_side.png`` -- analytic | path | |difference| (tone-mapped), and the comparison numbers.
+* ``side_by_side.png`` -- analytic | path | 8·|difference| (one tone map,
+  :func:`mitsuba_hintegral.analysis.figures.display`), and prints the comparison numbers.
 
-Run: ``python -m mitsuba_hintegral.demo [OUTDIR] [--scene SCENE.xml] [--res N] [--spp N]``.
+The scene is one of the package's shipped scenes (:func:`scenes_dir`), so the demo runs from an
+installed wheel in any folder: ``hintegral demo [-o DIR] [--scene NAME|PATH] [--res N] [--spp N]``.
 """
-import argparse
+import importlib.resources
 import os
-import sys
 import time
+from pathlib import Path
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-DEFAULT_SCENE = os.path.join(HERE, "..", "scenes", "plane_rect.xml")
+DEFAULT_SCENE = "plane_rect.xml"
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(prog="hintegral-demo", description=__doc__.splitlines()[0])
-    ap.add_argument("outdir", nargs="?", default="demo-out")
-    ap.add_argument("--scene", default=DEFAULT_SCENE)
-    ap.add_argument("--res", type=int, default=256)
-    ap.add_argument("--spp", type=int, default=256, help="path tracer samples per pixel")
-    ap.add_argument("--variant", default="llvm_ad_rgb")
-    args = ap.parse_args(argv)
+def scenes_dir():
+    """The folder of the shipped scenes (XML files and ``meshes/``) as a real path.
 
+    Installed, they are package data under ``mitsuba_hintegral/scenes/`` (mapped from the
+    repository's top-level ``scenes/`` by pyproject.toml); in a source checkout that is not
+    installed as a wheel the repository's ``scenes/`` itself is used.
+    """
+    installed = importlib.resources.files("mitsuba_hintegral") / "scenes"
+    if installed.is_dir():
+        return Path(os.fspath(installed))
+    return Path(__file__).resolve().parent.parent / "scenes"
+
+
+def shipped_scene(name):
+    """The path of shipped scene ``name`` (``'plane_rect'`` or ``'plane_rect.xml'``), or ``name``
+    itself when it names an existing file."""
+    if os.path.isfile(name):
+        return os.fspath(name)
+    return os.fspath(scenes_dir() / (name if name.endswith(".xml") else name + ".xml"))
+
+
+def run(outdir="demo-out", scene=DEFAULT_SCENE, res=256, spp=256, variant="llvm_ad_rgb"):
+    """Render the demo into ``outdir`` and print the comparison; returns 0 when the analytic
+    image passes the acceptance rule against the path-traced one
+    (:attr:`mitsuba_hintegral.analysis.compare.Stats.ok`), else 1."""
     from . import reference
-    reference.set_variant(args.variant)
     from .analysis import compare, figures
     from .io import exrio
 
-    os.makedirs(args.outdir, exist_ok=True)
-    res = (args.res, args.res)
-    print(f"scene {os.path.relpath(args.scene)} at {args.res}x{args.res}, variant {args.variant}")
+    reference.set_variant(variant)
+    scene_path = shipped_scene(scene)
+    os.makedirs(outdir, exist_ok=True)
+    resolution = (res, res)
+    print(f"scene {os.path.basename(scene_path)} at {res}x{res}, variant {variant}")
 
     t = time.time()
-    analytic = reference.render(args.scene, integrator="hintegral", spp=16, variance=True, resolution=res)
+    analytic = reference.render(scene_path, integrator="hintegral", spp=16, variance=True,
+                                resolution=resolution)
     ta = time.time() - t
     t = time.time()
-    traced = reference.render_reference(args.scene, spp=args.spp, seed=1, resolution=res)
+    traced = reference.render_reference(scene_path, spp=spp, seed=1, resolution=resolution)
     tp = time.time() - t
 
-    files = {"analytic": os.path.join(args.outdir, "analytic.exr"), "path": os.path.join(args.outdir, "path.exr")}
+    files = {"analytic": os.path.join(outdir, "analytic.exr"),
+             "path": os.path.join(outdir, "path.exr")}
     exrio.write_exr(files["analytic"], analytic.channels(), analytic.metadata)
     exrio.write_exr(files["path"], traced.channels(), traced.metadata)
-    png = os.path.join(args.outdir, "side_by_side.png")
+    png = os.path.join(outdir, "side_by_side.png")
     figures.write_side_by_side(png, analytic.mean, traced.mean)
 
-    stats = compare.compare(analytic.mean, traced.mean, var_a=analytic.variance, var_b=traced.variance)
+    stats = compare.compare(analytic.mean, traced.mean, var_a=analytic.variance,
+                            var_b=traced.variance)
     print(f"analytic (hintegral, 16 spp for pixel antialiasing): {ta:6.2f} s (incl. kernel compilation)")
-    print(f"path tracer (path, max_depth=2, {args.spp} spp):       {tp:6.2f} s")
+    print(f"path tracer (path, max_depth=2, {spp} spp):       {tp:6.2f} s")
     print("analytic vs path:")
     for line in stats.lines():
         print("  " + line)
     print("wrote " + ", ".join(os.path.relpath(p) for p in (*files.values(), png)))
     return 0 if stats.ok else 1
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from ..errors import UsageError
 from ..io.atomic import atomic_output
 from .compare import Z_THRESHOLD
 
@@ -40,8 +41,12 @@ def display(image, white):
 
 
 def _figure(width, height, dpi):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+    except ImportError:
+        raise UsageError("figures need matplotlib, which is not installed: pip install "
+                         "'mitsuba-hintegral[plots]' (or matplotlib)") from None
 
     fig = Figure(figsize=(width, height), dpi=dpi, layout="constrained")
     FigureCanvasAgg(fig)
