@@ -3,7 +3,8 @@
 ::
 
     hintegral render SCENE.xml -o OUT.exr [--integrator hintegral|path|NAME] [--spp N]
-                     [--seed S] [--variant V] [--max-depth D] [--resolution WxH] [--variance]
+                     [--seed S] [--variant V] [--max-depth D] [--resolution WxH]
+                     [--variance | --no-variance]
     hintegral reference SCENE.xml -o REF.exr --spp N [--seed S] [--spp-per-pass K]
                      [--resolution WxH] [--variant V] [--max-depth D] [-D NAME=VALUE]
                      [--resume | --restart] [--scheduler tcp://HOST:8786] [--quiet]
@@ -136,8 +137,11 @@ def build_parser():
     scene_options(p, "hintegral")
     p.add_argument("--spp", type=_positive_int, default=None,
                    help="samples per pixel (default: the scene's sampler)")
-    p.add_argument("--variance", action="store_true",
-                   help="also store per-pixel variance (renders in passes; needs a box filter)")
+    p.add_argument("--variance", action=argparse.BooleanOptionalAction, default=None,
+                   help="store per-pixel variance (renders in passes; needs a box filter). "
+                        "Default: on for the analytic integrator where the film has a box "
+                        "filter (its pixel-sampling variance, so that compare counts its "
+                        "noise), off otherwise")
     p.set_defaults(func=_cmd_render)
 
     p = sub.add_parser("reference", help="Monte Carlo reference with per-pixel variance")
@@ -243,11 +247,15 @@ def _cmd_render(args):
 
     _check_output(args.output)
     reference.set_variant(args.variant)
+    variance = "auto" if args.variance is None else args.variance
     image = reference.render(args.scene, integrator=args.integrator, spp=args.spp,
-                             seed=args.seed, max_depth=args.max_depth, variance=args.variance,
+                             seed=args.seed, max_depth=args.max_depth, variance=variance,
                              spp_per_pass=args.spp_per_pass, resolution=args.resolution,
                              params=dict(args.define) or None)
     _write(args, image)
+    if image.metadata.get("variance_skipped"):
+        print(f"note: no per-pixel variance: {image.metadata['variance_skipped']}; compare will "
+              f"treat this image as exact")
     return EXIT_OK
 
 
@@ -325,6 +333,9 @@ def _cmd_compare(args):
         print(json.dumps(record | {"ok": stats.ok}, indent=2))
     else:
         print(f"A: {args.a}\nB: {args.b}")
+        if stats.has_variance and not stats.a_has_variance:
+            print("note: A has no variance channels: the z-test treats A as exact (only B's "
+                  "noise counts); render it with variance (hintegral render does by default)")
         print("\n".join(stats.lines()))
         for out in (args.png, args.figure):
             if out is not None:

@@ -389,6 +389,41 @@ def test_cli_reference_render_compare(tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["diff.png", "img.exr", "ref.exr", "ref.exr.ckpt.npz"]
 
 
+def test_cli_analytic_render_has_variance_by_default(tmp_path, capsys, clean):
+    """hintegral render with the analytic integrator stores its pixel-sampling variance unless
+    told not to (--no-variance) or the film cannot give it (not a box filter: a one-line note);
+    compare says in one line when A has none (the z-test then treats A as exact)."""
+    out, plain = tmp_path / "a.exr", tmp_path / "plain.exr"
+    assert cli.main(["render", STOCK_SCENE, "-o", str(out), "--spp", "8"]) == 0
+    channels, meta = exrio.read_exr(out)
+    assert {"var.R", "var.G", "var.B"} <= set(channels) and meta["spp"] == 8
+    assert meta["variance"] == reference.VARIANCE_NOTE and meta["kind"] == "render"
+    var = exrio.image_arrays(channels)[1]
+    assert np.all(var >= 0) and np.any(var > 0)  # edge pixels vary with the sub-pixel position
+    assert cli.main(["render", STOCK_SCENE, "-o", str(plain), "--spp", "8", "--no-variance"]) == 0
+    assert "var.R" not in exrio.read_exr(plain)[0]
+    # Both estimate the same pixel integrals: they differ by their noise (each with var) only.
+    diff = exrio.image_arrays(channels)[0] - exrio.image_arrays(exrio.read_exr(plain)[0])[0]
+    assert np.all(np.abs(diff) <= 6 * np.sqrt(2 * var) + 2e-3 * (1 + np.abs(diff)))
+    assert "note:" not in capsys.readouterr().out
+
+    gauss = tmp_path / "gauss.xml"
+    with open(STOCK_SCENE) as f:
+        gauss.write_text(f.read().replace('<rfilter type="box"/>', '<rfilter type="gaussian"/>'))
+    assert cli.main(["render", str(gauss), "-o", str(tmp_path / "g.exr"), "--spp", "4"]) == 0
+    note = [line for line in capsys.readouterr().out.splitlines() if line.startswith("note:")]
+    assert len(note) == 1 and "GaussianFilter" in note[0] and "'box'" in note[0], note
+    assert "var.R" not in exrio.read_exr(tmp_path / "g.exr")[0]
+
+    ref = tmp_path / "ref.exr"
+    exrio.write_exr(ref, exrio.image_channels(*exrio.image_arrays(channels)))
+    for a, expect in ((plain, 1), (out, 0)):
+        assert cli.main(["compare", str(a), str(ref)]) == 0
+        lines = capsys.readouterr().out.splitlines()
+        notes = [line for line in lines if "A has no variance channels" in line]
+        assert len(notes) == expect and all("treats A as exact" in n for n in notes), lines
+
+
 def test_cli_user_errors_are_one_line(tmp_path):
     bad_xml = tmp_path / "bad.xml"
     bad_xml.write_text("<scene version='3.0.0'><shape type='rectangle'>")

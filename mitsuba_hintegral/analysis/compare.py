@@ -64,6 +64,7 @@ class Stats:
     rel_bias: float
     rel_bias_channels: tuple
     nonfinite_pixels: int
+    a_has_variance: bool = False
     noise_rmse: float = None
     rel_bias_se_ref: float = None
     rel_bias_se: float = None
@@ -185,6 +186,7 @@ def compare(a, b, var_a=None, var_b=None, z_threshold=Z_THRESHOLD, rel_floor=REL
         nonfinite_pixels=int(np.count_nonzero(~finite.all(axis=-1))),
         z_threshold=z_threshold, rel_floor=rel_floor, abs_floor=abs_floor,
         min_pass_fraction=min_pass_fraction, bias_k=bias_k, bias_tol=bias_tol,
+        a_has_variance=var_a is not None,
     )
     if var_b is None:
         return stats

@@ -19,7 +19,8 @@ from ..errors import HIntegralError, ParameterError, SceneError, root_cause
 from .integrators import integrator_spec, make_integrator
 from .passes import accumulate, default_spp_per_pass, pass_seed
 from .sampling import MomentSums
-from .scene import film_size, load_scene, scene_sha256, scene_spp, set_resolution, set_variant
+from .scene import (check_box_filter, film_size, load_scene, scene_sha256, scene_spp,
+                    set_resolution, set_variant)
 
 __all__ = ["VARIANCE_NOTE", "Image", "image_metadata", "plugin_errors", "render_reference",
            "render"]
@@ -199,9 +200,13 @@ def render(scene, integrator="hintegral", spp=None, seed=0, max_depth=2, varianc
     ``mi.render`` explicitly). With ``variance=True`` the image is rendered like a reference
     (:func:`render_reference`: passes, box filter required, integrator must implement
     ``sample()``), so it carries its own per-pixel variance; useful for a z-test of an image
-    whose pixels still vary with the sub-pixel position. Other arguments as for
-    :func:`render_reference`; ``params`` are ``$name`` substitutions for a scene file. Returns
-    an :class:`Image` (``variance`` ``None`` unless asked).
+    whose pixels still vary with the sub-pixel position. ``variance='auto'`` (what
+    ``hintegral render`` does) means True for the analytic ``hintegral`` integrator, whose
+    per-pixel variance is its pixel-sampling variance and costs as much as the render itself,
+    when the film has a box filter and ``spp >= 2``; otherwise False, with the reason in the
+    metadata's ``variance_skipped``. Other arguments as for :func:`render_reference`;
+    ``params`` are ``$name`` substitutions for a scene file. Returns an :class:`Image`
+    (``variance`` ``None`` unless rendered with it).
     """
     import mitsuba as mi
 
@@ -209,6 +214,11 @@ def render(scene, integrator="hintegral", spp=None, seed=0, max_depth=2, varianc
     spp = scene_spp(scene, sensor) if spp is None else int(spp)
     if spp < 1:
         raise ParameterError(f"spp must be >= 1, got {spp}")
+    skipped = None
+    if isinstance(variance, str):
+        if variance != "auto":
+            raise ParameterError(f"variance must be True, False or 'auto', got {variance!r}")
+        variance, skipped = _auto_variance(scene, integrator, spp, sensor)
     if variance:
         return _in_passes("render", scene, path, active, spp, seed, spp_per_pass, integrator,
                           max_depth, sensor)
@@ -222,4 +232,24 @@ def render(scene, integrator="hintegral", spp=None, seed=0, max_depth=2, varianc
     seconds = time.perf_counter() - t0
     mean = _rgb_channels(scene, image, sensor)
     meta = image_metadata("render", scene, path, active, label, spp, seed, sensor, seconds)
+    if skipped:
+        meta["variance_skipped"] = skipped
     return Image(np.ascontiguousarray(mean), None, meta)
+
+
+def _auto_variance(scene, integrator, spp, sensor):
+    """``(variance, why not)`` for ``variance='auto'``: ``(True, None)`` for the analytic
+    integrator where its variance can be had, ``(False, reason)`` where it cannot, ``(False,
+    None)`` for other integrators."""
+    spec, _ = integrator_spec(integrator, None)
+    if spec is None or spec["type"] != "hintegral":
+        return False, None
+    if spp < 2:
+        return False, f"{spp} spp: the per-pixel variance needs at least 2"
+    try:
+        check_box_filter(scene, sensor)
+    except SceneError:
+        name = scene.sensors()[sensor].film().rfilter().class_name()
+        return False, (f"the film's rfilter is {name}, the per-pixel variance needs 'box' "
+                       f"(add <rfilter type=\"box\"/> to the film)")
+    return True, None
