@@ -11,7 +11,7 @@ What is measured (``python benchmarks/kernel_bench.py [--quick]``, or through ``
   n >= 20, where fixed-order rules in phi converge (for the G-vs-C comparison of the note).
 * Accuracy of each row: max and mean |L / L_ref - 1| over all lanes. L_ref is ``method='arc'`` in
   Float64 at tol 1e-8 on the float32-rounded inputs (the "fine reference"), itself checked on a
-  subset against the independent positive-term sums of ``tests/oracles.py`` (reported).
+  subset against the independent positive-term sums of ``tests/helpers/oracles.py`` (reported).
 * Mean integrand evaluations per L. For 'arc' the kernel does not report its per-lane Gauss order,
   so :func:`arc_numpy` re-implements the rule of ``kernel/arc.py`` in numpy float64 (reading the
   calibrated thresholds of ``kernel/arc_rule.py``) and counts the nodes per lane; its values are
@@ -124,12 +124,12 @@ def fine_reference(mi, mh, mix):
 
 
 def check_reference(mix, ref, count, seed=2):
-    """Max relative difference of ``ref`` from tests/oracles.L_sum on ``count`` random lanes."""
+    """Max relative difference of ``ref`` from tests/helpers/oracles.L_sum on ``count`` random lanes."""
     try:
         sys.path.insert(0, os.path.join(_util.ROOT, "tests"))
-        from oracles import L_sum
+        from helpers.oracles import L_sum
     except ImportError as e:  # pragma: no cover - oracle module missing
-        return {"error": f"tests/oracles.py unavailable: {e}"}
+        return {"error": f"tests/helpers/oracles.py unavailable: {e}"}
     rng = np.random.default_rng(seed)
     idx = rng.choice(len(ref), min(count, len(ref)), replace=False)
     s = subset(mix, idx)
@@ -626,7 +626,7 @@ def markdown(res):
         lines += [f"### Kernel, mix ({'a' if kind == 'uniform' else 'b'}) `{kind}` — {lanes} Float32 lanes",
                   "",
                   f"Reference: {m['reference']}; its max rel. diff. from the positive-term sums of "
-                  f"`tests/oracles.py` on {rc.get('lanes', 0)} lanes: {_e(rc.get('max_rel_diff_vs_oracle'))}.",
+                  f"`tests/helpers/oracles.py` on {rc.get('lanes', 0)} lanes: {_e(rc.get('max_rel_diff_vs_oracle'))}.",
                   "",
                   "| method | L/s (min kernel time) | kernel ms min / median | evals per L | max rel. err | mean rel. err |",
                   "|---|---:|---:|---:|---:|---:|"]

@@ -4,7 +4,7 @@ Measures max |L/L_ref - 1| of :func:`mitsuba_hintegral.kernel.paper.L_paper` ove
 grid for several (beta1, beta2) intervals, in Float64 and Float32 (llvm backend), and of its two
 limited ingredients alone: the closed forms (9)-(14) in double (binomial cancellation in n) and
 fixed Gauss-Legendre in phi (the spike at phi = pi/2 for small alpha). References: the
-positive-term sums of ``tests/oracles.py`` (numpy float64).
+positive-term sums of ``tests/helpers/oracles.py`` (numpy float64).
 
 Prints a Markdown summary. Run: ``python benchmarks/paper_region.py [--quick]``.
 """
@@ -24,7 +24,7 @@ import mitsuba as mi  # noqa: E402
 
 mi.set_variant("llvm_ad_rgb")
 from mitsuba_hintegral.kernel import baselines, paper  # noqa: E402
-from oracles import L_sum, rel_err  # noqa: E402
+from helpers.oracles import L_sum, rel_err  # noqa: E402
 
 HP = math.pi / 2
 TOL = 1e-3
@@ -112,7 +112,7 @@ def main(quick=False):
     ns = NS[::2] if quick else NS
     print("## Paper method (`L_paper`, eps = 1e-3): where it meets 1e-3\n")
     print(f"Grid: {len(ALPHAS)} alphas in [1e-6, π/2] (log + linear), n ∈ {ns}; reference: "
-          "positive-term sums (tests/oracles.py).")
+          "positive-term sums (tests/helpers/oracles.py).")
     for T, name in ((dr.llvm.ad.Float64, "Float64"), (dr.llvm.ad.Float, "Float32")):
         res = measure(T, paper.L_paper, intervals, ns)
         summarize(f"L_paper, {name} inputs", res, intervals, ns)

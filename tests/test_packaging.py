@@ -13,7 +13,7 @@ import pytest
 
 from mitsuba_hintegral import demo
 
-ROOT = os.path.normpath(os.path.join(os.path.dirname(__file__), ".."))
+from helpers.paths import ROOT
 
 
 def _files_under(folder, suffixes):

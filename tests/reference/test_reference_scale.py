@@ -24,29 +24,8 @@ from mitsuba_hintegral.io.atomic import write_npz_atomic
 from mitsuba_hintegral.reference import checkpoint, job, progress
 from mitsuba_hintegral.reference.checkpoint import Checkpoint, RunIdentity
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-STOCK_SCENE = os.path.join(HERE, "scenes", "stock_quad.xml")
-LLVM = "/usr/lib/x86_64-linux-gnu/libLLVM-19.so"
-
-
-def _env():
-    env = dict(os.environ)
-    if "DRJIT_LIBLLVM_PATH" not in env and os.path.exists(LLVM):
-        env["DRJIT_LIBLLVM_PATH"] = LLVM
-    env.pop("HINTEGRAL_TRACEBACK", None)
-    return env
-
-
-def _cli(*args, timeout=180):
-    return subprocess.run([sys.executable, "-m", "mitsuba_hintegral.cli", *map(str, args)],
-                          capture_output=True, text=True, env=_env(), timeout=timeout)
-
-
-def _one_line_error(err, fragment):
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("hintegral: error: "), err
-    assert fragment in lines[0], lines[0]
-
+from helpers import command
+from helpers.paths import STOCK_SCENE
 
 def _identity(**changes):
     base = dict(scene_sha256="a" * 64, assets_sha256="b" * 64, resolution="6x5",
@@ -213,7 +192,7 @@ def test_killed_reference_resumed_equals_uninterrupted(tmp_path):
     ckpt = checkpoint.checkpoint_path(killed)
     proc = subprocess.Popen([sys.executable, "-m", "mitsuba_hintegral.cli", "reference",
                              *map(str, common), "-o", str(killed)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=_env())
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=command.env())
     _wait_for_passes(proc, ckpt, 3)
     proc.send_signal(signal.SIGKILL)
     proc.wait(30)
@@ -224,11 +203,11 @@ def test_killed_reference_resumed_equals_uninterrupted(tmp_path):
     assert not killed.exists()
     assert "reference: " in err and "spp (" in err and "samples/s, ETA" in err  # plain lines
 
-    resumed = _cli("reference", *common, "-o", killed, "--resume")
+    resumed = command.run("reference", *common, "-o", killed, "--resume")
     assert resumed.returncode == 0, resumed.stderr
     assert "resuming" in resumed.stderr and "resumed at" in resumed.stdout
     straight = tmp_path / "straight.exr"
-    run = _cli("reference", *common, "-o", straight, "--quiet")
+    run = command.run("reference", *common, "-o", straight, "--quiet")
     assert run.returncode == 0 and run.stderr == "", run.stderr
 
     a, meta_a = exrio.read_exr(killed)
@@ -259,7 +238,7 @@ def test_sigterm_stops_with_a_note_and_a_usable_checkpoint(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "mitsuba_hintegral.cli", "reference",
                              STOCK_SCENE, "-o", str(out), "--spp", str(64 * 24),
                              "--spp-per-pass", "64", "--resolution", "128x96"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=_env())
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=command.env())
     assert _wait_for_passes(proc, checkpoint.checkpoint_path(out), 1) >= 1
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
@@ -273,30 +252,30 @@ def test_sigterm_stops_with_a_note_and_a_usable_checkpoint(tmp_path):
 def test_resume_refuses_other_runs_and_extends(tmp_path):
     out = tmp_path / "r.exr"
     base = ["reference", STOCK_SCENE, "-o", out, "--spp", 64, "--spp-per-pass", 16, "--quiet"]
-    assert _cli(*base).returncode == 0
+    assert command.run(*base).returncode == 0
     ck = checkpoint.checkpoint_path(out)
     before = open(ck, "rb").read()
 
-    proc = _cli(*base)  # neither --resume nor --restart: never overwrite passes silently
+    proc = command.run(*base)  # neither --resume nor --restart: never overwrite passes silently
     assert proc.returncode == 2
-    _one_line_error(proc.stderr, "use --resume to continue it or --restart")
-    proc = _cli(*base, "--resume", "--resolution", "16x12")
+    command.one_line_error(proc.stderr, "use --resume to continue it or --restart")
+    proc = command.run(*base, "--resume", "--resolution", "16x12")
     assert proc.returncode == 2
-    _one_line_error(proc.stderr, "resolution 32x24 (this run: 16x12)")
-    proc = _cli(*base, "--resume", "--variant", "scalar_rgb")
+    command.one_line_error(proc.stderr, "resolution 32x24 (this run: 16x12)")
+    proc = command.run(*base, "--resume", "--variant", "scalar_rgb")
     assert proc.returncode == 2
-    _one_line_error(proc.stderr, "variant llvm_ad_rgb (this run: scalar_rgb)")
+    command.one_line_error(proc.stderr, "variant llvm_ad_rgb (this run: scalar_rgb)")
     edited = tmp_path / "scene.xml"
     edited.write_text(open(STOCK_SCENE).read().replace("0.7, 0.5, 0.3", "0.7, 0.5, 0.31"))
-    proc = _cli("reference", edited, *base[2:], "--resume")
+    proc = command.run("reference", edited, *base[2:], "--resume")
     assert proc.returncode == 2
-    _one_line_error(proc.stderr, "not mixed in: scene file")
+    command.one_line_error(proc.stderr, "not mixed in: scene file")
     assert open(ck, "rb").read() == before  # refused checkpoints are left alone
 
-    proc = _cli(*base[:5], 128, *base[6:], "--resume")  # extend 64 -> 128 spp
+    proc = command.run(*base[:5], 128, *base[6:], "--resume")  # extend 64 -> 128 spp
     assert proc.returncode == 0, proc.stderr
     assert exrio.read_exr(out)[1]["spp"] == 128 and Checkpoint.load(ck).spp_done == 128
-    proc = _cli(*base, "--restart", "--discard-checkpoint")
+    proc = command.run(*base, "--restart", "--discard-checkpoint")
     assert proc.returncode == 0 and not os.path.exists(ck)
     assert exrio.read_exr(out)[1]["spp"] == 64
 
@@ -359,7 +338,7 @@ def test_progress_lines_bar_and_quiet():
 @pytest.fixture(scope="module")
 def cluster():
     distributed = pytest.importorskip("distributed")
-    for key, value in _env().items():  # the workers inherit DRJIT_LIBLLVM_PATH
+    for key, value in command.env().items():  # the workers inherit DRJIT_LIBLLVM_PATH
         os.environ.setdefault(key, value)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   host="127.0.0.1", dashboard_address=None,
@@ -413,17 +392,17 @@ def test_cli_scheduler_and_resume_across_executors(tmp_path, cluster):
     mixed, local = tmp_path / "mixed.exr", tmp_path / "local.exr"
     args = ["reference", STOCK_SCENE, "--spp", 64, "--spp-per-pass", 16, "--seed", 2,
             "--float32", "--quiet"]
-    assert _cli(*args[:3], 32, *args[4:], "-o", mixed).returncode == 0
-    proc = _cli(*args, "-o", mixed, "--resume", "--scheduler", cluster.scheduler_address)
+    assert command.run(*args[:3], 32, *args[4:], "-o", mixed).returncode == 0
+    proc = command.run(*args, "-o", mixed, "--resume", "--scheduler", cluster.scheduler_address)
     assert proc.returncode == 0, proc.stderr
-    assert _cli(*args, "-o", local).returncode == 0
+    assert command.run(*args, "-o", local).returncode == 0
     a, b = exrio.read_exr(mixed)[0], exrio.read_exr(local)[0]
     assert all(np.array_equal(a[c], b[c]) for c in a)
 
-    proc = _cli(*args, "-o", tmp_path / "x.exr", "--scheduler", "tcp://127.0.0.1:9",
+    proc = command.run(*args, "-o", tmp_path / "x.exr", "--scheduler", "tcp://127.0.0.1:9",
                 "--connect-timeout", 2)
     assert proc.returncode == 2
-    _one_line_error(proc.stderr, "cannot reach the Dask scheduler at tcp://127.0.0.1:9")
+    command.one_line_error(proc.stderr, "cannot reach the Dask scheduler at tcp://127.0.0.1:9")
 
 
 # --------------------------------------------------------------------------------------------
@@ -449,7 +428,7 @@ def test_disk_full_keeps_previous_output_and_checkpoint(tmp_path, monkeypatch, c
     monkeypatch.setattr(np, "savez", full)
     assert cli.main(_reference_args(out, "--restart")) == 2
     err = capsys.readouterr().err
-    _one_line_error(err, "cannot write the checkpoint (No space left on device)")
+    command.one_line_error(err, "cannot write the checkpoint (No space left on device)")
     assert "previous checkpoint is untouched" in err
     monkeypatch.undo()
     assert out.read_bytes() == old_exr and open(ck, "rb").read() == old_ck
@@ -459,7 +438,7 @@ def test_disk_full_keeps_previous_output_and_checkpoint(tmp_path, monkeypatch, c
     monkeypatch.setattr(exrio, "_encode_file", full)
     assert cli.main(_reference_args(out, "--spp", 64, "--resume")) == 2
     err = capsys.readouterr().err
-    _one_line_error(err, "No space left on device")
+    command.one_line_error(err, "No space left on device")
     assert "all 4 passes are saved" in err and out.read_bytes() == old_exr
     monkeypatch.undo()
     image, info = job.run_reference(STOCK_SCENE, out, spp=64, spp_per_pass=16, resume=True,
@@ -492,17 +471,17 @@ def readonly_dir(tmp_path):
 
 def test_read_only_output_folder(readonly_dir, tmp_path):
     old = (readonly_dir / "r.exr").read_bytes()
-    proc = _cli(*_reference_args(readonly_dir / "r.exr"))
+    proc = command.run(*_reference_args(readonly_dir / "r.exr"))
     assert proc.returncode == 2
-    _one_line_error(proc.stderr, "is not writable")
+    command.one_line_error(proc.stderr, "is not writable")
     assert (readonly_dir / "r.exr").read_bytes() == old
     assert sorted(os.listdir(readonly_dir)) == ["r.exr"]
     # A read-only file system (sysfs for root) and a file where a directory is expected.
     for target, fragment in (("/sys/ref.exr", "not writable"),
                              (str(tmp_path / "ro" / "r.exr" / "x.exr"), "is not a directory")):
-        proc = _cli(*_reference_args(target))
+        proc = command.run(*_reference_args(target))
         assert proc.returncode == 2
-        _one_line_error(proc.stderr, fragment)
+        command.one_line_error(proc.stderr, fragment)
 
 
 def test_compare_figure_and_bad_reference_files(tmp_path):
@@ -534,9 +513,9 @@ def test_compare_figure_and_bad_reference_files(tmp_path):
                            ("gray.exr", "missing channel(s) R, G, B"),
                            ("none.exr", "no such file")):
         out = tmp_path / f"fig-{name}.png"
-        proc = _cli("compare", tmp_path / "a.exr", tmp_path / name, "--figure", out)
+        proc = command.run("compare", tmp_path / "a.exr", tmp_path / name, "--figure", out)
         assert proc.returncode == 2, (name, proc.stderr)
-        _one_line_error(proc.stderr, fragment)
+        command.one_line_error(proc.stderr, fragment)
         assert not out.exists()
 
 

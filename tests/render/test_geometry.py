@@ -1,4 +1,4 @@
-"""``lobe_integral`` against brute-force 2-D quadrature over the light's plane (tests/bruteforce.py).
+"""``lobe_integral`` against brute-force 2-D quadrature over the light's plane (tests/helpers/bruteforce.py).
 
 What is checked, per case family, for n in NS (integers 1 ... 1000 and n = 7.5, passed per lane
 as a float array), Float64 (``Array3f64``) and Float32 (``mi.Vector3f``), each polygon given three
@@ -33,8 +33,6 @@ it agrees with the n = 1 closed form to ~1e-15 and with an independent signed-fa
 limits both to ~1e-12 relative. Either way it is >= 1e6 times tighter than the tolerances above.
 """
 import math
-import os
-import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,8 +42,7 @@ import drjit as dr
 import mitsuba as mi
 from drjit.llvm.ad import Array3f64
 
-sys.path.insert(0, os.path.dirname(__file__))
-import bruteforce as bf  # noqa: E402
+from helpers import bruteforce as bf  # noqa: E402
 
 import mitsuba_hintegral  # noqa: E402
 

@@ -21,9 +21,11 @@ import pytest
 
 import mitsuba_hintegral as mh
 
+from helpers import paths
+
 HALF_PI = math.pi / 2
 F32_HALF_PI = float(np.float32(HALF_PI))  # 1.5707963705..., > pi/2: the float32 horizon
-DATA = pathlib.Path(__file__).parent / "data" / "kernel_reference.npz"
+DATA = pathlib.Path(paths.DATA) / "kernel_reference.npz"
 
 TYPES = {"Float32": (lambda: mi.Float, np.float32), "Float64": (lambda: mi.Float64, np.float64)}
 
@@ -456,19 +458,32 @@ def test_bad_L_arc_input(kwargs, match, array_match):
 
 
 def test_valid_edges_pass_validation():
-    """The closed ends of every range are accepted (scalars and check=True arrays)."""
+    """The closed ends of every range are accepted (scalars and check=True arrays), and give the
+    exact values they are about: 0 for alpha = 0 or beta1 = beta2, beta2 - beta1 for alpha = pi/2
+    (sin alpha = 1: the integrand vanishes)."""
+    def exact(x, expected):
+        got = np.asarray(x)
+        return got.dtype.type(expected), got
+
     for n in (1, 1.0, 10 ** 6):
-        mh.L(n, 0.0, 0.0, 0.0)
-        mh.L(n, HALF_PI, 0.0, HALF_PI)
-        mh.L(n, HALF_PI, HALF_PI, HALF_PI)
-        mh.L_arc(n, 0.0, 0.0, 0.0)
-        mh.L_arc(n, 1.0, 0.0, HALF_PI)
+        for value, expected in ((mh.L(n, 0.0, 0.0, 0.0), 0.0),
+                                (mh.L(n, HALF_PI, 0.0, HALF_PI), HALF_PI),
+                                (mh.L(n, HALF_PI, HALF_PI, HALF_PI), 0.0),
+                                (mh.L(n, HALF_PI, 0.25, 1.0), 0.75),
+                                (mh.L_arc(n, 0.0, 0.0, 0.0), 0.0),
+                                (mh.L_arc(n, 1.0, 0.0, HALF_PI), HALF_PI)):
+            want, got = exact(value, expected)
+            assert got.shape == (1,) and got[0] == want, (n, got, expected)
     for tol in (1e-8, 1e-2):
-        mh.L(3, 0.5, 0.1, 1.0, tol=tol)
-        mh.L_arc(3, 0.5, 0.1, 1.0, tol=tol)
+        for L in (mh.L(3, 0.5, 0.1, 1.0, tol=tol), mh.L_arc(3, 0.5, 0.1, 1.0, tol=tol)):
+            assert 0 < float(np.asarray(L)[0]) < 0.9  # inside (0, beta2 - beta1)
     F = mi.Float
-    mh.L(F([1, 2]), F([0, F32_HALF_PI]), F([0, 0]), F([F32_HALF_PI, F32_HALF_PI]), check=True)
-    mh.L_arc(F([1, 2]), F([0, 1]), F([0, 0]), F([F32_HALF_PI, 0.5]), check=True)
+    got = np.asarray(mh.L(F([1, 2]), F([0, F32_HALF_PI]), F([0, 0]),
+                          F([F32_HALF_PI, F32_HALF_PI]), check=True))
+    assert got.tolist() == [0.0, np.float32(F32_HALF_PI)]
+    got = np.asarray(mh.L_arc(F([1, 2]), F([0, 1]), F([0, 0]), F([F32_HALF_PI, 0.5]),
+                              check=True))
+    assert got.tolist() == [0.0, np.float32(0.5)]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -7,6 +7,8 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
+from helpers import paths
+
 T = mi.ScalarTransform4f
 
 
@@ -168,10 +170,9 @@ def test_parameter_changes_do_not_recompile(clean):
 
 def test_monochrome_variant_matches_path(clean):
     """The same plugins in llvm_ad_mono: the analytic image agrees with Mitsuba's path tracer."""
-    import os
     from mitsuba_hintegral import reference
     from mitsuba_hintegral.analysis import compare
-    scene = os.path.join(os.path.dirname(__file__), "..", "scenes", "plane_rect.xml")
+    scene = paths.scene("plane_rect")
     try:
         traced = reference.render_reference(scene, spp=2048, seed=5, resolution=(32, 32),
                                             variant="llvm_ad_mono")
@@ -205,7 +206,7 @@ def test_flip_normals_emits_where_mitsuba_does(clean, flip, shape):
     if shape == "rectangle":
         lt = {"type": "rectangle", "to_world": tw}
     else:
-        lt = {"type": "ply", "filename": os.path.join(os.path.dirname(__file__), "..", "scenes", "meshes", "star.ply"),
+        lt = {"type": "ply", "filename": os.path.join(paths.SCENES, "meshes", "star.ply"),
               "face_normals": True, "to_world": tw}
     lt.update({"flip_normals": flip, "emitter": {"type": "ttarea", "radiance": 3.0}})
     d = {"type": "scene", "sensor": cam(res=16), "floor": floor({"type": "diffuse"}), "light": lt}

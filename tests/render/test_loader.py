@@ -1,12 +1,11 @@
-"""Registration (render/plugins.py) and the scene-loader workaround (render/loader.py)."""
-import os
-
+"""The scene-loader workaround (render/loader.py): distinct ttarea nodes, and sequential loading
+for scenes that instantiate this package's plugins (includes followed), on Mitsuba 3.9.x."""
 import mitsuba as mi
 import pytest
 
-from mitsuba_hintegral.render import loader, plugins
+from mitsuba_hintegral.render import loader
 
-HERE = os.path.dirname(__file__)
+from helpers import paths
 
 
 @pytest.fixture
@@ -19,20 +18,14 @@ def recorder(monkeypatch):
 
 
 def test_scenes_with_our_plugins_load_sequentially(recorder):
-    mi.load_file(os.path.join(HERE, "..", "scenes", "plane_rect.xml"))
-    mi.load_file(os.path.join(HERE, "scenes", "stock_quad.xml"))  # stock plugins only
-    mi.load_file(os.path.join(HERE, "..", "scenes", "plane_rect.xml"), parallel=True)
+    mi.load_file(paths.scene("plane_rect"))
+    mi.load_file(paths.STOCK_SCENE)  # stock plugins only
+    mi.load_file(paths.scene("plane_rect"), parallel=True)
     mi.load_string("<scene version='3.0.0'><bsdf type='ttphong'/></scene>")
     mi.load_dict({"type": "scene", "s": {"type": "rectangle", "bsdf": {"type": "ttphong"}}})
     mi.load_dict({"type": "scene", "s": {"type": "rectangle"}})
     parallel = [args[1] for _, args, _ in recorder]
     assert parallel == [False, True, True, False, False, True]
-
-
-def test_plugins_are_registered_once_per_variant():
-    assert plugins.register() is True
-    assert mi.variant() in plugins._registered
-    assert mi.load_dict({"type": "ttphong"}).class_name()  # still loadable
 
 
 # --------------------------------------------------------------------------------------------

@@ -21,9 +21,10 @@ from mitsuba_hintegral import reference
 from mitsuba_hintegral.analysis import compare
 from mitsuba_hintegral.io import exrio
 
-ROOT = os.path.join(os.path.dirname(__file__), "..")
-SCENES = sorted(glob.glob(os.path.join(ROOT, "scenes", "*.xml")))
-REFS = os.path.join(os.path.dirname(__file__), "references")
+from helpers import paths
+
+SCENES = sorted(glob.glob(os.path.join(paths.SCENES, "*.xml")))
+REFS = paths.REFERENCES
 
 
 def names():
@@ -45,7 +46,7 @@ def test_every_scene_has_a_reference():
 
 @pytest.mark.parametrize("name", names())
 def test_analytic_matches_reference(clean, name):
-    scene = os.path.join(ROOT, "scenes", name + ".xml")
+    scene = paths.scene(name)
     ref_path = os.path.join(REFS, name + ".exr")
     if not os.path.exists(ref_path):
         pytest.fail(f"missing reference {ref_path}: run 'make references'")
@@ -61,7 +62,7 @@ def test_analytic_matches_reference(clean, name):
 
 def test_live_path_render_agrees(clean):
     """A short path-traced render now (not a stored file) against the analytic image."""
-    scene = os.path.join(ROOT, "scenes", "plane_rect.xml")
+    scene = paths.scene("plane_rect")
     res = (32, 32)
     traced = reference.render_reference(scene, spp=1024, seed=7, resolution=res)
     img = analytic(scene, res)
@@ -80,7 +81,7 @@ def test_regression_detects_a_wrong_exponent(clean):
         pytest.fail(f"missing reference {ref_path}: run 'make references'")
     ref_mean, ref_var = exrio.image_arrays(exrio.read_exr(ref_path)[0])
     h, w = ref_mean.shape[:2]
-    scene = reference.load_scene(os.path.join(ROOT, "scenes", name + ".xml"), resolution=(w, h),
+    scene = reference.load_scene(paths.scene(name), resolution=(w, h),
                                  params={"sampler": "stratified"})
     params = mi.traverse(scene)
     key = [k for k in params.keys() if k.endswith("bsdf.exponent")][0]

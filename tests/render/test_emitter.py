@@ -6,7 +6,7 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
-SCENES = os.path.join(os.path.dirname(__file__), "..", "scenes")
+from helpers.paths import SCENES
 
 
 def scene_dict(emitter_type, light_shape="rectangle"):

@@ -7,8 +7,7 @@ import pytest
 
 from mitsuba_hintegral.render import polygons
 
-HERE = os.path.dirname(__file__)
-SCENES = os.path.join(HERE, "..", "scenes")
+from helpers.paths import SCENES
 
 
 def loop_area(V, normal):

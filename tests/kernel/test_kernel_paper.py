@@ -1,7 +1,7 @@
 """Tests of the paper's methods: Tsumagari's adaptive program (``method='paper'``), its closed
 forms (9)-(14) and series (15)-(16), Table 1 re-derived, and the G / C baselines.
 
-References are independent of the kernels (``tests/oracles.py``): scipy's incomplete beta function
+References are independent of the kernels (``tests/helpers/oracles.py``): scipy's incomplete beta function
 for (beta1, beta2) = (0, pi/2) and positive-term finite sums in numpy float64 for any interval.
 """
 import math
@@ -13,7 +13,7 @@ import pytest
 
 import mitsuba_hintegral as mh
 from mitsuba_hintegral.kernel import baselines, paper
-from oracles import L_horizon, L_sum, rel_err
+from helpers.oracles import L_horizon, L_sum, rel_err
 
 HP = math.pi / 2
 EPS = 1e-3
