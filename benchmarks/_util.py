@@ -1,6 +1,6 @@
 """Shared helpers of the benchmarks: Mitsuba setup, kernel timing, atomic output, machine facts.
 
-Timing follows DESIGN.md section 4: ``mi.render`` and the kernel return unevaluated arrays, so a
+Timing follows docs/design.md §5: ``mi.render`` and the kernel return unevaluated arrays, so a
 timed call is ``dr.eval`` + ``dr.sync_thread``, and the time reported is the sum of the
 ``execution_time`` of every kernel Dr.Jit launched for it (``dr.kernel_history()``, milliseconds),
 which excludes tracing and compilation. Every measurement is preceded by a warm-up call (which

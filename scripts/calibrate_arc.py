@@ -5,7 +5,7 @@ scaled interval length x = h*sqrt(n+1) for which the M-point rule on [lambda1, l
 (general rule) or the positive half of the symmetric 2M-point rule on [0, h] (lambda1 = 0)
 integrates S_m(D) = -expm1(m*log1p(-D))/D, D = sigma^2 + k^2 sin^2(lambda), to a relative error
 below ``GAUSS_SHARE * tol`` over a grid of n, sigma and lambda1. The cut parameter is
-delta = DELTA_SHARE * tol (see DESIGN.md section 7; the tail beyond the cut is exact up to delta).
+delta = DELTA_SHARE * tol (see docs/design.md §2; the tail beyond the cut is exact up to delta).
 
 Lanes with non-integer n get a second rule (``*_FRACTIONAL``), calibrated on ``NS_FRACTIONAL``
 and never less conservative than the integer rule: for non-integer n, (k cos lambda)^(n+1) is not

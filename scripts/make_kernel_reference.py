@@ -5,7 +5,7 @@
 
 Primary formula (exact, positive terms, evaluated with mpmath at ``DPS`` digits)
 ------------------------------------------------------------------------------
-With sigma = sin(alpha), k = cos(alpha), tan(lambda) = sigma tan(phi) (DESIGN.md section 7),
+With sigma = sin(alpha), k = cos(alpha), tan(lambda) = sigma tan(phi) (docs/design.md §1),
 
     L = sigma int_{lambda1}^{lambda2} (1 - y^(n+1)) / (1 - y^2) dlambda,   y = k cos(lambda).
 

@@ -8,7 +8,7 @@ along the light's edge from its foot point; cos(theta) = cos(alpha) cos(lambda))
     D = sigma^2 + k^2 sin^2(lambda),   sigma = sin(alpha), k = cos(alpha), m = (n + 1) / 2,
 
 whose integrand has no spike (the phi-form has one of width ~alpha sqrt(n) at phi = pi/2) and one
-length scale, 1/sqrt(n + 1). See DESIGN.md section 7. The pieces:
+length scale, 1/sqrt(n + 1). See docs/design.md §2. The pieces:
 
 * n = 1 is exact: L = sigma (lambda2 - lambda1).
 * Trivial cutoff (the paper's section 4, with its misprint corrected: the test is at the *lower*

@@ -8,7 +8,7 @@ Both integrate eq. (1) of Tsumagari's note directly in the paper's variable phi,
 
 with m = (n+1)/2. The integrand is evaluated as 1 - f = -expm1(m log1p(-q)) (``one_minus_f``), so
 the sum has only positive terms: the textbook form (beta2 - beta1) - sum w f cancels
-catastrophically in float32 when L << beta2 - beta1 (DESIGN.md section 7 measured a relative error
+catastrophically in float32 when L << beta2 - beta1 (docs/design.md §3 gives the measured relative error
 of 1.8). Neither method is adaptive: both lose accuracy for small alpha near the horizon, where f has
 a spike of width ~ alpha sqrt(n) at phi = pi/2 (the poles pi/2 +- i asinh(tan alpha) of section 2
 of the note approach the real axis).

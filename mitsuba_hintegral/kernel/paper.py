@@ -51,7 +51,7 @@ Decision tree (per lane; the note leaves the regions marked * open, the choice h
   bound is safe for all even n <= 16384). Gauss takes every alpha above
   A_12 / sqrt(n), so the series only runs at alpha < 0.349 / sqrt(n), where its error is < 1e-5.
 * "Closed form usable" means n <= ``CLOSED_NMAX_EVEN`` = 72 / ``CLOSED_NMAX_ODD`` = 77 (the measured
-  limits of the binomial cancellation in double, DESIGN.md section 7; the note says ~100), or: n
+  limits of the binomial cancellation in double, docs/design.md §3; the note says ~100), or: n
   even, beta2 < pi/2 and n tan^2(alpha) / cos^2(beta2) <= ``CLOSED_X`` = 3, where the terms of (9)
   decay from the first one and the loop stops early (the note's truncation, sec. 3.1). Not for odd
   n: the three-term recurrence (13) has the homogeneous solutions 1 and s^(2j), it computes the
@@ -95,7 +95,7 @@ SERIES_A, SERIES_P, SERIES_TERMS = 1.939, 0.523, 6
 SERIES_NMAX = 2 ** 14
 #: n <= N_SMALL: closed forms only (section 3.1 / Fig. 1).
 N_SMALL = 20
-#: Measured limits of the closed forms in double for 1e-3 (DESIGN.md section 7).
+#: Measured limits of the closed forms in double for 1e-3 (docs/design.md §3).
 CLOSED_NMAX_EVEN, CLOSED_NMAX_ODD = 72, 77
 #: Closed forms also used for beta2 < pi/2 when n tan^2(alpha) / cos^2(beta2) <= CLOSED_X.
 CLOSED_X = 3.0

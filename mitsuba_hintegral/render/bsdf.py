@@ -1,7 +1,7 @@
 """The ``ttphong`` BSDF: Lambertian diffuse + normalised Phong lobe (Tanaka-Takahashi model).
 
 This is the BSDF whose Mitsuba ``eval()`` (cosine foreshortening included) is exactly the
-brightness of the Tanaka-Takahashi Phong model (DESIGN.md section 1)::
+brightness of the Tanaka-Takahashi Phong model (docs/design.md §1)::
 
     f(wi, wo) cos(theta_o) = kd/pi * cos(theta_o) + ks * (n+1)/(2 pi) * max(0, R.wo)^n,
 

@@ -1,6 +1,6 @@
 """Spherical polygons: lobe integrals over a light polygon, edge by edge, with hemisphere clipping.
 
-For a unit axis A and a polygon P (corners relative to the shading point), DESIGN.md section 1:
+For a unit axis A and a polygon P (corners relative to the shading point), docs/design.md §1:
 
     int_{P & {A.w >= 0}} (A.w)^n dw = (1/(n+1)) |sum_edges T_e|,
 

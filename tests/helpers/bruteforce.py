@@ -25,9 +25,9 @@ straight edges seen from the origin), computed by 2-D quadrature over planar tri
    pieces as a (very conservative) error bound: it bounds the error of the 8 x 8 rule.
 
 :func:`edge_abs_sum` gives sum_e |T_e|, the sum of the magnitudes of the per-edge terms of the
-edge-sum method (DESIGN.md section 1), by 1-D quadrature along each edge:
+edge-sum method (docs/design.md §1), by 1-D quadrature along each edge:
 |T_e| = int_e (1 - max(0, A.w)^(n+1)) |dphi|, phi the azimuth about A. The absolute error floor of
-any edge-sum implementation is ~ eps * sum_e |T_e| / (n + 1) (DESIGN.md section 7).
+any edge-sum implementation is ~ eps * sum_e |T_e| / (n + 1) (docs/design.md §2).
 """
 import numpy as np
 
@@ -263,7 +263,7 @@ def edge_abs(A, a, b, n1, panels=24):
 
 
 def edge_arcs(V, N=None):
-    """The great-circle arcs (a, b) whose edge terms the edge-sum method adds (DESIGN.md section 1).
+    """The great-circle arcs (a, b) whose edge terms the edge-sum method adds (docs/design.md §1).
 
     Without ``N``: the polygon's edges. With ``N``: each edge clipped to N.p >= 0, plus, for every
     edge crossing N's horizon at X, the horizon arc from c0 to X that the method adds (c0: the

@@ -1,6 +1,6 @@
 """Independent numpy/scipy references for the H-integral L(n, alpha, beta1, beta2) (tests only).
 
-None of this shares code with the kernels. Notation as in DESIGN.md section 7: sigma = sin(alpha),
+None of this shares code with the kernels. Notation as in docs/design.md §1: sigma = sin(alpha),
 k = cos(alpha), and the arc-length variable lambda with tan(lambda) = sigma * tan(beta), in which
 
     L = sigma * int_{lambda1}^{lambda2} S(lambda) dlambda,   S = sum_{i=0}^{n} u^i / (1 + u) with

@@ -123,7 +123,7 @@ def test_auto_is_arc(ref):
 # (0, pi/2): the incomplete beta function
 # ---------------------------------------------------------------------------------------------
 
-BETAINC_ERR = 1e-12  # allowance for scipy's betainc (~4e-13, DESIGN.md section 7)
+BETAINC_ERR = 1e-12  # allowance for scipy's betainc (~4e-13, docs/design.md §2)
 
 
 @pytest.mark.parametrize("name,tol", [("Float32", 1e-3), ("Float32", 1e-5), ("Float32", 1e-6),

@@ -169,7 +169,7 @@ def test_closed_domain_edges(method, tname):
 
 # --- Table 1 re-derived -------------------------------------------------------------------------
 
-TABLE1_MEASURED = {4: 1.53, 8: 0.68, 12: 0.325}   # DESIGN.md section 7
+TABLE1_MEASURED = {4: 1.53, 8: 0.68, 12: 0.325}   # docs/design.md §3 (Table 1)
 
 
 @pytest.mark.parametrize("tname", ["Float64", "Float32"])

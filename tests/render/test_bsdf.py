@@ -1,4 +1,4 @@
-"""Tests of the ``ttphong`` BSDF (DESIGN.md section 5, "BSDF").
+"""Tests of the ``ttphong`` BSDF (docs/design.md §6, "BSDF").
 
 - chi^2 goodness of fit of ``sample()`` against ``pdf()`` (mitsuba.chi2), on Mitsuba's
   (phi, cos theta) sphere and, for narrow lobes, on a sphere parameterisation centred on the

@@ -6,10 +6,10 @@ times: as built, in the reverse vertex order, and scaled by 10 (all must match t
 
     |got - ref| <= 3 tol |ref| + eps * sum_e |T_e| / (n + 1)  [+ 4 u * sum_e arc_e in Float32]
 
-* The relative part: each H-integral L is good to tol relative (DESIGN.md section 7: the 1e-5
+* The relative part: each H-integral L is good to tol relative (docs/design.md §2: the 1e-5
   rule measures 5e-6); 3 tol leaves room for the sum of a few such errors.
 * The absolute floor: the edge terms T_e cancel down to the polygon's value, so any edge-sum
-  implementation has an absolute error ~ eps * sum_e |T_e| / (n + 1) (DESIGN.md section 7,
+  implementation has an absolute error ~ eps * sum_e |T_e| / (n + 1) (docs/design.md §2,
   "Polygon level"). sum_e |T_e| is computed independently (``bruteforce.edge_abs_sum``, 1-D
   quadrature of (1 - max(0, A.w)^(n+1)) |dphi| along each edge; with a clip normal, over the
   clipped edges and the horizon arcs the method adds). It is a rigorous bound for the kernel's
