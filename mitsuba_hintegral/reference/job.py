@@ -25,7 +25,7 @@ import time
 
 import numpy as np
 
-from ..errors import CheckpointError, JobError, ParameterError, SceneError
+from ..errors import CheckpointError, JobError, ParameterError
 from ..io.exrio import write_exr
 from .checkpoint import Checkpoint, RunIdentity, checkpoint_path
 from .distributed import LocalExecutor, PassJob, release_scene, scene_and_integrator
@@ -33,7 +33,7 @@ from .images import Image, image_metadata
 from .integrators import integrator_spec
 from .passes import default_spp_per_pass, pass_seed
 from .progress import make_progress
-from .scene import assets_sha256, film_size, scene_sha256, set_variant
+from .scene import assets_sha256, check_scene_file, film_size, scene_sha256, set_variant
 
 __all__ = ["run_reference"]
 
@@ -114,9 +114,7 @@ def _run(scene, output, spp, seed, spp_per_pass, integrator, max_depth, variant,
     spec, label = integrator_spec(integrator, max_depth)
     if spec is None:
         raise ParameterError("run_reference needs the integrator as a plugin name or a dict")
-    if not os.path.isfile(path):
-        raise SceneError(f"{scene}: no such file" if not os.path.isdir(path)
-                                   else f"{scene}: is a directory, not a scene file")
+    check_scene_file(path, shown=scene)
     base_job = PassJob(scene=path, scene_sha256=scene_sha256(path),
                        assets_sha256=assets_sha256(path),
                        resolution=tuple(int(v) for v in resolution) if resolution else None,

@@ -14,7 +14,7 @@ import xml.etree.ElementTree as ET
 from ..errors import SceneError, mitsuba_message
 
 __all__ = [
-    "DEFAULT_VARIANT", "set_variant", "load_scene", "set_resolution", "film_size", "scene_spp",
+    "DEFAULT_VARIANT", "set_variant", "check_scene_file", "load_scene", "set_resolution", "film_size", "scene_spp",
     "scene_sha256", "scene_assets", "assets_sha256", "check_box_filter",
 ]
 
@@ -63,10 +63,7 @@ def load_scene(path, resolution=None, params=None):
     import mitsuba as mi
 
     path = os.fspath(path)
-    if not os.path.exists(path):
-        raise SceneError(f"{path}: no such file")
-    if os.path.isdir(path):
-        raise SceneError(f"{path}: is a directory, not a scene file")
+    check_scene_file(path)
     try:
         scene = mi.load_file(path, **(params or {}))
     except (RuntimeError, ValueError, TypeError) as e:
@@ -77,6 +74,15 @@ def load_scene(path, resolution=None, params=None):
     if resolution is not None:
         set_resolution(scene, resolution)
     return scene
+
+
+def check_scene_file(path, shown=None):
+    """Raise :class:`SceneError` unless ``path`` is an existing file (named ``shown`` in the
+    message, default ``path``)."""
+    if not os.path.isfile(path):
+        shown = os.fspath(shown if shown is not None else path)
+        raise SceneError(f"{shown}: is a directory, not a scene file" if os.path.isdir(path)
+                         else f"{shown}: no such file")
 
 
 def set_resolution(scene, resolution, sensor=0):
