@@ -17,6 +17,17 @@ Analytic polygonal-light integrator (:monosp:`hintegral`)
  * - hide_emitters
    - |bool|
    - Hide directly visible emitters (Default: no, i.e. false).
+ * - shadows
+   - |string|
+   - How occluders are accounted for: ``residual`` (default) subtracts an unbiased Monte Carlo
+     estimate of the occluded part of the light from the analytic value; ``ratio`` scales the
+     analytic value by an estimated visible fraction (Heitz, Hill & McGuire 2018; consistent,
+     biased for few ``shadow_samples``); ``none`` ignores occluders (the paper's model, no
+     shadow rays, no noise).
+ * - shadow_samples
+   - |int|
+   - Light samples (shadow rays) per ``sample()`` call for ``residual`` and ``ratio``, an integer
+     >= 1 (Default: 1). For ``ratio`` it also sets the bias (more samples, less bias).
 
 Renders, for each camera-ray hit, the Tanaka-Takahashi brightness in closed form (no light
 sampling, no noise): for every polygonal light of radiance :math:`L_e`,
@@ -37,8 +48,22 @@ and stock ``diffuse`` (its reflectance as :math:`k_d`), and ``twosided`` wrapper
 spot light, a textured area light, another BSDF) is an error at the first render, naming the
 object. Shading is front side only, like the two BSDFs (both sides under ``twosided``).
 
-**Not modelled: shadows.** Every light is assumed fully visible from every shading point that
-faces it (the paper's model); occluders between a surface and a light are ignored.
+**Shadows.** The analytic value :math:`U = \int g\,d\omega` of the lights ignores occluders.
+With ``shadows="residual"`` (the default) the integrator picks one light per sample by its
+analytic value (probability :math:`P_j = U_j / U`), draws ``shadow_samples`` directions
+:math:`\omega_k` towards it (a mixture of uniform solid-angle sampling of its triangles and the
+Phong lobe, density :math:`p`) and traces shadow rays with ``scene.ray_test``:
+
+.. math::
+
+    L_o = U - \frac{1}{P_j K}\sum_k \frac{g(\omega_k)\,(1 - V(\omega_k))}{p(\omega_k)},
+
+unbiased, and exactly :math:`U` (no noise) where every sample sees the light. Any shape with any
+BSDF occludes, lights included (a light behind another one is shadowed by it).
+``shadows="ratio"`` instead uses :math:`U_j` times the ratio of the shadowed to the whole
+:math:`\sum g/p` of the same samples (exact where the light is all visible or all hidden,
+biased for small ``shadow_samples``); ``shadows="none"`` is the paper's model, in which every
+light is fully visible from every point that faces it (bit-identical to earlier versions).
 
 .. tabs::
 
@@ -46,11 +71,14 @@ faces it (the paper's model); occluders between a surface and a light are ignore
 
         <integrator type="hintegral">
             <float name="tol" value="1e-5"/>
+            <string name="shadows" value="residual"/>
+            <integer name="shadow_samples" value="1"/>
         </integrator>
 
     .. code-tab:: python
 
-        'integrator': {'type': 'hintegral', 'tol': 1e-5}
+        'integrator': {'type': 'hintegral', 'tol': 1e-5,
+                       'shadows': 'residual', 'shadow_samples': 1}
 """
 import math
 import re
@@ -59,7 +87,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from . import polygons
+from . import polygons, shadows
 from .emitter import emitted_radiance
 from .geometry import clipped_edge_terms, close_polygon, horizon_center
 from .kernel.arc import level
@@ -186,12 +214,16 @@ def define():
             if self.method not in METHODS:
                 raise ValueError(f"hintegral: method must be one of {', '.join(METHODS)}, got {self.method!r}")
             self.hide_emitters = bool(props.get("hide_emitters", False))
+            self.shadows, self.shadow_samples = shadows.check_params(
+                props.get("shadows", "residual"), props.get("shadow_samples", 1))
 
         def aov_names(self):
             return []
 
         def to_string(self):
-            return f"HIntegralIntegrator[tol={self.tol:g}, method={self.method}, hide_emitters={self.hide_emitters}]"
+            return (f"HIntegralIntegrator[tol={self.tol:g}, method={self.method}, "
+                    f"hide_emitters={self.hide_emitters}, shadows={self.shadows}, "
+                    f"shadow_samples={self.shadow_samples}]")
 
         def _edges(self, scene):
             check_bsdfs(scene)
@@ -200,8 +232,11 @@ def define():
             if E == 0:
                 return None
             f = lambda k: mi.Vector3f(*(_owned(mi.Float, buf[k][:, j]) for j in range(3)))
-            return dict(a=f("a"), b=f("b"), normal=f("normal"), radiance=f("radiance"),
-                        last=_owned(mi.Bool, buf["last"]), count=dr.opaque(mi.UInt32, E))
+            out = dict(a=f("a"), b=f("b"), normal=f("normal"), radiance=f("radiance"),
+                       last=_owned(mi.Bool, buf["last"]), count=dr.opaque(mi.UInt32, E))
+            if self.shadows != "none":
+                out["shadow"] = shadows.shadow_buffers(scene, buf, _owned)
+            return out
 
         def sample(self, scene, sampler, ray, medium=None, active=True):
             edges = self._edges(scene)
@@ -236,9 +271,12 @@ def define():
             wo = si.to_world(si.wi)
             R = dr.normalize(2 * dr.dot(N, wo) * N - wo)
             tol, method = self.tol, self.method
+            sb = edges.get("shadow")
+            # shadows: a reservoir picks one light by its analytic value as the loop produces it
+            extra = (shadows.reservoir_init(sampler.next_1d(shade)),) if sb is not None else ()
 
             # --- Sum over the light edges (one symbolic loop over a flat edge buffer) ------------
-            def body(i, Td, Ts, Ps, acc):
+            def body(i, Td, Ts, Ps, acc, *res):
                 a = dr.gather(mi.Vector3f, edges["a"], i)
                 b = dr.gather(mi.Vector3f, edges["b"], i)
                 nf = dr.gather(mi.Vector3f, edges["normal"], i)
@@ -262,16 +300,25 @@ def define():
                 Is = dr.select(has_spec, close_polygon(Ts, Ps, R, d), 0)
                 contrib = rad * (kd * dr.abs(Td) + ks * Is) * (0.5 / math.pi)
                 acc += dr.select(last & front, contrib, 0)
+                if res:
+                    res = (shadows.reservoir_step(
+                        res[0], last & front, dr.gather(mi.UInt32, sb["gid"], i), contrib,
+                        rad * kd * dr.abs(Td), rad * ks * Is),)
                 Td = dr.select(last, 0, Td)
                 Ts = dr.select(last, 0, Ts)
                 Ps = dr.select(last, 0, Ps)
-                return i + 1, Td, Ts, Ps, acc
+                return (i + 1, Td, Ts, Ps, acc) + tuple(res)
 
             zero = dr.zeros(mi.Float, dr.width(x))
-            _, _, _, _, acc = dr.while_loop(
-                state=(mi.UInt32(0), zero, mi.Float(zero), mi.Float(zero), mi.Color3f(0)),
-                cond=lambda i, Td, Ts, Ps, acc: i < edges["count"],
-                body=body, labels=("i", "Td", "Ts", "Ps", "acc"), label="hintegral_edges")
+            state = dr.while_loop(
+                state=(mi.UInt32(0), zero, mi.Float(zero), mi.Float(zero), mi.Color3f(0)) + extra,
+                cond=lambda i, Td, Ts, Ps, acc, *res: i < edges["count"],
+                body=body, labels=("i", "Td", "Ts", "Ps", "acc") + ("reservoir",) * len(extra),
+                label="hintegral_edges")
+            acc = state[4]
+            if sb is not None:  # --- Shadows: minus the occluded part of the chosen light --------
+                acc += shadows.shadow_correction(self.shadows, scene, sampler, si, N, R, n, kd, ks,
+                                                 state[5], self.shadow_samples, sb, shade)
             result += dr.select(shade, acc, 0)
             return _spectrum(result), valid, []
 

@@ -1,0 +1,260 @@
+"""Shadows for the analytic integrator: a Monte Carlo visibility term on top of the analytic value.
+
+For one shading point, light j contributes U_j = int_{light j} g_j(w) dw without visibility,
+where g_j = Le_j [kd/pi max(N.w, 0) + ks (n+1)/(2 pi) max(R.w, 0)^n [N.w >= 0]] is the very
+integrand whose edge sums the analytic loop evaluates (docs/design.md section 1). With the
+visibility V(w) of the light point seen in direction w, the shaded value is
+
+    L = sum_j int g_j V dw = U - sum_j int g_j (1 - V) dw,        U = sum_j U_j.
+
+Estimators (docs/design.md section 8), one light j chosen per ``sample()`` call with probability
+P_j = w_j / W (w_j the channel mean of U_j, W their sum; chosen by a one-uniform weighted
+reservoir while the edge loop produces the U_j, :func:`reservoir_step`), then K directions w_k
+from a density p_j that covers light j (:func:`sample_light`):
+
+* ``residual`` (control variate, unbiased):  L = U - (1/P_j) (1/K) sum_k g_j (1 - V) / p_j.
+  The correction is exactly 0 wherever all of light j's samples are visible.
+* ``ratio`` (Heitz, Hill & McGuire 2018, per light):
+  L = U - (U_j / P_j) * sum_k g_j (1 - V)/p_j / sum_k g_j / p_j, i.e. U_j times the estimated
+  visible fraction in expectation over j. Exact where V is constant over the chosen light,
+  consistent in K, biased for small K (the bias is set by K, not by the spp).
+
+Sampling within the light: a one-sample mixture of uniform solid-angle sampling of the light's
+triangles (a triangle chosen by its solid angle, then Arvo's map,
+:func:`mitsuba_hintegral.spherical_sampling.sample_spherical_triangle`) and the normalised Phong
+lobe about R, weighted by the light's analytic diffuse / specular shares; the density is the
+mixture density (the balance heuristic of the one-sample model).
+"""
+import math
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from . import polygons
+from .spherical_sampling import (cosine_power_pdf, ray_triangle, sample_cosine_power,
+                                 sample_spherical_triangle, solid_angle)
+
+MODES = ("residual", "ratio", "none")
+INV_PI = 1 / math.pi
+# at least this share of samples goes to solid-angle sampling where a light has a specular part
+# (the lobe alone misses a light much smaller than the lobe)
+MIN_SOLID_ANGLE_SHARE = 0.1
+
+
+def check_params(mode, samples):
+    """Validated ``(shadows, shadow_samples)``; a clear error otherwise."""
+    mode = str(mode)
+    if mode not in MODES:
+        raise ValueError(f"hintegral: 'shadows' must be one of {', '.join(MODES)}, got {mode!r}")
+    try:
+        k = int(samples)
+    except (TypeError, ValueError):
+        raise ValueError(f"hintegral: 'shadow_samples' must be an integer >= 1, got {samples!r}") from None
+    if k != samples or k < 1:
+        raise ValueError(f"hintegral: 'shadow_samples' must be an integer >= 1, got {samples!r}")
+    return mode, k
+
+
+# ----------------------------------------------------------------------------------------------
+#  Host side: the triangles of every light group, in the order of the edge buffer's groups
+# ----------------------------------------------------------------------------------------------
+
+def _inside_loops(pt, normal, loops):
+    """Even-odd test of a point of the group's plane against its boundary loops."""
+    u = np.cross(normal, [1.0, 0, 0] if abs(normal[0]) < 0.9 else [0, 1.0, 0])
+    u /= np.linalg.norm(u)
+    v = np.cross(normal, u)
+    px, py = pt @ u, pt @ v
+    inside = False
+    for V in loops:
+        x, y = V @ u, V @ v
+        x2, y2 = np.roll(x, -1), np.roll(y, -1)
+        for x0, y0, x1, y1 in zip(x, y, x2, y2):
+            if (y0 > py) != (y1 > py):
+                xc = x0 + (py - y0) * (x1 - x0) / (y1 - y0)
+                if xc > px:
+                    inside = not inside
+    return inside
+
+
+def group_triangles(P, F, groups, dist_tol=1e-6):
+    """For each group ``(normal, loops)`` of :func:`polygons.boundary_polygons` (P, F), the (T, 3, 3)
+    array of the mesh's own triangles that make it up (a face belongs to the group whose plane
+    it lies in and whose loops contain its centroid)."""
+    P = np.asarray(P, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    tri = P[F]                                   # (F, 3, 3)
+    c = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area2 = np.linalg.norm(c, axis=1)
+    scale = max(float(np.ptp(P, axis=0).max()) if len(P) else 1.0, 1e-30)
+    nf = c / np.where(area2 > 0, area2, 1)[:, None]
+    used = np.zeros(len(F), dtype=bool)
+    used[area2 <= 1e-12 * scale * scale] = True
+    cen = tri.mean(axis=1)
+    out = []
+    for normal, loops in groups:
+        off = float(normal @ loops[0][0])
+        cand = (~used) & (np.abs(nf @ normal) > 1 - 1e-4) & (np.abs(cen @ normal - off) <= dist_tol * scale)
+        mine = [f for f in np.nonzero(cand)[0] if _inside_loops(cen[f], normal, loops)]
+        used[mine] = True
+        out.append(tri[mine])
+    return out
+
+
+def light_triangles(scene):
+    """Triangles of every light group, in the order of ``integrator.scene_lights`` (which decides
+    what is supported and raises for the rest)."""
+    out = []
+    for shape in scene.shapes():
+        if shape.emitter() is None:
+            continue
+        P, F, Nv = polygons.mesh_arrays(shape)
+        groups = polygons.boundary_polygons_cached(P, F, Nv)
+        out.extend(group_triangles(P, F, groups))
+    return out
+
+
+def shadow_buffers(scene, buf, owned):
+    """Kernel-side arrays for :func:`shadow_correction`: the triangles of all groups (flat), each
+    group's first triangle, count and radiance, and each edge's group. ``buf`` is the
+    integrator's edge buffer, ``owned(T, numpy)`` its way of making Dr.Jit arrays."""
+    tris = light_triangles(scene)
+    last = np.asarray(buf["last"], dtype=bool)
+    if len(tris) != int(last.sum()):
+        raise RuntimeError(f"hintegral: {len(tris)} light triangle groups for {int(last.sum())} "
+                           "edge-buffer groups")
+    if any(len(t) == 0 for t in tris):
+        raise RuntimeError("hintegral: a light group without triangles")
+    counts = np.array([len(t) for t in tris], dtype=np.uint32)
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.uint32)
+    T = np.concatenate(tris, axis=0)
+    gid = np.concatenate([[0], np.cumsum(last)[:-1]]).astype(np.uint32)
+    rad = buf["radiance"][last]
+    V = lambda A: mi.Vector3f(*(owned(mi.Float, A[:, j]) for j in range(3)))
+    return dict(p0=V(T[:, 0]), p1=V(T[:, 1]), p2=V(T[:, 2]), first=owned(mi.UInt32, first),
+                count=owned(mi.UInt32, counts), radiance=V(rad), gid=owned(mi.UInt32, gid))
+
+
+# ----------------------------------------------------------------------------------------------
+#  Kernel side
+# ----------------------------------------------------------------------------------------------
+
+def reservoir_init(u):
+    """Reservoir state ``(u, W, g, U, c_lobe)`` before the first light: the uniform ``u``, the
+    running weight sum, the chosen group, its analytic value and its lobe-sampling share."""
+    return (mi.Float(u), mi.Float(0), mi.UInt32(0), mi.Color3f(0), mi.Float(0))
+
+
+def reservoir_step(res, take, g, U, diffuse, specular):
+    """Offer light group ``g`` (analytic value ``U``, a Color3f, made of ``diffuse`` + ``specular``)
+    to the reservoir on lanes ``take``; keeps it with probability w / (W + w), w = mean(U), and
+    rescales the uniform so that one uniform serves every light (streaming inverse CDF)."""
+    u, W, g_sel, U_sel, c_sel = res
+    w = dr.select(take, dr.mean(U), 0)
+    w = dr.maximum(w, 0)
+    W1 = W + w
+    p = w / dr.select(W1 > 0, W1, 1)
+    keep = (w > 0) & (u < p)
+    u = dr.select(keep, u / dr.select(p > 0, p, 1), (u - p) / dr.select(p < 1, 1 - p, 1))
+    u = dr.clip(u, 0, 0.99999994)
+    sd, ss = dr.maximum(dr.mean(diffuse), 0), dr.maximum(dr.mean(specular), 0)
+    c = ss / dr.select(sd + ss > 0, sd + ss, 1)
+    c = dr.select(ss > 0, dr.minimum(c, 1 - MIN_SOLID_ANGLE_SHARE), 0)
+    return (u, W1, dr.select(keep, g, g_sel), dr.select(keep, U, U_sel), dr.select(keep, c, c_sel))
+
+
+@dr.syntax
+def sample_light(x, R, n, c_lobe, g, sb, u0, uv, active):
+    """One direction towards light group ``g`` from ``x`` by the mixture of solid-angle sampling
+    (share 1 - c_lobe) and the Phong lobe about ``R`` of exponent ``n`` (share c_lobe).
+
+    Returns ``(w, t, pdf, hit)``: direction, distance to the light point, mixture density (solid
+    angle measure) and whether the direction meets the light (a lobe sample may miss it).
+    """
+    lobe = u0 < c_lobe
+    # the rest of the uniform picks the triangle (streaming, by solid angle)
+    u = dr.select(lobe, u0 / dr.select(c_lobe > 0, c_lobe, 1),
+                  (u0 - c_lobe) / dr.select(c_lobe < 1, 1 - c_lobe, 1))
+    u = dr.clip(u, 0, 0.99999994)
+    w_lobe = sample_cosine_power(R, n, uv)
+    i = dr.gather(mi.UInt32, sb["first"], g, active)
+    end = i + dr.gather(mi.UInt32, sb["count"], g, active)
+    omega = mi.Float(0)          # solid angle of the triangles seen so far
+    t_lobe = mi.Float(dr.inf)    # nearest hit of the lobe direction
+    a = mi.Vector3f(0)           # corners of the chosen triangle, relative to x
+    b = mi.Vector3f(0)
+    c = mi.Vector3f(0)
+    while dr.hint(active & (i < end), label="hintegral_light_triangles"):
+        p0 = dr.gather(mi.Vector3f, sb["p0"], i) - x
+        p1 = dr.gather(mi.Vector3f, sb["p1"], i) - x
+        p2 = dr.gather(mi.Vector3f, sb["p2"], i) - x
+        om = solid_angle(p0, p1, p2)
+        omega1 = omega + om
+        p = om / dr.select(omega1 > 0, omega1, 1)
+        keep = (om > 0) & (u < p)
+        u = dr.select(keep, u / dr.select(p > 0, p, 1), (u - p) / dr.select(p < 1, 1 - p, 1))
+        u = dr.clip(u, 0, 0.99999994)
+        a = dr.select(keep, p0, a)
+        b = dr.select(keep, p1, b)
+        c = dr.select(keep, p2, c)
+        t_lobe = dr.minimum(t_lobe, ray_triangle(mi.Vector3f(0), w_lobe, p0, p1, p2))
+        omega = omega1
+        i += 1
+
+    w_sa, _ = sample_spherical_triangle(a, b, c, uv)
+    nt = dr.cross(b - a, c - a)
+    cos_p = dr.dot(w_sa, nt)
+    t_sa = dr.dot(a, nt) / dr.select(cos_p != 0, cos_p, 1)
+    t_sa = dr.select((cos_p != 0) & (t_sa > 0), t_sa, dr.inf)
+    w = dr.select(lobe, w_lobe, w_sa)
+    t = dr.select(lobe, t_lobe, t_sa)
+    hit = active & (omega > 0) & (t < dr.inf)
+    pdf = (1 - c_lobe) / dr.select(omega > 0, omega, 1)
+    pdf += dr.select(c_lobe > 0, c_lobe * cosine_power_pdf(R, n, w), 0)
+    return w, t, pdf, hit
+
+
+def integrand(w, N, R, n, kd, ks, rad):
+    """g(w) = Le [kd/pi max(N.w,0) + ks (n+1)/(2 pi) max(R.w,0)^n [N.w >= 0]] (a Color3f)."""
+    cn = dr.dot(N, w)
+    spec = dr.select(cn >= 0, cosine_power_pdf(R, n, w), 0)
+    return rad * (kd * (INV_PI * dr.maximum(cn, 0)) + ks * spec)
+
+
+@dr.syntax
+def shadow_sums(scene, sampler, si, N, R, n, kd, ks, res, K, sb, active):
+    """Sums over K light samples of the chosen light: ``(sum g (1 - V)/p, sum g/p)`` (Color3f)."""
+    _, W, g, U, c_lobe = res
+    rad = mi.Color3f(dr.gather(mi.Vector3f, sb["radiance"], g, active))
+    x = si.p
+    num = mi.Color3f(0)   # sum of g (1 - V) / p: the shadowed part
+    den = mi.Color3f(0)   # sum of g / p: the whole light
+    k = mi.UInt32(0)      # light samples taken
+    while dr.hint(active & (k < K), label="hintegral_shadow_samples"):
+        u0 = sampler.next_1d(active)
+        uv = sampler.next_2d(active)
+        w, t, pdf, hit = sample_light(x, R, n, c_lobe, g, sb, u0, uv, active)
+        f = integrand(w, N, R, n, kd, ks, rad)
+        hit &= (pdf > 0) & (dr.max(f) > 0)
+        f = dr.select(hit, f / dr.select(hit, pdf, 1), 0)
+        blocked = scene.ray_test(si.spawn_ray_to(x + t * w), hit)
+        num += dr.select(blocked, f, 0)
+        den += f
+        k += 1
+    return num, den
+
+
+def shadow_correction(mode, scene, sampler, si, N, R, n, kd, ks, res, K, sb, active):
+    """The amount to add to the analytic value U (<= 0 in expectation): see the module docstring."""
+    _, W, g, U, _ = res
+    w = dr.mean(U)
+    active = active & (W > 0) & (w > 0)
+    num, den = shadow_sums(scene, sampler, si, N, R, n, kd, ks, res, K, sb, active)
+    inv_pmf = W / dr.select(active, w, 1)
+    if mode == "residual":
+        corr = -num * (inv_pmf / mi.Float(K))
+    else:
+        frac = dr.select(den > 0, num / dr.select(den > 0, den, 1), 0)
+        corr = -U * inv_pmf * frac
+    return dr.select(active, corr, 0)

@@ -1,0 +1,103 @@
+"""Shadows (docs/design.md section 8): the light sampler of the visibility term and the plugin's
+parameters. Image-level checks against Mitsuba's path tracer are in tests/test_shadow_scenes.py."""
+import math
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+import pytest
+
+from mitsuba_hintegral import lobe_integral, shadows
+from mitsuba_hintegral.integrator import _owned
+
+
+def _sb(tris, rgb=(1.0, 1.0, 1.0)):
+    """A one-group shadow buffer (as shadows.shadow_buffers makes) from a (T, 3, 3) array."""
+    T = np.asarray(tris, dtype=np.float64)
+    V = lambda A: mi.Vector3f(*(_owned(mi.Float, A[:, j]) for j in range(3)))
+    return dict(p0=V(T[:, 0]), p1=V(T[:, 1]), p2=V(T[:, 2]), first=mi.UInt32([0]),
+                count=mi.UInt32([len(T)]), radiance=V(np.array([rgb])), gid=mi.UInt32([0]))
+
+
+# An L-shaped light in the plane z = 1 (4 triangles, non-convex), facing down.
+L_TRIS = np.array([[[0, 0, 1], [1, 0, 1], [1, .4, 1]], [[0, 0, 1], [1, .4, 1], [0, .4, 1]],
+                   [[0, .4, 1], [.4, .4, 1], [.4, 1, 1]], [[0, .4, 1], [.4, 1, 1], [0, 1, 1]]])
+L_LOOP = np.array([[0, 0, 1], [1, 0, 1], [1, .4, 1], [.4, .4, 1], [.4, 1, 1], [0, 1, 1]])
+
+
+@pytest.mark.parametrize("x, n, c_lobe", [
+    ((0.3, 0.3, 0.0), 1.0, 0.0),      # diffuse only: solid-angle sampling alone
+    ((0.8, -0.5, 0.2), 30.0, 0.6),    # glossy, mixture
+    ((-1.0, 0.2, 0.4), 200.0, 0.9),   # sharp lobe, mostly lobe samples (many miss the light)
+])
+def test_light_sampler_is_unbiased_for_the_unshadowed_integral(x, n, c_lobe):
+    """E[g/p] over the mixture sampler equals U = int g dw (the analytic lobe integrals), for
+    g = kd/pi max(N.w,0) + ks (n+1)/(2 pi) max(R.w,0)^n [N.w >= 0]: the density is right where
+    it is used, every part of the light is covered, and lobe samples that miss count as 0."""
+    N_s = 1 << 20
+    x = np.array(x, dtype=np.float64)
+    N = mi.Vector3f(0, 0, 1)
+    wo = np.array([0.6, -0.2, 0.5]); wo /= np.linalg.norm(wo)
+    Rn = 2 * wo[2] * np.array([0, 0, 1.0]) - wo
+    R = mi.Vector3f(*map(float, Rn))
+    kd, ks = mi.Color3f(0.4, 0.3, 0.2), mi.Color3f(0.5, 0.5, 0.5) if c_lobe > 0 else mi.Color3f(0)
+    sb = _sb(L_TRIS)
+    rng = np.random.default_rng(1)
+    u = rng.random((3, N_s)).astype(np.float32)
+    xs = mi.Point3f(*[dr.full(mi.Float, float(c), N_s) for c in x])
+    nf = mi.Float(n)
+    w, t, pdf, hit = shadows.sample_light(xs, R, nf, mi.Float(c_lobe), mi.UInt32(0), sb,
+                                          mi.Float(u[0]), mi.Point2f(u[1], u[2]), mi.Bool(True))
+    g = shadows.integrand(w, N, R, nf, kd, ks, mi.Color3f(1))
+    f = dr.select(hit & (pdf > 0), g / dr.select(pdf > 0, pdf, 1), 0)
+    est = np.array(f, dtype=np.float64)  # (3, N_s)
+    mean, se = est.mean(axis=1), est.std(axis=1) / math.sqrt(N_s)
+    verts = [mi.Vector3f(*map(float, v - x)) for v in L_LOOP]
+    I1 = float(lobe_integral(N, 1, verts)[0])
+    In = float(lobe_integral(R, n, verts, clip_normal=N)[0])
+    U = np.array(kd, dtype=np.float64).ravel() / math.pi * I1 + \
+        np.array(ks, dtype=np.float64).ravel() * (n + 1) / (2 * math.pi) * In
+    assert np.all(np.abs(mean - U) <= 5 * se + 1e-4 * U), (mean, U, se)
+    # the sampled points lie on the light: its plane z = 1 at distance t along w
+    p = np.array(xs + t * w)[:, np.array(hit)]
+    assert np.abs(p[2] - 1).max() < 1e-4
+
+
+def test_reservoir_picks_lights_in_proportion_to_their_value():
+    """One uniform offered four lights one after the other keeps light j with probability
+    w_j / sum w (Pearson chi-square on the counts), lanes without a light pick none."""
+    from scipy.stats import chi2
+    N_s = 200_000
+    weights = [0.5, 0.0, 2.0, 1.25]
+    u = np.random.default_rng(2).random(N_s).astype(np.float32)
+    res = shadows.reservoir_init(mi.Float(u))
+    for j, wj in enumerate(weights):
+        U = mi.Color3f(wj, 0.5 * wj, 1.5 * wj)
+        res = shadows.reservoir_step(res, mi.Bool(True), mi.UInt32(j), U, U, 0 * U)
+    g = np.array(res[2])
+    counts = np.bincount(g, minlength=4)
+    assert counts[1] == 0
+    p = np.array([w / sum(weights) for w in weights])
+    keep = p > 0
+    stat = float((((counts - N_s * p) ** 2)[keep] / (N_s * p[keep])).sum())
+    assert chi2.sf(stat, keep.sum() - 1) > 1e-3, (counts, N_s * p)
+    assert np.allclose(np.array(res[1]), sum(weights))
+
+
+@pytest.mark.parametrize("kw, msg", [
+    ({"shadows": "soft"}, "'shadows' must be one of residual, ratio, none"),
+    ({"shadow_samples": 0}, "'shadow_samples' must be an integer >= 1"),
+    ({"shadow_samples": 2.5}, "'shadow_samples' must be an integer >= 1"),
+])
+def test_bad_parameters_are_clear_errors(kw, msg):
+    with pytest.raises(Exception, match=msg):
+        mi.load_dict({"type": "hintegral", **kw})
+
+
+def test_parameters_load_from_xml():
+    xml = """<scene version="3.0.0"><integrator type="hintegral">
+        <string name="shadows" value="ratio"/><integer name="shadow_samples" value="4"/>
+        </integrator></scene>"""
+    integ = mi.load_string(xml).integrator()
+    assert "shadows=ratio" in str(integ) and "shadow_samples=4" in str(integ)
+    assert "shadows=residual, shadow_samples=1" in str(mi.load_dict({"type": "hintegral"}))
