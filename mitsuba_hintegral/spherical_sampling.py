@@ -102,8 +102,12 @@ def sample_cosine_power(axis, n, sample):
     """A direction with density (n+1)/(2 pi) * max(axis.w, 0)^n (the normalised Phong lobe about
     ``axis``): cos(theta) = u1^(1/(n+1)), phi = 2 pi u2."""
     V, T = _vtypes(axis)
-    cos_t = dr.power(T(sample[0]), 1 / (n + 1))
-    sin_t = dr.safe_sqrt(1 - cos_t * cos_t)
+    # 1 - cos(theta) = -expm1(log(u1)/(n+1)), by its Taylor series where the argument is small,
+    # so that sin(theta) keeps its float32 precision close to the axis for large n
+    e = dr.log(T(sample[0])) / (n + 1)
+    omc = dr.select(e > -1e-2, -e * (1 + e * (1 / 2 + e * (1 / 6 + e * (1 / 24)))), 1 - dr.exp(e))
+    cos_t = 1 - omc
+    sin_t = dr.safe_sqrt(omc * (2 - omc))
     sp, cp = dr.sincos(2 * math.pi * sample[1])
     s, t = _frame(axis)
     return dr.normalize(s * (sin_t * cp) + t * (sin_t * sp) + axis * cos_t)
