@@ -303,7 +303,7 @@ def define():
                 if res:
                     res = (shadows.reservoir_step(
                         res[0], last & front, dr.gather(mi.UInt32, sb["gid"], i), contrib,
-                        rad * kd * dr.abs(Td), rad * ks * Is),)
+                        rad * kd * dr.abs(Td), rad * ks * Is, Is * (0.5 / math.pi)),)
                 Td = dr.select(last, 0, Td)
                 Ts = dr.select(last, 0, Ts)
                 Ps = dr.select(last, 0, Ps)

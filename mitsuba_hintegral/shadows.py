@@ -19,11 +19,21 @@ from a density p_j that covers light j (:func:`sample_light`):
   visible fraction in expectation over j. Exact where V is constant over the chosen light,
   consistent in K, biased for small K (the bias is set by K, not by the spp).
 
-Sampling within the light: a one-sample mixture of uniform solid-angle sampling of the light's
-triangles (a triangle chosen by its solid angle, then Arvo's map,
-:func:`mitsuba_hintegral.spherical_sampling.sample_spherical_triangle`) and the normalised Phong
-lobe about R, weighted by the light's analytic diffuse / specular shares; the density is the
-mixture density (the balance heuristic of the one-sample model).
+Sampling within the light (:func:`sample_light`): a one-sample mixture of
+
+* uniform solid-angle sampling of the light's triangles (a triangle chosen by its solid angle,
+  then Arvo's map, :func:`mitsuba_hintegral.spherical_sampling.sample_spherical_triangle`),
+  density 1/Omega on the light, and
+* the normalised Phong lobe about R restricted to the light: lobe directions are drawn until one
+  meets the light above the surface's horizon, at most ``LOBE_TRIES`` times. The analytic loop
+  gives the lobe's mass on the light for free, q = (n+1)/(2 pi) int_{light, N.w >= 0,
+  R.w >= 0} (R.w)^n dw = I_s / (2 pi), so a try succeeds with probability q, the technique
+  succeeds with P_s = 1 - (1 - q)^M and, given success, its density is the lobe's density / q:
+  the specular integrand up to a constant. It contributes P_s * lobe_pdf(w) / q to the mixture.
+
+The mixture share of the lobe is the light's analytic specular share (at most 1 -
+``MIN_SOLID_ANGLE_SHARE``); a sample's weight is g / p with p the mixture density (the balance
+heuristic of the one-sample model), so any share keeps the estimate unbiased.
 """
 import math
 
@@ -40,6 +50,8 @@ INV_PI = 1 / math.pi
 # at least this share of samples goes to solid-angle sampling where a light has a specular part
 # (the lobe alone misses a light much smaller than the lobe)
 MIN_SOLID_ANGLE_SHARE = 0.1
+# lobe directions tried per lobe sample until one meets the light
+LOBE_TRIES = 8
 
 
 def check_params(mode, samples):
@@ -141,16 +153,18 @@ def shadow_buffers(scene, buf, owned):
 # ----------------------------------------------------------------------------------------------
 
 def reservoir_init(u):
-    """Reservoir state ``(u, W, g, U, c_lobe)`` before the first light: the uniform ``u``, the
-    running weight sum, the chosen group, its analytic value and its lobe-sampling share."""
-    return (mi.Float(u), mi.Float(0), mi.UInt32(0), mi.Color3f(0), mi.Float(0))
+    """Reservoir state ``(u, W, g, U, c_lobe, q)`` before the first light: the uniform ``u``, the
+    running weight sum, the chosen group, its analytic value, its lobe-sampling share and the
+    lobe's mass on it."""
+    return (mi.Float(u), mi.Float(0), mi.UInt32(0), mi.Color3f(0), mi.Float(0), mi.Float(0))
 
 
-def reservoir_step(res, take, g, U, diffuse, specular):
-    """Offer light group ``g`` (analytic value ``U``, a Color3f, made of ``diffuse`` + ``specular``)
-    to the reservoir on lanes ``take``; keeps it with probability w / (W + w), w = mean(U), and
-    rescales the uniform so that one uniform serves every light (streaming inverse CDF)."""
-    u, W, g_sel, U_sel, c_sel = res
+def reservoir_step(res, take, g, U, diffuse, specular, q):
+    """Offer light group ``g`` (analytic value ``U``, a Color3f, made of ``diffuse`` + ``specular``;
+    ``q`` the Phong lobe's mass on it) to the reservoir on lanes ``take``; keeps it with
+    probability w / (W + w), w = mean(U), and rescales the uniform so that one uniform serves
+    every light (streaming inverse CDF)."""
+    u, W, g_sel, U_sel, c_sel, q_sel = res
     w = dr.select(take, dr.mean(U), 0)
     w = dr.maximum(w, 0)
     W1 = W + w
@@ -161,27 +175,45 @@ def reservoir_step(res, take, g, U, diffuse, specular):
     sd, ss = dr.maximum(dr.mean(diffuse), 0), dr.maximum(dr.mean(specular), 0)
     c = ss / dr.select(sd + ss > 0, sd + ss, 1)
     c = dr.select(ss > 0, dr.minimum(c, 1 - MIN_SOLID_ANGLE_SHARE), 0)
-    return (u, W1, dr.select(keep, g, g_sel), dr.select(keep, U, U_sel), dr.select(keep, c, c_sel))
+    q = dr.clip(q, 0, 1)
+    return (u, W1, dr.select(keep, g, g_sel), dr.select(keep, U, U_sel), dr.select(keep, c, c_sel),
+            dr.select(keep, q, q_sel))
 
 
 @dr.syntax
-def sample_light(x, R, n, c_lobe, g, sb, u0, uv, active):
-    """One direction towards light group ``g`` from ``x`` by the mixture of solid-angle sampling
-    (share 1 - c_lobe) and the Phong lobe about ``R`` of exponent ``n`` (share c_lobe).
+def hit_light(x, w, N, g, sb, active):
+    """Distance from ``x`` along ``w`` to light group ``g`` (its nearest triangle), inf where the
+    ray misses it or ``w`` is below the horizon of ``N``."""
+    i = dr.gather(mi.UInt32, sb["first"], g, active)
+    end = i + dr.gather(mi.UInt32, sb["count"], g, active)
+    t = mi.Float(dr.inf)   # nearest hit so far
+    while dr.hint(active & (i < end), label="hintegral_light_hit"):
+        t = dr.minimum(t, ray_triangle(x, w, dr.gather(mi.Vector3f, sb["p0"], i),
+                                       dr.gather(mi.Vector3f, sb["p1"], i),
+                                       dr.gather(mi.Vector3f, sb["p2"], i)))
+        i += 1
+    return dr.select(dr.dot(N, w) >= 0, t, dr.inf)
+
+
+@dr.syntax
+def sample_light(x, N, R, n, c_lobe, q, g, sb, rng, active):
+    """One direction towards light group ``g`` from ``x`` (surface normal ``N``) by the mixture of
+    solid-angle sampling (share 1 - c_lobe) and the Phong lobe about ``R`` of exponent ``n``
+    restricted to the light (share c_lobe; ``q`` the lobe's mass on the light), see the module
+    docstring. Draws from ``rng`` (an ``mi.PCG32``).
 
     Returns ``(w, t, pdf, hit)``: direction, distance to the light point, mixture density (solid
-    angle measure) and whether the direction meets the light (a lobe sample may miss it).
+    angle measure) and whether a direction was found (the lobe technique may fail).
     """
-    lobe = u0 < c_lobe
+    u0 = rng.next_float32(active)
+    lobe = active & (u0 < c_lobe)
     # the rest of the uniform picks the triangle (streaming, by solid angle)
     u = dr.select(lobe, u0 / dr.select(c_lobe > 0, c_lobe, 1),
                   (u0 - c_lobe) / dr.select(c_lobe < 1, 1 - c_lobe, 1))
     u = dr.clip(u, 0, 0.99999994)
-    w_lobe = sample_cosine_power(R, n, uv)
     i = dr.gather(mi.UInt32, sb["first"], g, active)
     end = i + dr.gather(mi.UInt32, sb["count"], g, active)
     omega = mi.Float(0)          # solid angle of the triangles seen so far
-    t_lobe = mi.Float(dr.inf)    # nearest hit of the lobe direction
     a = mi.Vector3f(0)           # corners of the chosen triangle, relative to x
     b = mi.Vector3f(0)
     c = mi.Vector3f(0)
@@ -198,20 +230,35 @@ def sample_light(x, R, n, c_lobe, g, sb, u0, uv, active):
         a = dr.select(keep, p0, a)
         b = dr.select(keep, p1, b)
         c = dr.select(keep, p2, c)
-        t_lobe = dr.minimum(t_lobe, ray_triangle(mi.Vector3f(0), w_lobe, p0, p1, p2))
         omega = omega1
         i += 1
 
+    # --- solid-angle technique ---------------------------------------------------------------
+    uv = mi.Point2f(rng.next_float32(active), rng.next_float32(active))
     w_sa, _ = sample_spherical_triangle(a, b, c, uv)
     nt = dr.cross(b - a, c - a)
     cos_p = dr.dot(w_sa, nt)
     t_sa = dr.dot(a, nt) / dr.select(cos_p != 0, cos_p, 1)
     t_sa = dr.select((cos_p != 0) & (t_sa > 0), t_sa, dr.inf)
+
+    # --- lobe technique: lobe directions until one meets the light ---------------------------
+    w_lobe = sample_cosine_power(R, n, uv)
+    t_lobe = hit_light(x, w_lobe, N, g, sb, lobe)
+    tries = mi.UInt32(1)         # lobe directions drawn
+    while dr.hint(lobe & (t_lobe == dr.inf) & (tries < LOBE_TRIES), label="hintegral_lobe_tries"):
+        w_lobe = sample_cosine_power(R, n, mi.Point2f(rng.next_float32(), rng.next_float32()))
+        t_lobe = hit_light(x, w_lobe, N, g, sb, True)
+        tries += 1
+
     w = dr.select(lobe, w_lobe, w_sa)
     t = dr.select(lobe, t_lobe, t_sa)
     hit = active & (omega > 0) & (t < dr.inf)
+    # P_s / q = (1 - (1 - q)^M) / q, its limit M for q -> 0
+    M = LOBE_TRIES
+    ps_q = dr.select(q > 1e-4, (1 - dr.power(1 - q, M)) / dr.select(q > 1e-4, q, 1),
+                     M - 0.5 * M * (M - 1) * q)
     pdf = (1 - c_lobe) / dr.select(omega > 0, omega, 1)
-    pdf += dr.select(c_lobe > 0, c_lobe * cosine_power_pdf(R, n, w), 0)
+    pdf += dr.select((c_lobe > 0) & (dr.dot(N, w) >= 0), c_lobe * ps_q * cosine_power_pdf(R, n, w), 0)
     return w, t, pdf, hit
 
 
@@ -224,17 +271,25 @@ def integrand(w, N, R, n, kd, ks, rad):
 
 @dr.syntax
 def shadow_sums(scene, sampler, si, N, R, n, kd, ks, res, K, sb, active):
-    """Sums over K light samples of the chosen light: ``(sum g (1 - V)/p, sum g/p)`` (Color3f)."""
-    _, W, g, U, c_lobe = res
+    """Sums over K light samples of the chosen light: ``(sum g (1 - V)/p, sum g/p)`` (Color3f).
+
+    The samples come from a PCG32 stream per lane seeded by two sampler dimensions: inside a
+    symbolic loop a Mitsuba sampler hands every iteration the same dimension, which for the
+    stratified and low-discrepancy samplers makes the K samples and the lobe technique's tries
+    nearly equal (the tries then no longer succeed with probability 1 - (1 - q)^M: measured
+    -0.17 % bias on star_slot.xml with the stratified sampler)."""
+    _, W, g, U, c_lobe, q = res
     rad = mi.Color3f(dr.gather(mi.Vector3f, sb["radiance"], g, active))
     x = si.p
+    s2 = sampler.next_2d(active)
+    state = (mi.UInt64(dr.reinterpret_array(mi.UInt32, s2.x)) << 32) | \
+        mi.UInt64(dr.reinterpret_array(mi.UInt32, s2.y))
+    rng = mi.PCG32(dr.width(x), state)
     num = mi.Color3f(0)   # sum of g (1 - V) / p: the shadowed part
     den = mi.Color3f(0)   # sum of g / p: the whole light
     k = mi.UInt32(0)      # light samples taken
     while dr.hint(active & (k < K), label="hintegral_shadow_samples"):
-        u0 = sampler.next_1d(active)
-        uv = sampler.next_2d(active)
-        w, t, pdf, hit = sample_light(x, R, n, c_lobe, g, sb, u0, uv, active)
+        w, t, pdf, hit = sample_light(x, N, R, n, c_lobe, q, g, sb, rng, active)
         f = integrand(w, N, R, n, kd, ks, rad)
         hit &= (pdf > 0) & (dr.max(f) > 0)
         f = dr.select(hit, f / dr.select(hit, pdf, 1), 0)
@@ -247,7 +302,7 @@ def shadow_sums(scene, sampler, si, N, R, n, kd, ks, res, K, sb, active):
 
 def shadow_correction(mode, scene, sampler, si, N, R, n, kd, ks, res, K, sb, active):
     """The amount to add to the analytic value U (<= 0 in expectation): see the module docstring."""
-    _, W, g, U, _ = res
+    _, W, g, U, _, _ = res
     w = dr.mean(U)
     active = active & (W > 0) & (w > 0)
     num, den = shadow_sums(scene, sampler, si, N, R, n, kd, ks, res, K, sb, active)

@@ -1,5 +1,6 @@
-<!-- Several coloured lights (two rectangles and an L-shaped mesh) over a glossy plane. All three lie
-     in the plane z = 1.4 facing down, so none can shadow another (hintegral models no shadows). -->
+<!-- Several coloured lights (two rectangles and an L-shaped mesh) over a glossy plane, all facing
+     down. The L-shaped light hangs lower (z = 0.9) than the rectangles (z = 1.4), so it shadows
+     parts of the floor from them and, seen from the floor, hides part of the green one. -->
 <scene version="3.0.0">
     <integrator type="hintegral"/>
     <default name="res" value="128"/>
@@ -49,7 +50,7 @@
         <transform name="to_world">
             <scale value="0.3"/>
             <rotate x="1" angle="180"/>
-            <translate x="0" y="1.5" z="1.4"/>
+            <translate x="0.5" y="1.0" z="0.9"/>
         </transform>
         <emitter type="ttarea"><rgb name="radiance" value="1, 1, 7"/></emitter>
     </shape>

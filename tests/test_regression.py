@@ -6,7 +6,10 @@ passes when
 
 * >= 99.75 % of pixels pass the z-test |A - B| <= 4 sqrt(var_A + var_B + floor), floor =
   (1e-3 |B|)^2 + (1e-3 mean|B|)^2 (see mitsuba_hintegral.compare), and
-* the relative bias of the image mean is within the reference's own standard error + 1e-3.
+* the relative bias of the image mean is within the standard error + 1e-3: the reference's
+  own for scenes without occluders (the analytic image is then noise-free up to antialiasing),
+  both images' for the scenes with occluders (the analytic image carries the Monte Carlo noise
+  of its shadow term, ``shadows="residual"``, the default).
 
 A live path render (short, small) guards against stale references hiding a broken BSDF.
 """
@@ -20,18 +23,31 @@ from mitsuba_hintegral import compare, exrio, reference
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 SCENES = sorted(glob.glob(os.path.join(ROOT, "scenes", "*.xml")))
 REFS = os.path.join(os.path.dirname(__file__), "references")
+# Scenes with occluders: shadow samples per sample() call for their analytic render (its own
+# noise must be small against the reference's for the bias test to mean anything).
+OCCLUDED = {"ball_over_floor": 16, "box_two_lights": 16, "coloured_lights": 16,
+            "light_hides_light": 16, "shelf": 16, "star_slot": 16}
 
 
 def names():
     return [os.path.splitext(os.path.basename(s))[0] for s in SCENES]
 
 
-def analytic(scene_path, resolution):
+def analytic(scene_path, resolution, shadows="residual"):
     """The analytic render, its pixel footprints integrated by a stratified 16 x 16 sampler (so
     its own antialiasing error is well below the reference's noise); its variance estimate (from
-    the samples as if independent) over-estimates that error, which keeps the z-test fair."""
+    the samples as if independent) over-estimates that error, which keeps the z-test fair. With
+    occluders it includes the variance of the shadow term."""
+    name = os.path.splitext(os.path.basename(scene_path))[0]
     scene = reference.load_scene(scene_path, resolution=resolution, params={"sampler": "stratified"})
-    return reference.render(scene, integrator="hintegral", spp=256, variance=True)
+    integ = {"type": "hintegral", "shadows": shadows, "shadow_samples": OCCLUDED.get(name, 1)}
+    return reference.render(scene, integrator=integ, spp=256, variance=True)
+
+
+def bias_bound(name, stats):
+    """The bias test's bound (module docstring)."""
+    se = stats.rel_bias_se if name in OCCLUDED else stats.rel_bias_se_ref
+    return se + 1e-3
 
 
 def test_every_scene_has_a_reference():
@@ -55,7 +71,7 @@ def test_analytic_matches_reference(clean, name):
     report = "\n".join(stats.lines())
     assert stats.nonfinite_pixels == 0, report
     assert stats.z_pass_fraction >= 0.9975, report
-    assert abs(stats.rel_bias) <= stats.rel_bias_se_ref + 1e-3, report
+    assert abs(stats.rel_bias) <= bias_bound(name, stats), report
 
 
 def test_live_path_render_agrees(clean):

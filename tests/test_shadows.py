@@ -25,36 +25,39 @@ L_TRIS = np.array([[[0, 0, 1], [1, 0, 1], [1, .4, 1]], [[0, 0, 1], [1, .4, 1], [
 L_LOOP = np.array([[0, 0, 1], [1, 0, 1], [1, .4, 1], [.4, .4, 1], [.4, 1, 1], [0, 1, 1]])
 
 
-@pytest.mark.parametrize("x, n, c_lobe", [
-    ((0.3, 0.3, 0.0), 1.0, 0.0),      # diffuse only: solid-angle sampling alone
-    ((0.8, -0.5, 0.2), 30.0, 0.6),    # glossy, mixture
-    ((-1.0, 0.2, 0.4), 200.0, 0.9),   # sharp lobe, mostly lobe samples (many miss the light)
+@pytest.mark.parametrize("x, n, c_lobe, normal", [
+    ((0.3, 0.3, 0.0), 1.0, 0.0, (0, 0, 1)),      # diffuse only: solid-angle sampling alone
+    ((0.8, -0.5, 0.2), 30.0, 0.6, (0, 0, 1)),    # glossy, mixture
+    ((-1.0, 0.2, 0.4), 200.0, 0.9, (0, 0, 1)),   # sharp lobe, mostly lobe samples
+    ((0.5, 0.5, 0.7), 10.0, 0.7, (0.8, 0, 0.6)), # light straddles the surface's horizon
 ])
-def test_light_sampler_is_unbiased_for_the_unshadowed_integral(x, n, c_lobe):
+def test_light_sampler_is_unbiased_for_the_unshadowed_integral(x, n, c_lobe, normal):
     """E[g/p] over the mixture sampler equals U = int g dw (the analytic lobe integrals), for
     g = kd/pi max(N.w,0) + ks (n+1)/(2 pi) max(R.w,0)^n [N.w >= 0]: the density is right where
-    it is used, every part of the light is covered, and lobe samples that miss count as 0."""
+    it is used, every part of the light is covered, and the lobe technique's success
+    probability (from the lobe's analytic mass q on the light) is right."""
     N_s = 1 << 20
     x = np.array(x, dtype=np.float64)
-    N = mi.Vector3f(0, 0, 1)
+    Nn = np.array(normal, dtype=np.float64) / np.linalg.norm(normal)
+    N = mi.Vector3f(*map(float, Nn))
     wo = np.array([0.6, -0.2, 0.5]); wo /= np.linalg.norm(wo)
-    Rn = 2 * wo[2] * np.array([0, 0, 1.0]) - wo
+    Rn = 2 * (wo @ Nn) * Nn - wo
     R = mi.Vector3f(*map(float, Rn))
     kd, ks = mi.Color3f(0.4, 0.3, 0.2), mi.Color3f(0.5, 0.5, 0.5) if c_lobe > 0 else mi.Color3f(0)
     sb = _sb(L_TRIS)
-    rng = np.random.default_rng(1)
-    u = rng.random((3, N_s)).astype(np.float32)
+    verts = [mi.Vector3f(*map(float, v - x)) for v in L_LOOP]
+    I1 = float(lobe_integral(N, 1, verts)[0])
+    In = float(lobe_integral(R, n, verts, clip_normal=N)[0])
+    q = (n + 1) / (2 * math.pi) * In
+    rng = mi.PCG32(N_s, 7)
     xs = mi.Point3f(*[dr.full(mi.Float, float(c), N_s) for c in x])
     nf = mi.Float(n)
-    w, t, pdf, hit = shadows.sample_light(xs, R, nf, mi.Float(c_lobe), mi.UInt32(0), sb,
-                                          mi.Float(u[0]), mi.Point2f(u[1], u[2]), mi.Bool(True))
+    w, t, pdf, hit = shadows.sample_light(xs, N, R, nf, mi.Float(c_lobe), mi.Float(q), mi.UInt32(0),
+                                          sb, rng, mi.Bool(True))
     g = shadows.integrand(w, N, R, nf, kd, ks, mi.Color3f(1))
     f = dr.select(hit & (pdf > 0), g / dr.select(pdf > 0, pdf, 1), 0)
     est = np.array(f, dtype=np.float64)  # (3, N_s)
     mean, se = est.mean(axis=1), est.std(axis=1) / math.sqrt(N_s)
-    verts = [mi.Vector3f(*map(float, v - x)) for v in L_LOOP]
-    I1 = float(lobe_integral(N, 1, verts)[0])
-    In = float(lobe_integral(R, n, verts, clip_normal=N)[0])
     U = np.array(kd, dtype=np.float64).ravel() / math.pi * I1 + \
         np.array(ks, dtype=np.float64).ravel() * (n + 1) / (2 * math.pi) * In
     assert np.all(np.abs(mean - U) <= 5 * se + 1e-4 * U), (mean, U, se)
@@ -73,7 +76,7 @@ def test_reservoir_picks_lights_in_proportion_to_their_value():
     res = shadows.reservoir_init(mi.Float(u))
     for j, wj in enumerate(weights):
         U = mi.Color3f(wj, 0.5 * wj, 1.5 * wj)
-        res = shadows.reservoir_step(res, mi.Bool(True), mi.UInt32(j), U, U, 0 * U)
+        res = shadows.reservoir_step(res, mi.Bool(True), mi.UInt32(j), U, U, 0 * U, mi.Float(0))
     g = np.array(res[2])
     counts = np.bincount(g, minlength=4)
     assert counts[1] == 0
