@@ -25,15 +25,21 @@ Sampling within the light (:func:`sample_light`): a one-sample mixture of
   then Arvo's map, :func:`mitsuba_hintegral.spherical_sampling.sample_spherical_triangle`),
   density 1/Omega on the light, and
 * the normalised Phong lobe about R restricted to the light: lobe directions are drawn until one
-  meets the light above the surface's horizon, at most ``LOBE_TRIES`` times. The analytic loop
-  gives the lobe's mass on the light for free, q = (n+1)/(2 pi) int_{light, N.w >= 0,
-  R.w >= 0} (R.w)^n dw = I_s / (2 pi), so a try succeeds with probability q, the technique
-  succeeds with P_s = 1 - (1 - q)^M and, given success, its density is the lobe's density / q:
-  the specular integrand up to a constant. It contributes P_s * lobe_pdf(w) / q to the mixture.
+  meets the light above the surface's horizon, at most M = ``LOBE_TRIES`` times. The analytic
+  loop gives the lobe's mass on the light for free, q = (n+1)/(2 pi) int_{light, N.w >= 0,
+  R.w >= 0} (R.w)^n dw = I_s / (2 pi), so a try succeeds with probability q, all M fail with
+  probability 1 - P_s = (1 - q)^M, and given success the density is the lobe's density / q: the
+  specular integrand up to a constant. When all tries fail, the technique falls back to a
+  solid-angle sample with fresh random numbers (so no sample is wasted); its density is
+  P_s * lobe_pdf(w) / q + (1 - P_s) / Omega.
 
-The mixture share of the lobe is the light's analytic specular share (at most 1 -
-``MIN_SOLID_ANGLE_SHARE``); a sample's weight is g / p with p the mixture density (the balance
-heuristic of the one-sample model), so any share keeps the estimate unbiased.
+With c the lobe technique's share (the light's analytic specular share, at most 1 -
+``MIN_SOLID_ANGLE_SHARE``) the mixture density is
+
+    p(w) = (1 - c P_s) / Omega + c P_s lobe_pdf(w) / q     (w on the light, N.w >= 0),
+
+and a sample's weight is g / p (the balance heuristic of the one-sample model), so any share
+keeps the estimate unbiased.
 """
 import math
 
@@ -203,7 +209,8 @@ def sample_light(x, N, R, n, c_lobe, q, g, sb, rng, active):
     docstring. Draws from ``rng`` (an ``mi.PCG32``).
 
     Returns ``(w, t, pdf, hit)``: direction, distance to the light point, mixture density (solid
-    angle measure) and whether a direction was found (the lobe technique may fail).
+    angle measure) and whether a direction was found (false only where the light has no solid
+    angle or the sampled point is not in front of ``x``).
     """
     u0 = rng.next_float32(active)
     lobe = active & (u0 < c_lobe)
@@ -233,15 +240,8 @@ def sample_light(x, N, R, n, c_lobe, q, g, sb, rng, active):
         omega = omega1
         i += 1
 
-    # --- solid-angle technique ---------------------------------------------------------------
-    uv = mi.Point2f(rng.next_float32(active), rng.next_float32(active))
-    w_sa, _ = sample_spherical_triangle(a, b, c, uv)
-    nt = dr.cross(b - a, c - a)
-    cos_p = dr.dot(w_sa, nt)
-    t_sa = dr.dot(a, nt) / dr.select(cos_p != 0, cos_p, 1)
-    t_sa = dr.select((cos_p != 0) & (t_sa > 0), t_sa, dr.inf)
-
     # --- lobe technique: lobe directions until one meets the light ---------------------------
+    uv = mi.Point2f(rng.next_float32(active), rng.next_float32(active))
     w_lobe = sample_cosine_power(R, n, uv)
     t_lobe = hit_light(x, w_lobe, N, g, sb, lobe)
     tries = mi.UInt32(1)         # lobe directions drawn
@@ -249,15 +249,25 @@ def sample_light(x, N, R, n, c_lobe, q, g, sb, rng, active):
         w_lobe = sample_cosine_power(R, n, mi.Point2f(rng.next_float32(), rng.next_float32()))
         t_lobe = hit_light(x, w_lobe, N, g, sb, True)
         tries += 1
+    use_lobe = lobe & (t_lobe < dr.inf)
 
-    w = dr.select(lobe, w_lobe, w_sa)
-    t = dr.select(lobe, t_lobe, t_sa)
+    # --- solid-angle technique (also the lobe's fallback, with fresh numbers) -----------------
+    fresh = mi.Point2f(rng.next_float32(lobe), rng.next_float32(lobe))
+    w_sa, _ = sample_spherical_triangle(a, b, c, dr.select(lobe, fresh, uv))
+    nt = dr.cross(b - a, c - a)
+    cos_p = dr.dot(w_sa, nt)
+    t_sa = dr.dot(a, nt) / dr.select(cos_p != 0, cos_p, 1)
+    t_sa = dr.select((cos_p != 0) & (t_sa > 0), t_sa, dr.inf)
+
+    w = dr.select(use_lobe, w_lobe, w_sa)
+    t = dr.select(use_lobe, t_lobe, t_sa)
     hit = active & (omega > 0) & (t < dr.inf)
-    # P_s / q = (1 - (1 - q)^M) / q, its limit M for q -> 0
+    # P_s and P_s / q = (1 - (1 - q)^M) / q (its limit M for q -> 0)
     M = LOBE_TRIES
-    ps_q = dr.select(q > 1e-4, (1 - dr.power(1 - q, M)) / dr.select(q > 1e-4, q, 1),
-                     M - 0.5 * M * (M - 1) * q)
-    pdf = (1 - c_lobe) / dr.select(omega > 0, omega, 1)
+    ps = 1 - dr.power(1 - q, M)
+    ps_q = dr.select(q > 1e-4, ps / dr.select(q > 1e-4, q, 1), M - 0.5 * M * (M - 1) * q)
+    ps = dr.select(q > 1e-4, ps, q * ps_q)
+    pdf = (1 - c_lobe * ps) / dr.select(omega > 0, omega, 1)
     pdf += dr.select((c_lobe > 0) & (dr.dot(N, w) >= 0), c_lobe * ps_q * cosine_power_pdf(R, n, w), 0)
     return w, t, pdf, hit
 

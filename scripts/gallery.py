@@ -2,11 +2,14 @@
 
 For every ``scenes/*.xml`` (at ``--res`` x ``--res``, default 96):
 
-* **analytic**: this package's ``hintegral`` integrator with a ``stratified`` sampler at
-  ``--analytic-spp`` (default 16) samples per pixel -- the only noise left is the pixel footprint
-  (anti-aliasing) integral;
+* **analytic**: this package's ``hintegral`` integrator (its defaults: ``shadows="residual"``)
+  with a ``stratified`` sampler at ``--analytic-spp`` (default 16) samples per pixel -- in scenes
+  without occluders the only noise left is the pixel footprint (anti-aliasing) integral; in the
+  scenes with occluders (ball_over_floor, box_two_lights, coloured_lights, light_hides_light,
+  shelf, star_slot) the shadow term's Monte Carlo noise is added, in penumbra and umbra only;
 * **target**: the same at 16x the spp (another seed): "the analytic image" that path tracing is
-  measured against;
+  measured against (unbiased with shadows too; its own noise, 1/16 of the analytic image's
+  variance, is not subtracted);
 * **path**: Mitsuba's ``path`` integrator (``max_depth = 2``: direct lighting, the same quantity)
   with the scene's independent sampler at 1, 4, 16, ..., ``--max-path-spp`` spp.
 
