@@ -1,11 +1,11 @@
 """Entry point of ``make bench``: the kernel and render benchmarks, and results/SUMMARY.md.
 
-    python benchmarks/run.py [--quick] [--only kernel|render]
+    python benchmarks/run.py [--quick] [--only kernel|render|shadow]
 
-Writes ``benchmarks/results/{kernel,render}.json``, ``kernel_error.png``, ``render_rmse.png`` and
+Writes ``benchmarks/results/{kernel,render,shadow}.json``, ``kernel_error.png``, ``render_rmse.png`` and
 ``SUMMARY.md`` (a Markdown section for the README, built from whichever JSON files exist, so
 ``--only`` refreshes one half and keeps the other). See the docstrings of ``kernel_bench.py`` and
-``render_bench.py`` for what is measured and how.
+``render_bench.py`` / ``shadow_bench.py`` for what is measured and how.
 """
 import argparse
 import os
@@ -16,11 +16,12 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _util  # noqa: E402
 
 
-def summary(kernel, render, command, seconds):
-    """SUMMARY.md from the result dicts (either may be None)."""
+def summary(kernel, render, command, seconds, shadow=None):
+    """SUMMARY.md from the result dicts (any may be None)."""
     import kernel_bench
     import render_bench
-    m = (kernel or render)["machine"]
+    import shadow_bench
+    m = (kernel or render or shadow)["machine"]
     lines = ["## Benchmarks", "",
              f"Machine: {m['cpu']}, {m['cores']} cores (Dr.Jit {m['drjit']} LLVM backend, "
              f"{m['drjit_threads']} threads), Mitsuba {m['mitsuba']}, variant `{m['variant']}`, numpy "
@@ -31,16 +32,18 @@ def summary(kernel, render, command, seconds):
         lines += [kernel_bench.markdown(kernel), ""]
     if render:
         lines += [render_bench.markdown(render), ""]
+    if shadow:
+        lines += [shadow_bench.markdown(shadow), ""]
     return "\n".join(lines)
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short run (fewer lanes, spp, repetitions)")
-    ap.add_argument("--only", choices=("kernel", "render"), help="run one benchmark only")
+    ap.add_argument("--only", choices=("kernel", "render", "shadow"), help="run one benchmark only")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
-    kernel = render = None
+    kernel = render = shadow = None
     if args.only in (None, "kernel"):
         import kernel_bench
         kernel = kernel_bench.run(quick=args.quick)
@@ -49,11 +52,16 @@ def main(argv=None):
         import render_bench
         render = render_bench.run(quick=args.quick)
         print(f"render benchmark: {render['seconds']:.0f} s", flush=True)
+    if args.only in (None, "shadow"):
+        import shadow_bench
+        shadow = shadow_bench.run(quick=args.quick)
+        print(f"shadow benchmark: {shadow['seconds']:.0f} s", flush=True)
     kernel = kernel or _util.read_json(os.path.join(_util.RESULTS, "kernel.json"))
     render = render or _util.read_json(os.path.join(_util.RESULTS, "render.json"))
     command = "python benchmarks/run.py" + "".join(
         f" {a}" for a in (["--quick"] if args.quick else []) + (["--only", args.only] if args.only else []))
-    text = summary(kernel, render, command, time.perf_counter() - t0)
+    shadow = shadow or _util.read_json(os.path.join(_util.RESULTS, "shadow.json"))
+    text = summary(kernel, render, command, time.perf_counter() - t0, shadow)
     _util.write_text(os.path.join(_util.RESULTS, "SUMMARY.md"), text)
     print(text)
 
