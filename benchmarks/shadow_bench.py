@@ -17,8 +17,9 @@ of its stored reference (96^2). Run ``python benchmarks/shadow_bench.py [--quick
   round-robin, minimum kernel time; ``_util.time_group``), one error render per row.
 * Equal-error time: rel_rmse = c / sqrt(spp) fitted per unbiased integrator (residual,
   residual_k4, path; free slope reported), time to 1e-2 relative RMSE = spp(1e-2) * kernel time
-  per spp; the ratios path / residual are reported. (Where the target lies beyond the largest measured spp it is an
-  extrapolation of the fit and flagged.)
+  per spp, taken from the row with the most spp (96^2 frames at 1-4 spp are too small to time
+  per spp on a loaded machine); the ratios path / residual are reported. (Where the target lies
+  beyond the largest measured spp it is an extrapolation of the fit and flagged.)
 * Ratio's bias against shadow_samples K: mean relative bias of the image (and of the penumbra)
   against R, with its standard error from var_R and the render's own pixel noise.
 * Cost of shadows where nothing occludes: ``scenes/plane_rect.xml`` frame time, residual vs none.
@@ -35,7 +36,7 @@ import _util  # noqa: E402
 SCENES = ["ball_over_floor", "box_two_lights", "coloured_lights", "light_hides_light", "shelf",
           "star_slot"]
 CONFIG = {"full": dict(residual_spp=[1, 4, 16], ratio_spp=[1, 4, 16], path_spp=[4, 16, 64, 256],
-                       reps=3, ratio_K=[1, 4, 16, 64], ratio_bias_spp=64, cost_res=256),
+                       reps=5, ratio_K=[1, 4, 16, 64], ratio_bias_spp=64, cost_res=256),
           "quick": dict(residual_spp=[1, 4], ratio_spp=[1, 4], path_spp=[4, 16, 64], reps=2,
                         ratio_K=[1, 4, 16], ratio_bias_spp=16, cost_res=128)}
 TARGET = 1e-2
@@ -67,7 +68,7 @@ def _fit(rows, key):
 
 def _time_to(rows, key, target):
     c, slope = _fit(rows, key)
-    t = min(r["kernel_s"] / r["spp"] for r in rows)
+    t = rows[-1]["kernel_s"] / rows[-1]["spp"]   # the largest frame: least overhead per spp
     spp = max(1.0, (c / target) ** 2)
     return {"c": c, "slope": slope, "kernel_s_per_spp": t, "spp": spp, "kernel_s": spp * t,
             "extrapolated": spp > max(r["spp"] for r in rows)}

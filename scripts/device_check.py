@@ -41,6 +41,10 @@ def kernel_check(mi, mh):
     return ok
 
 
+OCCLUDED = ("ball_over_floor", "box_two_lights", "coloured_lights", "light_hides_light", "shelf",
+            "star_slot")  # as tests/test_regression.py OCCLUDED
+
+
 def scene_checks(reference, compare, exrio):
     ok = True
     for ref_path in sorted(glob.glob(os.path.join(ROOT, "tests", "references", "*.exr"))):
@@ -49,10 +53,16 @@ def scene_checks(reference, compare, exrio):
         h, w = ref_mean.shape[:2]
         scene = reference.load_scene(os.path.join(ROOT, "scenes", name + ".xml"), resolution=(w, h),
                                      params={"sampler": "stratified"})
-        img = reference.render(scene, integrator="hintegral", spp=256, variance=True)
+        # the scenes with occluders as in tests/test_regression.py: 16 shadow samples, and the
+        # bias bound from both images' standard error (the analytic one carries shadow noise)
+        occluded = name in OCCLUDED
+        img = reference.render(scene, integrator={"type": "hintegral",
+                                                  "shadow_samples": 16 if occluded else 1},
+                               spp=256, variance=True)
         st = compare.compare(img.mean, ref_mean, var_a=img.variance, var_b=ref_var)
+        se = st.rel_bias_se if occluded else st.rel_bias_se_ref
         passed = (st.nonfinite_pixels == 0 and st.z_pass_fraction >= 0.9975
-                  and abs(st.rel_bias) <= st.rel_bias_se_ref + 1e-3)
+                  and abs(st.rel_bias) <= se + 1e-3)
         ok &= passed
         print(f"scene  {name:16s}: z-pass {100 * st.z_pass_fraction:7.3f} %  bias {st.rel_bias:+.2e}  "
               f"{'PASS' if passed else 'FAIL'}")
