@@ -190,9 +190,9 @@ def reservoir_step(res, take, g, U, diffuse, specular, q):
 def hit_light(x, w, N, g, sb, active):
     """Distance from ``x`` along ``w`` to light group ``g`` (its nearest triangle), inf where the
     ray misses it or ``w`` is below the horizon of ``N``."""
-    i = dr.gather(mi.UInt32, sb["first"], g, active)
+    i = dr.gather(mi.UInt32, sb["first"], g, active)          # current triangle
     end = i + dr.gather(mi.UInt32, sb["count"], g, active)
-    t = mi.Float(dr.inf)   # nearest hit so far
+    t = mi.Float(dr.inf)                                      # nearest hit so far
     while dr.hint(active & (i < end), label="hintegral_light_hit"):
         t = dr.minimum(t, ray_triangle(x, w, dr.gather(mi.Vector3f, sb["p0"], i),
                                        dr.gather(mi.Vector3f, sb["p1"], i),
@@ -217,8 +217,8 @@ def sample_light(x, N, R, n, c_lobe, q, g, sb, rng, active):
     # the rest of the uniform picks the triangle (streaming, by solid angle)
     u = dr.select(lobe, u0 / dr.select(c_lobe > 0, c_lobe, 1),
                   (u0 - c_lobe) / dr.select(c_lobe < 1, 1 - c_lobe, 1))
-    u = dr.clip(u, 0, 0.99999994)
-    i = dr.gather(mi.UInt32, sb["first"], g, active)
+    u = dr.clip(u, 0, 0.99999994)  # the reservoir's uniform, rescaled at every triangle
+    i = dr.gather(mi.UInt32, sb["first"], g, active)          # current triangle
     end = i + dr.gather(mi.UInt32, sb["count"], g, active)
     omega = mi.Float(0)          # solid angle of the triangles seen so far
     a = mi.Vector3f(0)           # corners of the chosen triangle, relative to x
@@ -242,9 +242,9 @@ def sample_light(x, N, R, n, c_lobe, q, g, sb, rng, active):
 
     # --- lobe technique: lobe directions until one meets the light ---------------------------
     uv = mi.Point2f(rng.next_float32(active), rng.next_float32(active))
-    w_lobe = sample_cosine_power(R, n, uv)
-    t_lobe = hit_light(x, w_lobe, N, g, sb, lobe)
-    tries = mi.UInt32(1)         # lobe directions drawn
+    w_lobe = sample_cosine_power(R, n, uv)          # the current lobe direction
+    t_lobe = hit_light(x, w_lobe, N, g, sb, lobe)   # its distance to the light (inf: a miss)
+    tries = mi.UInt32(1)                            # lobe directions drawn
     while dr.hint(lobe & (t_lobe == dr.inf) & (tries < LOBE_TRIES), label="hintegral_lobe_tries"):
         w_lobe = sample_cosine_power(R, n, mi.Point2f(rng.next_float32(), rng.next_float32()))
         t_lobe = hit_light(x, w_lobe, N, g, sb, True)
