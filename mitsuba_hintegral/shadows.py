@@ -41,7 +41,9 @@ With c the lobe technique's share (the light's analytic specular share, at most 
 and a sample's weight is g / p (the balance heuristic of the one-sample model), so any share
 keeps the estimate unbiased.
 """
+import hashlib
 import math
+from collections import OrderedDict
 
 import drjit as dr
 import mitsuba as mi
@@ -120,16 +122,30 @@ def group_triangles(P, F, groups, dist_tol=1e-6):
     return out
 
 
+_cache = OrderedDict()
+_CACHE_SIZE = 32
+
+
 def light_triangles(scene):
     """Triangles of every light group, in the order of ``integrator.scene_lights`` (which decides
-    what is supported and raises for the rest)."""
+    what is supported and raises for the rest). Remembered per mesh geometry, like
+    :func:`polygons.boundary_polygons_cached` (the integrator calls this at every render)."""
     out = []
     for shape in scene.shapes():
         if shape.emitter() is None:
             continue
         P, F, Nv = polygons.mesh_arrays(shape)
-        groups = polygons.boundary_polygons_cached(P, F, Nv)
-        out.extend(group_triangles(P, F, groups))
+        P = np.ascontiguousarray(P, dtype=np.float64)
+        F = np.ascontiguousarray(F, dtype=np.int64)
+        key = hashlib.blake2b(P.tobytes() + b"|" + F.tobytes() + b"|"
+                              + (b"" if Nv is None else np.ascontiguousarray(Nv).tobytes()),
+                              digest_size=16).digest()
+        if key not in _cache:
+            _cache[key] = group_triangles(P, F, polygons.boundary_polygons_cached(P, F, Nv))
+            if len(_cache) > _CACHE_SIZE:
+                _cache.popitem(last=False)
+        _cache.move_to_end(key)
+        out.extend(_cache[key])
     return out
 
 
