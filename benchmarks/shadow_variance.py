@@ -1,0 +1,49 @@
+"""Per-sample variance of the shadow estimators over penumbra and umbra pixels (docs/design.md §8).
+
+    python benchmarks/shadow_variance.py [SCENE] [--spp N]
+
+For one occluded scene (default ball_over_floor) at its reference's resolution: the per-pixel
+variance of one sample (variance of the mean x spp, from the repository's own
+``reference.render(variance=True)``, independent sampler), averaged over all pixels, the penumbra
+pixels (as in shadow_bench.py) and the umbra pixels (R <= 0.01 U), for ``hintegral`` with
+shadows none / residual / ratio and for ``path`` (max_depth 2). Not part of ``make bench``.
+"""
+import argparse
+import os
+import sys
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import _util  # noqa: E402
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("scene", nargs="?", default="ball_over_floor")
+    ap.add_argument("--spp", type=int, default=64)
+    args = ap.parse_args(argv)
+    _util.setup()
+    import shadow_bench
+    from mitsuba_hintegral import exrio, reference
+    path = os.path.join(_util.ROOT, "scenes", args.scene + ".xml")
+    ref, var_ref = exrio.image_arrays(exrio.read_exr(
+        os.path.join(_util.ROOT, "tests", "references", args.scene + ".exr"))[0])
+    h, w = ref.shape[:2]
+    unsh = reference.render(path, integrator={"type": "hintegral", "shadows": "none"}, spp=256,
+                            resolution=(w, h), params={"sampler": "stratified"}).mean
+    pen = shadow_bench.penumbra_mask(ref, var_ref, unsh)
+    umb = (ref.mean(axis=2) <= 0.01 * unsh.mean(axis=2)) & (unsh.mean(axis=2) > 0)
+    print(f"{args.scene}: {pen.sum()} penumbra, {umb.sum()} umbra pixels of {pen.size}")
+    for label, integ in (("hintegral none", {"type": "hintegral", "shadows": "none"}),
+                         ("hintegral residual", {"type": "hintegral"}),
+                         ("hintegral ratio", {"type": "hintegral", "shadows": "ratio"}),
+                         ("path", "path")):
+        img = reference.render(path, integrator=integ, spp=args.spp, resolution=(w, h), variance=True)
+        v = img.variance * args.spp
+        print(f"{label:20s} per-sample variance: all {v.mean():.3e}  penumbra {v[pen].mean():.3e}  "
+              f"umbra {v[umb].mean() if umb.any() else float('nan'):.3e}")
+
+
+if __name__ == "__main__":
+    main()
