@@ -42,6 +42,10 @@ def kernel_check(mi, mh):
     return ok
 
 
+OCCLUDED = ("ball_over_floor", "box_two_lights", "coloured_lights", "light_hides_light", "shelf",
+            "star_slot")  # as tests/test_regression.py OCCLUDED
+
+
 def scene_checks(reference, compare, exrio):
     ok = True
     for ref_path in sorted(glob.glob(os.path.join(ROOT, "tests", "references", "*.exr"))):
@@ -50,7 +54,12 @@ def scene_checks(reference, compare, exrio):
         h, w = ref_mean.shape[:2]
         scene = reference.load_scene(os.path.join(ROOT, "scenes", name + ".xml"), resolution=(w, h),
                                      params={"sampler": "stratified"})
-        img = reference.render(scene, integrator="hintegral", spp=256, variance=True)
+        # the scenes with occluders as in tests/test_regression.py: 16 shadow samples, and the
+        # bias bound from both images' standard error (the analytic one carries shadow noise)
+        occluded = name in OCCLUDED
+        img = reference.render(scene, integrator={"type": "hintegral",
+                                                  "shadow_samples": 16 if occluded else 1},
+                               spp=256, variance=True)
         st = compare.compare(img.mean, ref_mean, var_a=img.variance, var_b=ref_var)
         passed = bool(st.ok)  # the package's acceptance rule (analysis.compare.Stats.ok)
         ok &= passed

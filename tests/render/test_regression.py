@@ -25,18 +25,26 @@ from helpers import paths
 
 SCENES = sorted(glob.glob(os.path.join(paths.SCENES, "*.xml")))
 REFS = paths.REFERENCES
+# Scenes with occluders: shadow samples per sample() call for their analytic render (its own
+# noise must be small against the reference's for the bias test to mean anything).
+OCCLUDED = {"ball_over_floor": 16, "box_two_lights": 16, "coloured_lights": 16,
+            "light_hides_light": 16, "shelf": 16, "star_slot": 16}
 
 
 def names():
     return [os.path.splitext(os.path.basename(s))[0] for s in SCENES]
 
 
-def analytic(scene_path, resolution):
+def analytic(scene_path, resolution, shadows="residual"):
     """The analytic render, its pixel footprints integrated by a stratified 16 x 16 sampler (so
     its own antialiasing error is well below the reference's noise); its variance estimate (from
-    the samples as if independent) over-estimates that error, which keeps the z-test fair."""
+    the samples as if independent) over-estimates that error, which keeps the z-test fair. With
+    occluders it includes the variance of the shadow term."""
+    name = os.path.splitext(os.path.basename(scene_path))[0]
     scene = reference.load_scene(scene_path, resolution=resolution, params={"sampler": "stratified"})
-    return reference.render(scene, integrator="hintegral", spp=256, variance=True)
+    integ = {"type": "hintegral", "shadows": shadows, "shadow_samples": OCCLUDED.get(name, 1)}
+    return reference.render(scene, integrator=integ, spp=256, variance=True)
+
 
 
 def test_every_scene_has_a_reference():
