@@ -27,9 +27,17 @@ import math
 
 import drjit as dr
 
-from .kernel.arc import arc_core, phi_span
+from .kernel.arc import atan2, phi_span
+from .kernel.grad import arc_core_ad
 
 HALF_PI = math.pi / 2
+
+
+def _norm(v):
+    """|v| with a finite (zero) gradient at v = 0, where dr.norm's is NaN."""
+    q = dr.squared_norm(v)
+    ok = q > 0
+    return dr.select(ok, dr.sqrt(dr.select(ok, q, 1)), 0)
 
 
 def _vtypes(v):
@@ -38,9 +46,12 @@ def _vtypes(v):
 
 
 def _piece(method, n1, sigma, k, lam1, dlam, tol):
-    """L over [lam1, lam1 + dlam] by the arc kernel or, for ``method='paper'``, Tsumagari's program."""
+    """L over [lam1, lam1 + dlam] by the arc kernel or, for ``method='paper'``, Tsumagari's program.
+
+    The arc kernel is differentiable through its exact partials (:mod:`.kernel.grad`); the paper's
+    program is not (AD would trace its loops)."""
     if method == "arc":
-        return arc_core(n1, sigma, k, lam1, dlam, None, tol)
+        return arc_core_ad(n1, sigma, k, lam1, dlam, tol)
     from .kernel.paper import L_paper
     lam2 = lam1 + dlam
     ok = sigma > 0
@@ -56,9 +67,9 @@ def _piece(method, n1, sigma, k, lam1, dlam, tol):
 def edge_lambert(A, a, b):
     """n = 1 edge term (exact): (A . m) * angle(a, b), with m = normalize(a x b)."""
     c = dr.cross(a, b - a)   # = a x b; b - a keeps float32 precision for small/far edges
-    sc = dr.norm(c)
+    sc = _norm(c)
     ok = sc > 0
-    return dr.select(ok, dr.dot(A, c) / dr.select(ok, sc, 1) * dr.atan2(sc, dr.dot(a, b)), 0)
+    return dr.select(ok, dr.dot(A, c) / dr.select(ok, sc, 1) * atan2(sc, dr.dot(a, b)), 0)
 
 
 def edge_term(A, a, b, n1, tol=1e-5, active=True, method='arc'):
@@ -71,20 +82,20 @@ def edge_term(A, a, b, n1, tol=1e-5, active=True, method='arc'):
     """
     V, T = _vtypes(a)
     c = dr.cross(a, b - a)   # = a x b; b - a keeps float32 precision for small/far edges
-    sc = dr.norm(c)
+    sc = _norm(c)
     ok = active & (sc > 0)
     m = c / dr.select(ok, sc, 1)
     s = dr.dot(A, m)
     sigma = dr.minimum(dr.abs(s), 1)
     f = A - s * m
-    kf = dr.norm(f)
+    kf = _norm(f)
     # Edge on A's horizon (A = +-m): any in-plane frame works, L is then the plain arc length.
     has_foot = kf > 1e-6
     fdir = dr.select(has_foot, f / dr.select(has_foot, kf, 1), dr.normalize(a))
     k = dr.select(has_foot, kf, 0)
     t = dr.cross(m, fdir)
     la = dr.atan2(dr.dot(a, t), dr.dot(a, fdir))
-    delta = dr.atan2(sc, dr.dot(a, b))
+    delta = atan2(sc, dr.dot(a, b))
     lb = la + delta
 
     # The part of [la, lb] above the horizon: [-pi/2, pi/2] or its copy shifted by 2 pi.
@@ -138,7 +149,7 @@ def close_polygon(T_sum, Phi_sum, A, d):
 def horizon_center(N, d):
     """Unit vector on N's horizon circle closest to direction ``d`` (the polygon's side)."""
     c = d - dr.dot(d, N) * N
-    nc = dr.norm(c)
+    nc = _norm(c)
     ok = nc > 1e-7
     # Any vector on the horizon will do when d is along N (then no edge crosses the horizon).
     alt = dr.cross(N, dr.select(dr.abs(N.x) < 0.9, type(N)(1, 0, 0), type(N)(0, 1, 0)))

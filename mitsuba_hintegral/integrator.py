@@ -59,7 +59,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from . import polygons
+from . import adjoint, edge_topology, polygons
 from .emitter import emitted_radiance
 from .geometry import clipped_edge_terms, close_polygon, horizon_center
 from .kernel.arc import level
@@ -194,14 +194,17 @@ def define():
             return f"HIntegralIntegrator[tol={self.tol:g}, method={self.method}, hide_emitters={self.hide_emitters}]"
 
         def _edges(self, scene):
+            # validation on the host; the endpoints and radiance are gathered from the shapes'
+            # and emitters' (differentiable) parameters, only the topology comes from the host
             check_bsdfs(scene)
-            buf = polygons.edge_buffer(scene_lights(scene))
-            E = len(buf["last"])
-            if E == 0:
-                return None
-            f = lambda k: mi.Vector3f(*(_owned(mi.Float, buf[k][:, j]) for j in range(3)))
-            return dict(a=f("a"), b=f("b"), normal=f("normal"), radiance=f("radiance"),
-                        last=_owned(mi.Bool, buf["last"]), count=dr.opaque(mi.UInt32, E))
+            scene_lights(scene)
+            return edge_topology.gather_edges([s for s in scene.shapes() if s.emitter() is not None])
+
+        def render_forward(self, scene, params, sensor=0, seed=0, spp=0):
+            return adjoint.render_forward(self, scene, params, sensor, seed, spp)
+
+        def render_backward(self, scene, params, grad_in, sensor=0, seed=0, spp=0):
+            adjoint.render_backward(self, scene, params, grad_in, sensor, seed, spp)
 
         def sample(self, scene, sampler, ray, medium=None, active=True):
             edges = self._edges(scene)
@@ -238,7 +241,7 @@ def define():
             tol, method = self.tol, self.method
 
             # --- Sum over the light edges (one symbolic loop over a flat edge buffer) ------------
-            def body(i, Td, Ts, Ps, acc):
+            def body(i, Td, Ts, Ps, acc, n1):
                 a = dr.gather(mi.Vector3f, edges["a"], i)
                 b = dr.gather(mi.Vector3f, edges["b"], i)
                 nf = dr.gather(mi.Vector3f, edges["normal"], i)
@@ -265,13 +268,17 @@ def define():
                 Td = dr.select(last, 0, Td)
                 Ts = dr.select(last, 0, Ts)
                 Ps = dr.select(last, 0, Ps)
-                return i + 1, Td, Ts, Ps, acc
+                return i + 1, Td, Ts, Ps, acc, n1
 
             zero = dr.zeros(mi.Float, dr.width(x))
-            _, _, _, _, acc = dr.while_loop(
-                state=(mi.UInt32(0), zero, mi.Float(zero), mi.Float(zero), mi.Color3f(0)),
-                cond=lambda i, Td, Ts, Ps, acc: i < edges["count"],
-                body=body, labels=("i", "Td", "Ts", "Ps", "acc"), label="hintegral_edges")
+            # n1 is loop state (unchanged) rather than captured: Dr.Jit 1.5's reverse-mode replay
+            # fails to compile an AD input captured by the loop and passed on to the nested
+            # conditionals (docs/design.md section 9); max_iterations: the replay's trip count
+            _, _, _, _, acc, _ = dr.while_loop(
+                state=(mi.UInt32(0), zero, mi.Float(zero), mi.Float(zero), mi.Color3f(0), n1),
+                cond=lambda i, Td, Ts, Ps, acc, n1: i < edges["count"],
+                body=body, labels=("i", "Td", "Ts", "Ps", "acc", "n1"), label="hintegral_edges",
+                max_iterations=edges["E"])
             result += dr.select(shade, acc, 0)
             return _spectrum(result), valid, []
 

@@ -10,6 +10,7 @@ import numbers
 import drjit as dr
 
 from ._jit import float_type, opaque
+from . import grad as _grad
 from .arc import arc_core, atan2, level
 
 METHODS = ("auto", "arc", "paper", "gauss", "chebyshev")
@@ -130,6 +131,23 @@ def L(n, alpha, beta1, beta2, method="auto", tol=1e-5, order=8, check=False,
         return baselines.L_chebyshev(nn, alpha, beta1, beta2, dbeta, horizon, order,
                                      precomputed=chebyshev_precomputed)
 
+    if _grad.any_grad(n, alpha, beta1, beta2):
+        # exact partials through a custom op: AD never traces the adaptive loop (section 9)
+        def fn(n1, alpha, beta1, beta2):
+            args = _arc_args(T, alpha, beta1, beta2)
+            value = arc_core(n1, *args[:-1], tol, horizon=args[-1])
+            sigma, k, lam1, dlam, _, hz = args
+            return value, _grad.beta_partials(n1, sigma, k, lam1, dlam, hz)
+        return _grad.linear_op(fn, T(_n_plus_1(T, n)), alpha, beta1, beta2)
+    args = _arc_args(T, alpha, beta1, beta2)
+    return arc_core(_n_plus_1(T, n), *args[:-1], tol, horizon=args[-1])
+
+
+def _arc_args(T, alpha, beta1, beta2):
+    """(sigma, k, lambda1, dlambda, dbeta, horizon) of the paper's (alpha, beta1, beta2)."""
+    hp = T(HALF_PI)
+    horizon = beta2 >= hp
+    dbeta = dr.maximum(beta2 - beta1 + dr.select(horizon, _half_pi_correction(T), 0), 0)
     sigma, k = dr.sincos(alpha)
     sb1, cb1 = dr.sincos(beta1)
     cb1 = dr.maximum(cb1, 0)  # cos(float32(pi/2)) < 0
@@ -141,8 +159,7 @@ def L(n, alpha, beta1, beta2, method="auto", tol=1e-5, order=8, check=False,
     # at the horizon this is atan2(cos beta1, sigma sin beta1) = pi/2 - lam1 without the rounding
     # of pi/2 - lam1 (which in float32 loses a short interval below the horizon)
     dlam = atan2(sigma * sin_dbeta, cb1 * cb2 + sigma * sigma * sb1 * sb2)
-    return arc_core(_n_plus_1(T, n), sigma, dr.maximum(k, 0), lam1, dlam, dbeta, tol,
-                    horizon=horizon)
+    return sigma, dr.maximum(k, 0), lam1, dlam, dbeta, horizon
 
 
 def _half_pi_correction(T):
@@ -177,8 +194,22 @@ def L_arc(n, sin_alpha, lambda1, lambda2, tol=1e-5, check=False):
         _check_array("lambda2", lam2, ~((lam2 >= lam1) & (lam2 <= hp)), "in [lambda1, pi/2]")
         if dr.is_array_v(n):
             _check_array("n", n, ~(T(n) >= 1), "a number >= 1")
+    n1 = _n_plus_1(T, n)
+    if _grad.any_grad(n, sigma, lam1, lam2):
+        # exact partials through a custom op: AD never traces the adaptive loop (section 9)
+        def fn(n1, sigma, lam1, lam2):
+            k, dlam, horizon = _arc_setup(T, sigma, lam1, lam2)
+            value = arc_core(n1, sigma, k, lam1, dlam, None, tol, horizon=horizon)
+            return value, _grad.arc_partials(n1, sigma, k, lam1, dlam, horizon)
+        return _grad.linear_op(fn, T(n1), sigma, lam1, lam2)
+    k, dlam, horizon = _arc_setup(T, sigma, lam1, lam2)
+    return arc_core(n1, sigma, k, lam1, dlam, None, tol, horizon=horizon)
+
+
+def _arc_setup(T, sigma, lam1, lam2):
+    """k, dlambda and the horizon mask of L_arc's arguments."""
     k = dr.sqrt(dr.maximum((1 - sigma) * (1 + sigma), 0))
     # lambda2 >= pi/2 in T is exactly pi/2: correct for pi/2 rounded to T (as L does for beta2)
     horizon = lam2 >= T(HALF_PI)
     dlam = dr.maximum(lam2 - lam1 + dr.select(horizon, _half_pi_correction(T), 0), 0)
-    return arc_core(_n_plus_1(T, n), sigma, k, lam1, dlam, None, tol, horizon=horizon)
+    return k, dlam, horizon

@@ -59,8 +59,10 @@ def atan2(y, x):
 
     Dr.Jit 1.5's float32 atan2 is off by up to 8e-7 (relative; sin/cos are within 1.2e-7), which
     alone would exceed tol = 1e-6. theta += (y cos theta - x sin theta) / (x cos theta + y sin theta)
-    brings it to 2e-7. Float64 is returned as is.
+    brings it to 2e-7. Float64 is returned as is. atan2(0, 0) is evaluated as atan2(0, 1) (the
+    same value, 0) so that its AD derivative is finite.
     """
+    x = dr.select((x == 0) & (y == 0), 1, x)
     t = dr.atan2(y, x)
     if dr.type_v(type(t)) != dr.VarType.Float32:
         return t

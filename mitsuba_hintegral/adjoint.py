@@ -1,0 +1,130 @@
+"""Forward and reverse-mode derivatives of ``hintegral`` renders (``mi.render`` + ``dr.backward``).
+
+``mi.render`` wraps the integrator in a custom AD operation whose derivative callbacks are the
+integrator's ``render_forward`` / ``render_backward``. Mitsuba's C++ default for a plain
+``SamplingIntegrator`` records the AD graph of the whole image; these follow the pattern of
+Mitsuba's radiative-backpropagation integrators instead (docs/design.md section 9):
+
+* reverse: the adjoint radiance per camera sample, dL = d(loss)/d(L), is obtained by
+  differentiating only the splatting step (film block + develop) against the image gradient;
+  then ``sample()`` runs once more with AD enabled and ``dr.backward_from(dL * L)`` pushes dL into
+  the scene parameters. The AD graph is one sample's worth of kernel per lane: the edge loop is a
+  symbolic loop that Dr.Jit replays in reverse (its ``max_iterations`` hint), and the H-integrals
+  inside it are custom ops with exact partials (:mod:`.kernel.grad`). There is no path state to
+  carry from a primal pass (one bounce, no sampling), so the primal is not re-rendered.
+* forward: ``sample()`` with AD enabled, splatted, and ``dr.forward_to`` the developed image.
+
+The rays are generated exactly as Mitsuba's ``SamplingIntegrator::render`` generates them (same
+sampler seeding and sample order), so with ``seed_grad == seed`` the derivative belongs to the very
+image the primal pass rendered.
+"""
+import drjit as dr
+import mitsuba as mi
+
+
+def _prepare(sensor, seed, spp):
+    """A seeded clone of the sensor's sampler (as the primal render seeds it) and the spp."""
+    film = sensor.film()
+    sampler = sensor.sampler().clone()
+    if spp != 0:
+        sampler.set_sample_count(spp)
+    spp = sampler.sample_count()
+    sampler.set_samples_per_wavefront(spp)
+    size = film.crop_size()
+    if film.sample_border():
+        size += 2 * film.rfilter().border_size()
+    wavefront = int(dr.prod(size)) * spp
+    if wavefront > 2 ** 32:
+        raise ValueError(f"hintegral: {wavefront} camera samples exceed 2^32; use fewer spp")
+    sampler.seed(seed, wavefront)
+    film.prepare([])
+    return sampler, spp
+
+
+def _camera_rays(sensor, sampler, spp):
+    """Primary rays, their weights and film positions, one per (pixel, sample)."""
+    film = sensor.film()
+    size = film.crop_size()
+    border = film.rfilter().border_size()
+    if film.sample_border():
+        size += 2 * border
+    idx = dr.arange(mi.UInt32, int(dr.prod(size)) * spp) // dr.opaque(mi.UInt32, spp)
+    pos = mi.Vector2i()
+    pos.y = mi.Int32(idx // size[0])
+    pos.x = mi.Int32(idx) - pos.y * size[0]
+    if film.sample_border():
+        pos -= border
+    pos += mi.Vector2i(film.crop_offset())
+    pos_f = mi.Vector2f(pos) + sampler.next_2d()
+    scale = dr.rcp(mi.ScalarVector2f(film.crop_size()))
+    offset = -mi.ScalarVector2f(film.crop_offset()) * scale
+    aperture = mi.Vector2f(0.5)
+    if sensor.needs_aperture_sample():
+        aperture = sampler.next_2d()
+    time = sensor.shutter_open()
+    if sensor.shutter_open_time() > 0:
+        time += sampler.next_1d() * sensor.shutter_open_time()
+    wavelength = sampler.next_1d() if mi.is_spectral else 0.0
+    ray, weight = sensor.sample_ray_differential(time, wavelength, dr.fma(pos_f, scale, offset),
+                                                 aperture)
+    return ray, weight, pos_f
+
+
+def _develop(film, pos, value, valid, spp):
+    """Splat ``value`` (RGB) at ``pos`` and develop the film (differentiable)."""
+    block = film.create_block()
+    block.set_coalesce(block.coalesce() and spp >= 4)
+    rgb = mi.Color3f(value) if mi.is_rgb else mi.Color3f(value[0])
+    ch = [rgb.x, rgb.y, rgb.z]
+    if mi.has_flag(film.flags(), mi.FilmFlags.Alpha):
+        ch.append(dr.select(valid, mi.Float(1), mi.Float(0)))
+    ch.append(mi.Float(1))
+    block.put(pos, ch)
+    film.put_block(block)
+    return film.develop()
+
+
+def _sensor(scene, sensor):
+    return scene.sensors()[sensor] if isinstance(sensor, int) else sensor
+
+
+def render_forward(integrator, scene, params, sensor=0, seed=0, spp=0):
+    """Tangent image of ``integrator``'s render for the gradients set on the scene parameters."""
+    sensor = _sensor(scene, sensor)
+    film = sensor.film()
+    with dr.suspend_grad():
+        sampler, spp = _prepare(sensor, seed, spp)
+        ray, weight, pos = _camera_rays(sensor, sampler, spp)
+        with dr.resume_grad():
+            L, valid, _ = integrator.sample(scene, sampler, ray, None, mi.Bool(True))
+            image = _develop(film, pos, L * weight, valid, spp)
+            dr.forward_to(image)
+            grad = dr.grad(image)
+    dr.eval(grad)
+    return grad
+
+
+def render_backward(integrator, scene, params, grad_in, sensor=0, seed=0, spp=0):
+    """Accumulate the image gradient ``grad_in`` into the gradients of the scene parameters."""
+    sensor = _sensor(scene, sensor)
+    film = sensor.film()
+    with dr.suspend_grad():
+        sampler, spp = _prepare(sensor, seed, spp)
+        ray, weight, pos = _camera_rays(sensor, sampler, spp)
+        # adjoint radiance per sample: differentiate the splatting step alone
+        with dr.resume_grad():
+            ones = dr.full(mi.Color3f, 1.0, dr.width(ray))
+            dr.enable_grad(ones)
+            image = _develop(film, pos, ones * mi.Color3f(weight), mi.Bool(True), spp)
+            dr.set_grad(image, grad_in)
+            dr.enqueue(dr.ADMode.Backward, image)
+            dr.traverse(dr.ADMode.Backward)
+            dL = dr.grad(ones)
+        film.clear()
+        dr.eval(dL)
+        # the radiance once more, with AD, and dL pushed into the parameters
+        with dr.resume_grad():
+            L, _, _ = integrator.sample(scene, sampler, ray, None, mi.Bool(True))
+            dr.backward_from(mi.Spectrum(dL) * L)
+        del L, dL, ray, weight, pos, sampler
+        dr.eval()

@@ -1,0 +1,86 @@
+"""The integrator's edge buffer, gathered at render time from the lights' differentiable buffers.
+
+Only the *topology* is computed on the host: the merged boundary loops of each light mesh
+(:func:`mitsuba_hintegral.polygons.boundary_polygons_cached`) as pairs of vertex indices per edge,
+the ``last`` flag closing each coplanar group, and each group's front normal (used only as a
+reference direction and for the front-face mask, so it carries no gradient). The edge endpoints
+are gathered from ``shape.vertex_positions_buffer()`` and the radiance is read through the
+emitter's own ``eval``, so gradients with respect to a mesh's ``vertex_positions``, a rectangle's
+``to_world`` (which Mitsuba 3.9.1 applies to the rectangle's vertex buffer) and the emitter's
+radiance reach the analytic sum (docs/design.md section 9).
+"""
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from . import polygons
+
+
+def _indices(P, loop):
+    """Vertex indices of a loop's corners (rows of ``P``, matched exactly)."""
+    index = {}
+    for i in range(len(P) - 1, -1, -1):
+        index[P[i].tobytes()] = i
+    return np.array([index[np.asarray(v, dtype=np.float64).tobytes()] for v in loop], dtype=np.int64)
+
+
+def light_topology(shape):
+    """[(normal, [index loops])] of a light mesh, oriented to the side it emits to."""
+    P, F, Nv = polygons.mesh_arrays(shape)
+    flip = shape.has_flipped_normals()
+    out = []
+    for normal, loops in polygons.boundary_polygons_cached(P, F, Nv):
+        idx = [_indices(P, V) for V in loops]
+        out.append((-normal, [i[::-1] for i in idx]) if flip else (normal, idx))
+    return out
+
+
+def _front_radiance(emitter):
+    """The emitter's radiance as a (differentiable) ``mi.Color3f``, read through its ``eval`` on
+    the front side (the value :func:`mitsuba_hintegral.emitter.emitted_radiance` checks)."""
+    si = dr.zeros(mi.SurfaceInteraction3f)
+    si.wi = mi.Vector3f(0, 0, 1)
+    si.uv = mi.Point2f(0.13, 0.71)
+    v = emitter.eval(si)
+    return mi.Color3f(v) if dr.size_v(type(v)) == 3 else mi.Color3f(v[0])
+
+
+def gather_edges(lights):
+    """The edge buffer of ``lights``, a list of validated light shapes.
+
+    Returns ``None`` without edges, else a dict of Dr.Jit arrays: ``a``, ``b`` (Vector3f, edge
+    endpoints), ``normal`` (Vector3f, detached), ``radiance`` (Vector3f), ``last`` (Bool),
+    ``count`` (opaque UInt32) and ``E`` (the edge count as a Python int).
+    """
+    ia, ib, light, nrm, last = [], [], [], [], []
+    for j, shape in enumerate(lights):
+        for normal, loops in light_topology(shape):
+            start = len(ia)
+            for idx in loops:
+                ia.extend(idx)
+                ib.extend(np.roll(idx, -1))
+                light.extend([j] * len(idx))
+                nrm.extend([normal] * len(idx))
+                last.extend([False] * len(idx))
+            if len(ia) > start:
+                last[-1] = True
+    E = len(ia)
+    if E == 0:
+        return None
+    UInt = mi.UInt32
+    ia, ib, lid = UInt(np.array(ia, np.uint32)), UInt(np.array(ib, np.uint32)), UInt(np.array(light, np.uint32))
+    a = dr.zeros(mi.Vector3f, E)
+    b = dr.zeros(mi.Vector3f, E)
+    rad = dr.zeros(mi.Vector3f, E)
+    for j, shape in enumerate(lights):
+        mine = lid == j
+        P = dr.unravel(mi.Vector3f, shape.vertex_positions_buffer())
+        a = dr.select(mine, dr.gather(mi.Vector3f, P, ia, mine), a)
+        b = dr.select(mine, dr.gather(mi.Vector3f, P, ib, mine), b)
+        rad = dr.select(mine, mi.Vector3f(_front_radiance(shape.emitter())), rad)
+    from .integrator import _owned  # Dr.Jit-allocated copies: no alignment-dependent kernels
+    N = np.asarray(nrm, dtype=np.float64).reshape(-1, 3)
+    normal = mi.Vector3f(*(_owned(mi.Float, N[:, c]) for c in range(3)))
+    last = _owned(mi.Bool, np.array(last, dtype=bool))
+    dr.eval(a, b, rad, normal, last)
+    return dict(a=a, b=b, normal=normal, radiance=rad, last=last, count=dr.opaque(UInt, E), E=E)

@@ -1,0 +1,195 @@
+"""Exact partial derivatives of the H-integral, attached to the kernel as a ``dr.CustomOp``.
+
+The adaptive kernel (:func:`.arc.arc_core`) is a symbolic loop with a per-lane trip count; letting
+Dr.Jit's AD trace it would differentiate the quadrature rule (not the integral), and reverse mode
+through it needs a ``max_iterations`` hint. Instead the primal runs detached and the derivatives
+come from the partials of the exact integral (docs/design.md section 9).
+
+With sigma = sin(alpha), k = cos(alpha), m = (n + 1)/2, y = k cos(lambda), D = 1 - y^2 =
+sigma^2 + k^2 sin^2(lambda) and the arc-length form L = sigma int_{lambda1}^{lambda2} S_m(D) dlambda:
+
+* ends (closed form): dL/dlambda2 = sigma S_m(D(lambda2)), dL/dlambda1 = -sigma S_m(D(lambda1));
+  in the paper's variables dL/dbeta2 = 1 - f(beta2), dL/dbeta1 = f(beta1) - 1, f = y^(n+1);
+* alpha at fixed beta (eq. 2 differentiated under the integral, then tan(lambda) = sigma tan(phi)):
+  dL/dalpha = (n + 1)/k * K,   K = int y^(n+1) dlambda;
+* sigma at fixed lambda (the chain rule with d(lambda)/d(sigma)|_beta = sin(lambda) cos(lambda)/sigma):
+  dL/dsigma = (n + 1)/k^2 * K + S_m(D1) sin(l1) cos(l1) - S_m(D2) sin(l2) cos(l2);
+* n (at fixed beta or lambda): dL/dn = J = (sigma/2) int y^(n+1) ell(D) dlambda,
+  ell(D) = -log(1 - D)/D (ell(0) = 1).
+
+Both integrands are y^(n+1) = (1 - D)^m times a smooth factor: positive, decreasing from the
+interval's start. :func:`moments` integrates them with one Gauss-Legendre rule of ``ORDER`` nodes
+on [lambda1, hi], hi the point where y^(n+1) has fallen to ``CUT`` times its value at lambda1 (a
+*relative* cut, so K and J keep their relative accuracy even where they are tiny). On [lambda1, hi]
+the integrand spans log(1/CUT) ~ 28 e-folds, whatever n and lambda1: Gaussian-like (lambda1 = 0)
+or exponential-like (lambda1 far in the tail), both analytic, for which ``ORDER`` = 20 nodes reach
+~1e-15 (measured, :mod:`tests.test_kernel_grad`); the dropped part is <= CUT relative. The loop runs
+on detached values inside the custom op's ``eval``, so AD never sees it.
+"""
+import math
+
+import drjit as dr
+
+from . import gauss
+from ._jit import expm1, log1p, opaque
+from .arc import S
+
+ORDER = 20          # Gauss-Legendre nodes of the moment integrals
+CUT = 1e-13         # relative cut of y^(n+1) on the interval
+
+
+def _safe_pow(base_log, e):
+    """exp(e * base_log) with 0 for base_log = -inf (e > 0)."""
+    ok = base_log > -math.inf
+    return dr.select(ok, dr.exp(e * dr.select(ok, base_log, 0)), 0)
+
+
+def moments(n1, sigma, k, lam1, dlam, order=ORDER, cut=CUT):
+    """(K, J): K = int y^(n+1) dlambda and J = (sigma/2) int y^(n+1) ell(D) dlambda over
+    [lam1, lam1 + dlam] (see the module docstring). Detached inputs; a symbolic loop of ``order``
+    iterations."""
+    T = type(sigma)
+    UInt = dr.uint32_array_t(T)
+    m = n1 * 0.5
+    s1, c1 = dr.sincos(lam1)
+    c1 = dr.maximum(c1, 0)
+    # relative cut: cos(hi) = cos(lam1) cut^(1/(n+1)); 1 - cos(hi) without cancellation
+    ell = opaque(T, math.log(cut)) / n1
+    sh = dr.sin(lam1 * 0.5)
+    one_minus = 2 * sh * sh - c1 * expm1(ell)
+    hi = 2 * dr.asin(dr.sqrt(dr.clip(one_minus * 0.5, 0, 1)))
+    h = dr.clip(hi - lam1, 0, dlam)
+    h = dr.select(dlam <= hi - lam1, dlam, h)   # keep a tiny dlam exact
+    M = UInt(order)
+    base = gauss.offset(M, False)
+    nodes, weights = gauss.tables(T)
+    sig2, k2 = sigma * sigma, k * k
+    active = h > 0
+
+    def body(i, K, J):
+        t = dr.gather(T, nodes, base + i)
+        w = dr.gather(T, weights, base + i)
+        sl = dr.sin(lam1 + h * t)
+        D = dr.minimum(dr.fma(k2, sl * sl, sig2), 1)
+        lp = log1p(-D)                       # log(1 - D) = 2 log y, -inf at y = 0
+        yn = _safe_pow(lp, m)                # y^(n+1) = (1 - D)^m
+        tiny = D > 1e-30
+        ellD = dr.select(tiny, -lp / dr.select(tiny, D, 1), 1)
+        ellD = dr.select(yn > 0, ellD, 0)    # 0 * inf at y = 0
+        return i + 1, dr.fma(w, yn, K), dr.fma(w, yn * ellD, J)
+
+    _, K, J = dr.while_loop(state=(UInt(0), T(0), T(0)), cond=lambda i, K, J: i < M,
+                            body=body, labels=("i", "K", "J"), label="hintegral_grad_moments")
+    K = dr.select(active, h * K, 0)
+    J = dr.select(active, 0.5 * sigma * h * J, 0)
+    return K, J
+
+
+def _S_end(m, sigma, k, lam, horizon=None):
+    """S_m(D(lambda)), sin(lambda) cos(lambda) and y^(n+1) at an interval end."""
+    s, c = dr.sincos(lam)
+    c = dr.maximum(c, 0)
+    if horizon is not None:
+        s, c = dr.select(horizon, 1, s), dr.select(horizon, 0, c)
+    D = dr.minimum(dr.fma(k * k, s * s, sigma * sigma), 1)
+    yn = _safe_pow(log1p(-D), m)
+    return S(m, D), s * c, yn
+
+
+def _over_k(n1, K, k, power):
+    """(n + 1) K / k^power, power in {1, 2}; 0 where k = 0 (K <= k^(n+1) * length there)."""
+    ok = k > 0
+    kk = dr.select(ok, k, 1)
+    return dr.select(ok, n1 * K / (kk if power == 1 else kk * kk), 0)
+
+
+def arc_partials(n1, sigma, k, lam1, dlam, horizon):
+    """(dL/dn, dL/dsigma, dL/dlambda1, dL/dlambda2) of L_arc, lambda2 = lam1 + dlam (pinned to
+    pi/2 where ``horizon``), k = sqrt(1 - sigma^2) following sigma."""
+    m = n1 * 0.5
+    K, J = moments(n1, sigma, k, lam1, dlam)
+    S1, sc1, _ = _S_end(m, sigma, k, lam1)
+    S2, sc2, _ = _S_end(m, sigma, k, lam1 + dlam, horizon)
+    d_sigma = _over_k(n1, K, k, 2) + S1 * sc1 - S2 * sc2
+    # k = 0 (sigma = 1): K / k^2 -> int cos^2 for n = 1 only, where L = sigma (lambda2 - lambda1)
+    d_sigma = dr.select((k <= 0) & (n1 == 2), dlam, d_sigma)
+    return J, d_sigma, -sigma * S1, sigma * S2
+
+
+def beta_partials(n1, sigma, k, lam1, dlam, horizon):
+    """(dL/dn, dL/dalpha, dL/dbeta1, dL/dbeta2) of the paper's L(n, alpha, beta1, beta2)."""
+    m = n1 * 0.5
+    K, J = moments(n1, sigma, k, lam1, dlam)
+    _, _, f1 = _S_end(m, sigma, k, lam1)
+    _, _, f2 = _S_end(m, sigma, k, lam1 + dlam, horizon)
+    return J, _over_k(n1, K, k, 1), f1 - 1, 1 - f2
+
+
+class _LinearOp(dr.CustomOp):
+    """value = primal(...) with d(value) = sum_i p_i d(x_i): the partials p_i are computed
+    (detached) in eval and applied in forward / backward."""
+
+    def eval(self, fn, x0, x1, x2, x3, extra):
+        value, self.p = fn(x0, x1, x2, x3, *extra)
+        return value
+
+    def forward(self):
+        g = self.p[0] * self.grad_in("x0")
+        for i in (1, 2, 3):
+            g = dr.fma(self.p[i], self.grad_in(f"x{i}"), g)
+        self.set_grad_out(g)
+
+    def backward(self):
+        g = self.grad_out()
+        for i in range(4):
+            self.set_grad_in(f"x{i}", self.p[i] * g)
+
+    def name(self):
+        return "hintegral_partials"
+
+
+def any_grad(*xs):
+    """Whether any argument is a Dr.Jit array with gradients enabled."""
+    return any(dr.is_array_v(x) and dr.grad_enabled(x) for x in xs)
+
+
+def linear_op(fn, x0, x1, x2, x3, extra=()):
+    """``fn(x0..x3, *extra) -> (value, (p0..p3))`` as a differentiable function of x0..x3."""
+    return dr.custom(_LinearOp, fn, x0, x1, x2, x3, tuple(extra))
+
+
+def linear_attach(fn, x0, x1, x2, x3, extra=()):
+    """Same as :func:`linear_op`, by plain AD arithmetic instead of a custom op:
+
+        value = fn(detached) + sum_i p_i * (x_i - detach(x_i)),   p_i detached,
+
+    whose value is fn's (each x_i - detach(x_i) is exactly 0 and every p_i is finite) and whose
+    derivative in x_i is p_i. Used inside symbolic loops and conditionals, whose AD re-records
+    their bodies (a custom op there does not survive Dr.Jit 1.5's re-recording, section 9)."""
+    xs = (x0, x1, x2, x3)
+    with dr.suspend_grad():
+        value, p = fn(*(dr.detach(x) for x in xs), *extra)
+    out = value
+    for pi, xi in zip(p, xs):
+        if dr.grad_enabled(xi):
+            out = dr.fma(dr.detach(pi), xi - dr.detach(xi), out)
+    return out
+
+
+def arc_core_ad(n1, sigma, k, lam1, dlam, tol):
+    """:func:`.arc.arc_core` (no dphi, default horizon) differentiable in n1, sigma, lam1 and dlam
+    through the exact partials; ``k`` is treated as sqrt(1 - sigma^2) (its own gradient is
+    ignored). Falls back to the plain kernel when no input has gradients enabled."""
+    from .arc import arc_core
+    if not any_grad(n1, sigma, lam1, dlam):
+        return arc_core(n1, sigma, k, lam1, dlam, None, tol)
+
+    def fn(n1, sigma, lam1, dlam, k):
+        T = type(sigma)
+        horizon = lam1 + dlam >= T(math.pi / 2)
+        value = arc_core(n1, sigma, k, lam1, dlam, None, tol, horizon=horizon)
+        d_n, d_s, d_l1, d_l2 = arc_partials(n1, sigma, k, lam1, dlam, horizon)
+        return value, (d_n, d_s, d_l1 + d_l2, d_l2)
+
+    T = type(sigma)
+    return linear_attach(fn, T(n1), sigma, T(lam1), T(dlam), (dr.detach(T(k)),))
