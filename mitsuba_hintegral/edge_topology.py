@@ -29,7 +29,8 @@ def light_topology(shape):
     P, F, Nv = polygons.mesh_arrays(shape)
     flip = shape.has_flipped_normals()
     out = []
-    for normal, loops in polygons.boundary_polygons_cached(P, F, Nv):
+    # collinear corners are kept: moving one of them bends the boundary there
+    for normal, loops in polygons.boundary_polygons_cached(P, F, Nv, drop_collinear=False):
         idx = [_indices(P, V) for V in loops]
         out.append((-normal, [i[::-1] for i in idx]) if flip else (normal, idx))
     return out

@@ -241,7 +241,7 @@ def define():
             tol, method = self.tol, self.method
 
             # --- Sum over the light edges (one symbolic loop over a flat edge buffer) ------------
-            def body(i, Td, Ts, Ps, acc, n1):
+            def body(i, Td, Ts, Ps, acc, n1, x, N, R):
                 a = dr.gather(mi.Vector3f, edges["a"], i)
                 b = dr.gather(mi.Vector3f, edges["b"], i)
                 nf = dr.gather(mi.Vector3f, edges["normal"], i)
@@ -268,17 +268,17 @@ def define():
                 Td = dr.select(last, 0, Td)
                 Ts = dr.select(last, 0, Ts)
                 Ps = dr.select(last, 0, Ps)
-                return i + 1, Td, Ts, Ps, acc, n1
+                return i + 1, Td, Ts, Ps, acc, n1, x, N, R
 
             zero = dr.zeros(mi.Float, dr.width(x))
-            # n1 is loop state (unchanged) rather than captured: Dr.Jit 1.5's reverse-mode replay
-            # fails to compile an AD input captured by the loop and passed on to the nested
-            # conditionals (docs/design.md section 9); max_iterations: the replay's trip count
-            _, _, _, _, acc, _ = dr.while_loop(
-                state=(mi.UInt32(0), zero, mi.Float(zero), mi.Float(zero), mi.Color3f(0), n1),
-                cond=lambda i, Td, Ts, Ps, acc, n1: i < edges["count"],
-                body=body, labels=("i", "Td", "Ts", "Ps", "acc", "n1"), label="hintegral_edges",
-                max_iterations=edges["E"])
+            # n1, x, N, R are loop state (unchanged) rather than captured: Dr.Jit 1.5's
+            # reverse-mode replay fails on AD values captured by the loop and passed on to the
+            # nested conditionals (docs/design.md section 9); max_iterations: the replay's trip count
+            _, _, _, _, acc, _, _, _, _ = dr.while_loop(
+                state=(mi.UInt32(0), zero, mi.Float(zero), mi.Float(zero), mi.Color3f(0), n1, x, N, R),
+                cond=lambda i, Td, Ts, Ps, acc, n1, x, N, R: i < edges["count"],
+                body=body, labels=("i", "Td", "Ts", "Ps", "acc", "n1", "x", "N", "R"),
+                label="hintegral_edges", max_iterations=edges["E"])
             result += dr.select(shade, acc, 0)
             return _spectrum(result), valid, []
 

@@ -33,8 +33,11 @@ def _face_planes(P, F):
     return n, area2
 
 
-def boundary_polygons(P, F, vertex_normals=None, angle_tol=1e-5, dist_tol=1e-6):
+def boundary_polygons(P, F, vertex_normals=None, angle_tol=1e-5, dist_tol=1e-6, drop_collinear=True):
     """Merge coplanar adjacent faces and return their boundary loops.
+
+    ``drop_collinear=False`` keeps corners where the boundary goes straight on (needed when the
+    vertices are differentiated: moving such a vertex bends the boundary there).
 
     Returns a list of groups ``(normal, loops)``: ``normal`` the unit front normal (3,), ``loops``
     a list of (K, 3) arrays of corner positions. Zero-area faces are dropped.
@@ -104,7 +107,7 @@ def boundary_polygons(P, F, vertex_normals=None, angle_tol=1e-5, dist_tol=1e-6):
                     break
                 a, b = b, cands[0]
                 used.add((a, b))
-            loop = _drop_collinear(P[np.array(loop)])
+            loop = _drop_collinear(P[np.array(loop)]) if drop_collinear else P[np.array(loop)]
             if len(loop) >= 3:
                 loops.append(loop)
         if vertex_normals is not None:
@@ -121,19 +124,19 @@ _cache = OrderedDict()
 _CACHE_SIZE = 32
 
 
-def boundary_polygons_cached(P, F, vertex_normals=None):
+def boundary_polygons_cached(P, F, vertex_normals=None, drop_collinear=True):
     """:func:`boundary_polygons`, remembered by the bytes of ``P`` and ``F`` (the integrator calls
     this at every render; re-rendering with changed parameters but the same geometry, as in an
     optimisation loop, then costs one hash per light)."""
     P = np.ascontiguousarray(P, dtype=np.float64)
     F = np.ascontiguousarray(F, dtype=np.int64)
     Nv = None if vertex_normals is None else np.ascontiguousarray(vertex_normals, dtype=np.float64)
-    key = hashlib.blake2b(P.tobytes() + b"|" + F.tobytes() + b"|"
+    key = hashlib.blake2b(P.tobytes() + b"|" + F.tobytes() + b"|" + bytes([drop_collinear])
                           + (b"" if Nv is None else Nv.tobytes()), digest_size=16).digest()
     if key in _cache:
         _cache.move_to_end(key)
         return _cache[key]
-    groups = boundary_polygons(P, F, Nv)
+    groups = boundary_polygons(P, F, Nv, drop_collinear=drop_collinear)
     _cache[key] = groups
     if len(_cache) > _CACHE_SIZE:
         _cache.popitem(last=False)

@@ -69,9 +69,8 @@ def moments(n1, sigma, k, lam1, dlam, order=ORDER, cut=CUT):
     def body(i, K, J):
         t = dr.gather(T, nodes, base + i)
         w = dr.gather(T, weights, base + i)
-        sl = dr.sin(lam1 + h * t)
-        D = dr.minimum(dr.fma(k2, sl * sl, sig2), 1)
-        lp = log1p(-D)                       # log(1 - D) = 2 log y, -inf at y = 0
+        sl, cl = dr.sincos(lam1 + h * t)
+        D, lp = _D_log(sig2, k2, k, sl, cl)
         yn = _safe_pow(lp, m)                # y^(n+1) = (1 - D)^m
         tiny = D > 1e-30
         ellD = dr.select(tiny, -lp / dr.select(tiny, D, 1), 1)
@@ -85,15 +84,55 @@ def moments(n1, sigma, k, lam1, dlam, order=ORDER, cut=CUT):
     return K, J
 
 
+def _D_log(sig2, k2, k, s, c):
+    """D = sigma^2 + k^2 sin^2 = 1 - y^2 and log(1 - D) = 2 log y, each without cancellation:
+    log1p(-D) where D is small, log(y^2) from y = k cos(lambda) where y is small (there D rounds
+    to 1 and 1 - D would lose y^2 entirely); -inf at y = 0."""
+    D = dr.minimum(dr.fma(k2, s * s, sig2), 1)
+    y = k * dr.maximum(c, 0)
+    y2 = y * y
+    lp = dr.select(D < 0.5, log1p(-dr.select(D < 0.5, D, 0)),
+                   dr.select(y2 > 0, dr.log(dr.select(y2 > 0, y2, 1)), -math.inf))
+    return D, lp
+
+
 def _S_end(m, sigma, k, lam, horizon=None):
-    """S_m(D(lambda)), sin(lambda) cos(lambda) and y^(n+1) at an interval end."""
+    """S_m(D(lambda)), sin(lambda) cos(lambda) and 1 - y^(n+1) = 1 - f at an interval end."""
     s, c = dr.sincos(lam)
     c = dr.maximum(c, 0)
     if horizon is not None:
         s, c = dr.select(horizon, 1, s), dr.select(horizon, 0, c)
-    D = dr.minimum(dr.fma(k * k, s * s, sigma * sigma), 1)
-    yn = _safe_pow(log1p(-D), m)
-    return S(m, D), s * c, yn
+    D, lp = _D_log(sigma * sigma, k * k, k, s, c)
+    one_minus_f = dr.select(lp > -math.inf, -expm1(m * dr.select(lp > -math.inf, lp, 0)), 1)
+    return S(m, D), s * c, one_minus_f
+
+
+def _dsigma_direct(n1, sigma, k, lam1, dlam, order=8):
+    """int_{lam1}^{lam1+dlam} [S_m(D) + 2 sigma^2 cos^2 S_m'(D)] dlambda by ``order``-point Gauss:
+    dL/dsigma without the cancellation of the end terms, for short intervals (dlam sqrt(n+1) <= 1,
+    where the integrand is smooth on the interval)."""
+    T = type(sigma)
+    UInt = dr.uint32_array_t(T)
+    m = n1 * 0.5
+    M = UInt(order)
+    base = gauss.offset(M, False)
+    nodes, weights = gauss.tables(T)
+    sig2, k2 = sigma * sigma, k * k
+
+    def body(i, acc):
+        t = dr.gather(T, nodes, base + i)
+        w = dr.gather(T, weights, base + i)
+        sl, cl = dr.sincos(lam1 + dlam * t)
+        D, lp = _D_log(sig2, k2, k, sl, cl)
+        Sm = S(m, D)
+        yn1 = _safe_pow(lp, m - 1)          # (1 - D)^(m - 1)
+        ok = D > 1e-30
+        dS = dr.select(ok, (m * yn1 - Sm) / dr.select(ok, D, 1), -m * (m - 1) * 0.5)
+        return i + 1, dr.fma(w, dr.fma(2 * sig2 * cl * cl, dS, Sm), acc)
+
+    _, acc = dr.while_loop(state=(UInt(0), T(0)), cond=lambda i, acc: i < M, body=body,
+                           labels=("i", "acc"), label="hintegral_grad_dsigma")
+    return dlam * acc
 
 
 def _over_k(n1, K, k, power):
@@ -113,6 +152,9 @@ def arc_partials(n1, sigma, k, lam1, dlam, horizon):
     d_sigma = _over_k(n1, K, k, 2) + S1 * sc1 - S2 * sc2
     # k = 0 (sigma = 1): K / k^2 -> int cos^2 for n = 1 only, where L = sigma (lambda2 - lambda1)
     d_sigma = dr.select((k <= 0) & (n1 == 2), dlam, d_sigma)
+    # short intervals: the end terms nearly cancel; integrate dL/dsigma's own integrand instead
+    short = dlam * dr.sqrt(n1) <= 1
+    d_sigma = dr.select(short, _dsigma_direct(n1, sigma, k, lam1, dlam), d_sigma)
     return J, d_sigma, -sigma * S1, sigma * S2
 
 
@@ -120,9 +162,9 @@ def beta_partials(n1, sigma, k, lam1, dlam, horizon):
     """(dL/dn, dL/dalpha, dL/dbeta1, dL/dbeta2) of the paper's L(n, alpha, beta1, beta2)."""
     m = n1 * 0.5
     K, J = moments(n1, sigma, k, lam1, dlam)
-    _, _, f1 = _S_end(m, sigma, k, lam1)
-    _, _, f2 = _S_end(m, sigma, k, lam1 + dlam, horizon)
-    return J, _over_k(n1, K, k, 1), f1 - 1, 1 - f2
+    _, _, g1 = _S_end(m, sigma, k, lam1)
+    _, _, g2 = _S_end(m, sigma, k, lam1 + dlam, horizon)
+    return J, _over_k(n1, K, k, 1), -g1, g2
 
 
 class _LinearOp(dr.CustomOp):

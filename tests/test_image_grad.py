@@ -1,0 +1,204 @@
+"""Image gradients of ``hintegral`` through Mitsuba's own API, against central differences.
+
+``dr.enable_grad(params[k]); params.update(); img = mi.render(scene, params, seed=S, seed_grad=G)``,
+then ``dr.backward(loss)`` (reverse) or ``dr.forward(theta)`` (forward), for a weighted image
+sum ``loss = sum(W * img)`` with fixed random weights W. The analytic image is noise-free, so a
+central difference of the primal image rendered with seed G (the seed of the derivative pass:
+same pixel jitter) is a sharp reference. Each reference is taken at two step sizes h and h/2; they
+must agree (the difference quotient has converged), and the AD value must match the finer one
+to 2e-3 relative plus the two quotients' own spread (float32 rendering rounding).
+
+Two scenes: ``scenes/plane_rect.xml`` (ttphong floor, ttarea rectangle light) and a dict scene with
+a stock ``diffuse`` floor, a ttphong sphere and a stock ``area`` emitter on an L-shaped ply mesh
+(``scenes/meshes/lshape.ply``), both seen from a camera that keeps the light out of view (a
+light's silhouette is a visibility discontinuity, which hintegral does not differentiate, as
+documented; emitters are also hidden). Negative
+control: a wrong n-partial in the kernel makes the exponent check fail.
+"""
+import pathlib
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+import pytest
+
+from mitsuba_hintegral.kernel import grad as kgrad
+
+ROOT = pathlib.Path(__file__).parent.parent
+RES, SPP, SEED, SEED_GRAD = 32, 1, 3, 7
+
+
+def _integrator():
+    return mi.load_dict({"type": "hintegral", "hide_emitters": True})
+
+
+# Cameras that keep the lights out of view (a light's silhouette is not differentiated)
+_VIEW = mi.ScalarTransform4f().look_at(origin=[0, -2, 4], target=[0, -0.5, 0], up=[0, 0, 1])
+
+
+def _plane_rect():
+    scene = mi.load_file(str(ROOT / "scenes" / "plane_rect.xml"), res=RES, spp=SPP)
+    params = mi.traverse(scene)
+    cam = [k[: -len("x_fov")] for k in params.keys() if k.endswith("x_fov")][0]
+    params[cam + "to_world"] = mi.Transform4f(_VIEW)
+    params.update()
+    return scene
+
+
+def _mesh_scene():
+    return mi.load_dict({
+        "type": "scene",
+        "sensor": {"type": "perspective", "fov": 45,
+                   "to_world": _VIEW,
+                   "film": {"type": "hdrfilm", "width": RES, "height": RES, "rfilter": {"type": "box"}},
+                   "sampler": {"type": "independent", "sample_count": SPP}},
+        "floor": {"type": "rectangle", "to_world": mi.ScalarTransform4f().scale(3),
+                  "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.5, 0.4, 0.3]}}},
+        "ball": {"type": "sphere", "center": [0.4, -0.4, 0.35], "radius": 0.35,
+                 "bsdf": {"type": "ttphong", "exponent": 20.0, "specular_reflectance": 0.4,
+                          "diffuse_reflectance": {"type": "rgb", "value": [0.2, 0.3, 0.3]}}},
+        "light": {"type": "ply", "filename": str(ROOT / "scenes" / "meshes" / "lshape.ply"),
+                  "face_normals": True,
+                  "to_world": mi.ScalarTransform4f().translate([0.2, 1.2, 2.2]).rotate([1, 0, 0], 180)
+                  .scale(0.4),
+                  "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [5, 4, 3]}}},
+    })
+
+
+SCENES = {"plane_rect": _plane_rect, "mesh": _mesh_scene}
+
+
+def _key(params, suffix, contains=""):
+    ks = [k for k in params.keys() if k.endswith(suffix) and contains in k]
+    assert len(ks) == 1, (suffix, contains, list(params.keys()))
+    return ks[0]
+
+
+class Param:
+    """A scalar theta and how it sets a scene parameter (``apply(params, theta)``)."""
+
+    def __init__(self, scene, suffix, contains="", kind="scalar", h=None):
+        self.scene, self.suffix, self.contains, self.kind, self.h = scene, suffix, contains, kind, h
+
+    def setup(self, params):
+        self.key = _key(params, self.suffix, self.contains)
+        self.x0 = type(params[self.key])(params[self.key])
+        return 0.0
+
+    def apply(self, params, theta):
+        x0 = self.x0
+        if self.kind == "scalar":        # params[key] + theta (every channel)
+            params[self.key] = x0 + theta
+        elif self.kind == "translate":   # a rectangle's to_world, moved along (0.3, 0.5, 0.2)
+            params[self.key] = mi.Transform4f().translate(mi.Vector3f(0.3, 0.5, 0.2) * theta) @ x0
+        elif self.kind == "vertices":    # every vertex of a mesh moved along (0.3, -0.2, 0.4)
+            P = dr.unravel(mi.Vector3f, x0)
+            params[self.key] = dr.ravel(P + mi.Vector3f(0.3, -0.2, 0.4) * theta)
+        elif self.kind == "vertex":      # one vertex moved (changes the light's shape)
+            P = dr.unravel(mi.Vector3f, x0)
+            mask = dr.arange(mi.UInt32, dr.width(P)) == 2
+            params[self.key] = dr.ravel(P + dr.select(mask, mi.Vector3f(0.3, -0.2, 0.0) * theta, 0))
+        params.update()
+
+    def __repr__(self):
+        return f"{self.scene}:{self.suffix}:{self.kind}"
+
+
+PARAMS = [
+    Param("plane_rect", "bsdf.exponent", h=0.5),
+    Param("plane_rect", "bsdf.diffuse_reflectance.value", h=0.05),
+    Param("plane_rect", "bsdf.specular_reflectance.value", h=0.05),
+    Param("plane_rect", "emitter.radiance", h=0.5),
+    Param("plane_rect", "to_world", contains="", kind="translate", h=2e-2),
+    Param("mesh", "floor.bsdf.reflectance.value", h=0.05),
+    Param("mesh", "ball.bsdf.exponent", h=0.5),
+    Param("mesh", "light.emitter.radiance.value", h=0.5),
+    Param("mesh", "light.vertex_positions", kind="vertices", h=2e-2),
+    Param("mesh", "light.vertex_positions", kind="vertex", h=2e-2),
+]
+
+
+def _weights(img):
+    rng = np.random.default_rng(0)
+    return mi.TensorXf(rng.uniform(0.5, 1.5, img.shape).astype(np.float32))
+
+
+def _loss(img, W):
+    return dr.sum((img * W).array)
+
+
+def _value(x):
+    return float(dr.detach(x)[0])
+
+
+def _setup(p):
+    scene = SCENES[p.scene]()
+    params = mi.traverse(scene)
+    if p.kind == "translate":   # the light rectangle's to_world (the one with an emitter)
+        emitter_shape = [k[: -len("emitter.radiance")] for k in params.keys() if k.endswith("emitter.radiance")][0]
+        p.contains = emitter_shape
+    p.setup(params)
+    return scene, params
+
+
+def _fd(scene, params, p, W, integ, h):
+    vals = []
+    for s in (1, -1):
+        p.apply(params, s * h)
+        img = np.asarray(mi.render(scene, params, integrator=integ, seed=SEED_GRAD), dtype=np.float64)
+        vals.append(float(np.sum(img * np.asarray(W, dtype=np.float64))))   # float64 sum
+    p.apply(params, 0.0)
+    return (vals[0] - vals[1]) / (2 * h)
+
+
+def image_gradient_check(p, mode):
+    """(AD value, FD at h, FD at h/2) of d(loss)/d(theta)."""
+    scene, params = _setup(p)
+    integ = _integrator()
+    img0 = mi.render(scene, params, integrator=integ, seed=SEED_GRAD)
+    W = _weights(img0)
+    theta = mi.Float(0.0)
+    dr.enable_grad(theta)
+    p.apply(params, theta)
+    img = mi.render(scene, params, integrator=integ, seed=SEED, seed_grad=SEED_GRAD)
+    if mode == "reverse":
+        dr.backward(_loss(img, W))
+        ad = float(dr.grad(theta)[0])
+    else:
+        dr.forward(theta)
+        ad = _value(_loss(dr.grad(img), W))
+    dr.disable_grad(theta)
+    p.apply(params, 0.0)
+    fd1 = _fd(scene, params, p, W, integ, p.h)
+    fd2 = _fd(scene, params, p, W, integ, p.h / 2)
+    del scene, params, integ
+    return ad, fd1, fd2
+
+
+def _assert_close(p, ad, fd1, fd2):
+    spread = abs(fd1 - fd2)
+    assert spread <= 2e-3 * abs(fd2), f"{p}: central differences not converged: {fd1} vs {fd2}"
+    assert abs(fd2) > 0, p
+    assert abs(ad - fd2) <= 2e-3 * abs(fd2) + 2 * spread, f"{p}: AD {ad} vs FD {fd2} (h: {fd1})"
+
+
+@pytest.mark.parametrize("mode", ["reverse", "forward"])
+@pytest.mark.parametrize("p", PARAMS, ids=repr)
+def test_image_gradient_vs_central_differences(clean, p, mode):
+    ad, fd1, fd2 = image_gradient_check(p, mode)
+    print(f"\n{p} {mode}: AD {ad:.6g}, FD {fd2:.6g} (h) / {fd1:.6g} (2h), rel {abs(ad / fd2 - 1):.1e}")
+    _assert_close(p, ad, fd1, fd2)
+
+
+def test_negative_control_wrong_n_partial(clean, monkeypatch):
+    """dL/dn off by 20 %: the exponent gradient no longer matches central differences."""
+    true_fn = kgrad.arc_partials
+
+    def wrong(*args):
+        d_n, d_s, d_1, d_2 = true_fn(*args)
+        return d_n * 1.2, d_s, d_1, d_2
+
+    monkeypatch.setattr(kgrad, "arc_partials", wrong)
+    ad, fd1, fd2 = image_gradient_check(PARAMS[0], "reverse")
+    with pytest.raises(AssertionError):
+        _assert_close(PARAMS[0], ad, fd1, fd2)
