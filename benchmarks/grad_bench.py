@@ -55,7 +55,7 @@ def row(mode, res, reps):
             return mi.render(scene, params, spp=1, seed=1), None
         theta = mi.Float(0.0)
         dr.enable_grad(theta)
-        for k in keys:
+        for k in keys if mode == "backward" else []:   # forward: one direction, the translation
             dr.enable_grad(params[k])
         params[light] = mi.Transform4f().translate(mi.Vector3f(0.3, 0.5, 0.2) * theta) @ T0
         params.update()

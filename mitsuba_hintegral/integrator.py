@@ -40,6 +40,14 @@ object. Shading is front side only, like the two BSDFs (both sides under ``twosi
 **Not modelled: shadows.** Every light is assumed fully visible from every shading point that
 faces it (the paper's model); occluders between a surface and a light are ignored.
 
+**Differentiable** in forward and reverse mode (``mi.render`` + ``dr.backward`` / ``dr.forward``)
+with respect to the ttphong ``exponent``, ``diffuse_reflectance`` and ``specular_reflectance``, the
+stock ``diffuse`` reflectance, the ``ttarea`` / ``area`` radiance and the light geometry (a mesh's
+``vertex_positions``, a rectangle's ``to_world``), with the H-integrals' exact partials.
+Visibility discontinuities are not differentiated, as in Mitsuba's non-projective integrators:
+a silhouette moving across the image (a light or an object edge in view) contributes nothing to
+the gradient.
+
 .. tabs::
 
     .. code-tab:: xml

@@ -122,7 +122,8 @@ def check_arc_partials(ref, name, tol, mode):
     return worst
 
 
-CASES = [("Float64", 1e-8, 1e-6), ("Float32", 1e-5, 1e-4), ("Float32", 1e-3, 1e-2)]
+CASES = [("Float64", 1e-8, 1e-6), ("Float64", 1e-7, 1e-6), ("Float64", 1e-6, 1e-5), ("Float64", 1e-5, 1e-4),
+         ("Float32", 1e-5, 1e-4), ("Float32", 1e-3, 1e-2)]
 
 
 def test_reference_covers_the_domain(ref):

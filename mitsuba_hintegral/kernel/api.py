@@ -137,7 +137,7 @@ def L(n, alpha, beta1, beta2, method="auto", tol=1e-5, order=8, check=False,
             args = _arc_args(T, alpha, beta1, beta2)
             value = arc_core(n1, *args[:-1], tol, horizon=args[-1])
             sigma, k, lam1, dlam, _, hz = args
-            return value, _grad.beta_partials(n1, sigma, k, lam1, dlam, hz)
+            return value, _grad.beta_partials(n1, sigma, k, lam1, dlam, hz, tol)
         return _grad.linear_op(fn, T(_n_plus_1(T, n)), alpha, beta1, beta2)
     args = _arc_args(T, alpha, beta1, beta2)
     return arc_core(_n_plus_1(T, n), *args[:-1], tol, horizon=args[-1])
@@ -200,7 +200,7 @@ def L_arc(n, sin_alpha, lambda1, lambda2, tol=1e-5, check=False):
         def fn(n1, sigma, lam1, lam2):
             k, dlam, horizon = _arc_setup(T, sigma, lam1, lam2)
             value = arc_core(n1, sigma, k, lam1, dlam, None, tol, horizon=horizon)
-            return value, _grad.arc_partials(n1, sigma, k, lam1, dlam, horizon)
+            return value, _grad.arc_partials(n1, sigma, k, lam1, dlam, horizon, tol)
         return _grad.linear_op(fn, T(n1), sigma, lam1, lam2)
     k, dlam, horizon = _arc_setup(T, sigma, lam1, lam2)
     return arc_core(n1, sigma, k, lam1, dlam, None, tol, horizon=horizon)

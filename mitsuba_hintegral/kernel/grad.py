@@ -1,4 +1,4 @@
-"""Exact partial derivatives of the H-integral, attached to the kernel as a ``dr.CustomOp``.
+"""Exact partial derivatives of the H-integral, attached to the kernel without AD tracing it.
 
 The adaptive kernel (:func:`.arc.arc_core`) is a symbolic loop with a per-lane trip count; letting
 Dr.Jit's AD trace it would differentiate the quadrature rule (not the integral), and reverse mode
@@ -20,11 +20,25 @@ sigma^2 + k^2 sin^2(lambda) and the arc-length form L = sigma int_{lambda1}^{lam
 Both integrands are y^(n+1) = (1 - D)^m times a smooth factor: positive, decreasing from the
 interval's start. :func:`moments` integrates them with one Gauss-Legendre rule of ``ORDER`` nodes
 on [lambda1, hi], hi the point where y^(n+1) has fallen to ``CUT`` times its value at lambda1 (a
-*relative* cut, so K and J keep their relative accuracy even where they are tiny). On [lambda1, hi]
-the integrand spans log(1/CUT) ~ 28 e-folds, whatever n and lambda1: Gaussian-like (lambda1 = 0)
-or exponential-like (lambda1 far in the tail), both analytic, for which ``ORDER`` = 20 nodes reach
-~1e-15 (measured, :mod:`tests.test_kernel_grad`); the dropped part is <= CUT relative. The loop runs
-on detached values inside the custom op's ``eval``, so AD never sees it.
+*relative* cut, so K and J keep their relative accuracy even where they are tiny; the dropped
+part is <= CUT relative). On [lambda1, hi] the integrand spans log(1/CUT) ~ 30 e-folds whatever n
+and lambda1 (Gaussian-like for lambda1 = 0, exponential-like far in the tail), so one fixed order
+serves every lane; the only non-analytic case is the end lambda = pi/2, where y^(n+1) log y
+behaves like t^(n+1) log t. Measured worst relative error over the Float64 reference at
+tol = 1e-8 (K: dL/dalpha, J: dL/dn; the J row is set by n = 1 at the horizon):
+
+    ORDER     8        12       16       20       24       32
+    K      3.7e-4   6.8e-8   3.1e-11  3.1e-11  2.7e-11  3.0e-11
+    J      3.7e-4   7.1e-7   1.3e-7   3.6e-8   1.2e-8   2.3e-9
+
+ORDER = 20 leaves a factor 28 to the 1e-6 target (used for tol < 1e-7); coarser kernel
+tolerances use fewer nodes and a larger cut (``RULES``: 6, 8, 12 nodes), each within 10 tol. For short intervals (dlambda sqrt(n+1) <= 1)
+dL/dsigma's end terms nearly cancel, and it is integrated directly instead (8 nodes,
+:func:`_dsigma_direct`). Every loop here runs on detached values, so AD never sees it.
+
+Two ways of attaching the partials: :func:`linear_op`, a ``dr.CustomOp`` (used by ``L`` and
+``L_arc``), and :func:`linear_attach`, plain arithmetic with detached partials (used inside the
+renderer's symbolic edge loop and conditionals, whose reverse-mode AD re-records their bodies).
 """
 import math
 
@@ -34,8 +48,19 @@ from . import gauss
 from ._jit import expm1, log1p, opaque
 from .arc import S
 
-ORDER = 20          # Gauss-Legendre nodes of the moment integrals
-CUT = 1e-13         # relative cut of y^(n+1) on the interval
+ORDER = 20          # Gauss-Legendre nodes of the moment integrals (tol < 1e-7)
+CUT = 1e-13         # relative cut of y^(n+1) on the interval (tol < 1e-7)
+# (smallest tol, nodes, cut): the partials' worst error over the Float64 reference is 4.6e-5,
+# 6.9e-6, 7.0e-7, 3.6e-8 for these rows (measured), i.e. <= 10 tol at every level
+RULES = ((1e-4, 6, 1e-5), (1e-6, 8, 1e-6), (1e-7, 12, 1e-8), (0.0, ORDER, CUT))
+
+
+def rule(tol):
+    """(nodes, cut) of the moment quadrature for kernel tolerance ``tol``."""
+    for t, order, cut in RULES:
+        if tol >= t * (1 - 1e-9):
+            return order, cut
+    return ORDER, CUT
 
 
 def _safe_pow(base_log, e):
@@ -60,11 +85,11 @@ def moments(n1, sigma, k, lam1, dlam, order=ORDER, cut=CUT):
     hi = 2 * dr.asin(dr.sqrt(dr.clip(one_minus * 0.5, 0, 1)))
     h = dr.clip(hi - lam1, 0, dlam)
     h = dr.select(dlam <= hi - lam1, dlam, h)   # keep a tiny dlam exact
-    M = UInt(order)
-    base = gauss.offset(M, False)
+    active = h > 0
+    M = dr.select(active, UInt(order), UInt(0))   # idle lanes skip the loop
+    base = gauss.offset(UInt(order), False)
     nodes, weights = gauss.tables(T)
     sig2, k2 = sigma * sigma, k * k
-    active = h > 0
 
     def body(i, K, J):
         t = dr.gather(T, nodes, base + i)
@@ -107,15 +132,15 @@ def _S_end(m, sigma, k, lam, horizon=None):
     return S(m, D), s * c, one_minus_f
 
 
-def _dsigma_direct(n1, sigma, k, lam1, dlam, order=8):
+def _dsigma_direct(n1, sigma, k, lam1, dlam, active, order=8):
     """int_{lam1}^{lam1+dlam} [S_m(D) + 2 sigma^2 cos^2 S_m'(D)] dlambda by ``order``-point Gauss:
     dL/dsigma without the cancellation of the end terms, for short intervals (dlam sqrt(n+1) <= 1,
     where the integrand is smooth on the interval)."""
     T = type(sigma)
     UInt = dr.uint32_array_t(T)
     m = n1 * 0.5
-    M = UInt(order)
-    base = gauss.offset(M, False)
+    M = dr.select(active, UInt(order), UInt(0))
+    base = gauss.offset(UInt(order), False)
     nodes, weights = gauss.tables(T)
     sig2, k2 = sigma * sigma, k * k
 
@@ -142,11 +167,11 @@ def _over_k(n1, K, k, power):
     return dr.select(ok, n1 * K / (kk if power == 1 else kk * kk), 0)
 
 
-def arc_partials(n1, sigma, k, lam1, dlam, horizon):
+def arc_partials(n1, sigma, k, lam1, dlam, horizon, tol=1e-8):
     """(dL/dn, dL/dsigma, dL/dlambda1, dL/dlambda2) of L_arc, lambda2 = lam1 + dlam (pinned to
     pi/2 where ``horizon``), k = sqrt(1 - sigma^2) following sigma."""
     m = n1 * 0.5
-    K, J = moments(n1, sigma, k, lam1, dlam)
+    K, J = moments(n1, sigma, k, lam1, dlam, *rule(tol))
     S1, sc1, _ = _S_end(m, sigma, k, lam1)
     S2, sc2, _ = _S_end(m, sigma, k, lam1 + dlam, horizon)
     d_sigma = _over_k(n1, K, k, 2) + S1 * sc1 - S2 * sc2
@@ -154,14 +179,14 @@ def arc_partials(n1, sigma, k, lam1, dlam, horizon):
     d_sigma = dr.select((k <= 0) & (n1 == 2), dlam, d_sigma)
     # short intervals: the end terms nearly cancel; integrate dL/dsigma's own integrand instead
     short = dlam * dr.sqrt(n1) <= 1
-    d_sigma = dr.select(short, _dsigma_direct(n1, sigma, k, lam1, dlam), d_sigma)
+    d_sigma = dr.select(short, _dsigma_direct(n1, sigma, k, lam1, dlam, short), d_sigma)
     return J, d_sigma, -sigma * S1, sigma * S2
 
 
-def beta_partials(n1, sigma, k, lam1, dlam, horizon):
+def beta_partials(n1, sigma, k, lam1, dlam, horizon, tol=1e-8):
     """(dL/dn, dL/dalpha, dL/dbeta1, dL/dbeta2) of the paper's L(n, alpha, beta1, beta2)."""
     m = n1 * 0.5
-    K, J = moments(n1, sigma, k, lam1, dlam)
+    K, J = moments(n1, sigma, k, lam1, dlam, *rule(tol))
     _, _, g1 = _S_end(m, sigma, k, lam1)
     _, _, g2 = _S_end(m, sigma, k, lam1 + dlam, horizon)
     return J, _over_k(n1, K, k, 1), -g1, g2
@@ -230,7 +255,7 @@ def arc_core_ad(n1, sigma, k, lam1, dlam, tol):
         T = type(sigma)
         horizon = lam1 + dlam >= T(math.pi / 2)
         value = arc_core(n1, sigma, k, lam1, dlam, None, tol, horizon=horizon)
-        d_n, d_s, d_l1, d_l2 = arc_partials(n1, sigma, k, lam1, dlam, horizon)
+        d_n, d_s, d_l1, d_l2 = arc_partials(n1, sigma, k, lam1, dlam, horizon, tol)
         return value, (d_n, d_s, d_l1 + d_l2, d_l2)
 
     T = type(sigma)
