@@ -65,6 +65,14 @@ BSDF occludes, lights included (a light behind another one is shadowed by it).
 biased for small ``shadow_samples``); ``shadows="none"`` is the paper's model, in which every
 light is fully visible from every point that faces it (bit-identical to earlier versions).
 
+**Differentiable** in forward and reverse mode (``mi.render`` + ``dr.backward`` / ``dr.forward``)
+with respect to the ttphong ``exponent``, ``diffuse_reflectance`` and ``specular_reflectance``, the
+stock ``diffuse`` reflectance, the ``ttarea`` / ``area`` radiance and the light geometry (a mesh's
+``vertex_positions``, a rectangle's ``to_world``), with the H-integrals' exact partials.
+Visibility discontinuities are not differentiated, as in Mitsuba's non-projective integrators:
+a silhouette moving across the image (a light or an object edge in view) contributes nothing to
+the gradient.
+
 .. tabs::
 
     .. code-tab:: xml
@@ -88,7 +96,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..kernel.arc import level
-from . import polygons, shadows
+from . import adjoint, edge_topology, shadows
 from .geometry import clipped_edge_terms, close_polygon, horizon_center
 from .scene_support import check_bsdfs, scene_lights
 
@@ -147,17 +155,20 @@ def define():
                     f"shadow_samples={self.shadow_samples}]")
 
         def _edges(self, scene):
+            # validation on the host; the endpoints and radiance are gathered from the shapes'
+            # and emitters' (differentiable) parameters, only the topology comes from the host
             check_bsdfs(scene)
-            buf = polygons.edge_buffer(scene_lights(scene))
-            E = len(buf["last"])
-            if E == 0:
-                return None
-            f = lambda k: mi.Vector3f(*(_owned(mi.Float, buf[k][:, j]) for j in range(3)))
-            out = dict(a=f("a"), b=f("b"), normal=f("normal"), radiance=f("radiance"),
-                       last=_owned(mi.Bool, buf["last"]), count=dr.opaque(mi.UInt32, E))
-            if self.shadows != "none":
-                out["shadow"] = shadows.shadow_buffers(scene, buf, _owned)
-            return out
+            scene_lights(scene)
+            edges = edge_topology.gather_edges([s for s in scene.shapes() if s.emitter() is not None])
+            if edges is not None and self.shadows != "none":
+                edges["shadow"] = shadows.shadow_buffers(scene, edges, _owned)
+            return edges
+
+        def render_forward(self, scene, params, sensor=0, seed=0, spp=0):
+            return adjoint.render_forward(self, scene, params, sensor, seed, spp)
+
+        def render_backward(self, scene, params, grad_in, sensor=0, seed=0, spp=0):
+            adjoint.render_backward(self, scene, params, grad_in, sensor, seed, spp)
 
         def sample(self, scene, sampler, ray, medium=None, active=True):
             edges = self._edges(scene)
@@ -197,7 +208,7 @@ def define():
             extra = (shadows.reservoir_init(sampler.next_1d(shade)),) if sb is not None else ()
 
             # --- Sum over the light edges (one symbolic loop over a flat edge buffer) ------------
-            def body(i, Td, Ts, Ps, acc, *res):
+            def body(i, Td, Ts, Ps, acc, n1, x, N, R, *res):
                 a = dr.gather(mi.Vector3f, edges["a"], i)
                 b = dr.gather(mi.Vector3f, edges["b"], i)
                 nf = dr.gather(mi.Vector3f, edges["normal"], i)
@@ -222,24 +233,31 @@ def define():
                 contrib = rad * (kd * dr.abs(Td) + ks * Is) * (0.5 / math.pi)
                 acc += dr.select(last & front, contrib, 0)
                 if res:
+                    # (detached: the light choice is part of the sampling, not differentiated)
                     res = (shadows.reservoir_step(
-                        res[0], last & front, dr.gather(mi.UInt32, sb["gid"], i), contrib,
-                        rad * kd * dr.abs(Td), rad * ks * Is, Is * (0.5 / math.pi)),)
+                        res[0], last & front, dr.gather(mi.UInt32, sb["gid"], i),
+                        *dr.detach((contrib, rad * kd * dr.abs(Td), rad * ks * Is,
+                                    Is * (0.5 / math.pi)))),)
                 Td = dr.select(last, 0, Td)
                 Ts = dr.select(last, 0, Ts)
                 Ps = dr.select(last, 0, Ps)
-                return (i + 1, Td, Ts, Ps, acc) + tuple(res)
+                return (i + 1, Td, Ts, Ps, acc, n1, x, N, R) + tuple(res)
 
             zero = dr.zeros(mi.Float, dr.width(x))
+            # n1, x, N, R are loop state (unchanged) rather than captured: Dr.Jit 1.5's
+            # reverse-mode replay fails on AD values captured by the loop and passed on to the
+            # nested conditionals (docs/design.md §9); max_iterations: the replay's trip count
             state = dr.while_loop(
-                state=(mi.UInt32(0), zero, mi.Float(zero), mi.Float(zero), mi.Color3f(0)) + extra,
-                cond=lambda i, Td, Ts, Ps, acc, *res: i < edges["count"],
-                body=body, labels=("i", "Td", "Ts", "Ps", "acc") + ("reservoir",) * len(extra),
-                label="hintegral_edges")
+                state=(mi.UInt32(0), zero, mi.Float(zero), mi.Float(zero), mi.Color3f(0),
+                       n1, x, N, R) + extra,
+                cond=lambda i, *rest: i < edges["count"],
+                body=body, labels=("i", "Td", "Ts", "Ps", "acc", "n1", "x", "N", "R")
+                + ("reservoir",) * len(extra),
+                label="hintegral_edges", max_iterations=edges["E"])
             acc = state[4]
             if sb is not None:  # --- Shadows: minus the occluded part of the chosen light --------
                 acc += shadows.shadow_correction(self.shadows, scene, sampler, si, N, R, n, kd, ks,
-                                                 state[5], self.shadow_samples, sb, shade)
+                                                 state[9], self.shadow_samples, sb, shade)
             result += dr.select(shade, acc, 0)
             return _spectrum(result), valid, []
 

@@ -150,12 +150,14 @@ def light_triangles(scene):
     return out
 
 
-def shadow_buffers(scene, buf, owned):
+def shadow_buffers(scene, edges, owned):
     """Kernel-side arrays for :func:`shadow_correction`: the triangles of all groups (flat), each
-    group's first triangle, count and radiance, and each edge's group. ``buf`` is the
-    integrator's edge buffer, ``owned(T, numpy)`` its way of making Dr.Jit arrays."""
+    group's first triangle, count and radiance, and each edge's group. ``edges`` is the
+    integrator's edge buffer (:func:`mitsuba_hintegral.render.edge_topology.gather_edges`; each
+    group's radiance is gathered from it, so it stays differentiable), ``owned(T, numpy)`` its way
+    of making Dr.Jit arrays."""
     tris = light_triangles(scene)
-    last = np.asarray(buf["last"], dtype=bool)
+    last = np.asarray(edges["last_host"], dtype=bool)
     if len(tris) != int(last.sum()):
         raise RuntimeError(f"hintegral: {len(tris)} light triangle groups for {int(last.sum())} "
                            "edge-buffer groups")
@@ -165,10 +167,11 @@ def shadow_buffers(scene, buf, owned):
     first = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.uint32)
     T = np.concatenate(tris, axis=0)
     gid = np.concatenate([[0], np.cumsum(last)[:-1]]).astype(np.uint32)
-    rad = buf["radiance"][last]
+    rad = edges["group_radiance"]
     V = lambda A: mi.Vector3f(*(owned(mi.Float, A[:, j]) for j in range(3)))
     return dict(p0=V(T[:, 0]), p1=V(T[:, 1]), p2=V(T[:, 2]), first=owned(mi.UInt32, first),
-                count=owned(mi.UInt32, counts), radiance=V(rad), gid=owned(mi.UInt32, gid))
+                count=owned(mi.UInt32, counts), radiance=rad, gid=owned(mi.UInt32, gid),
+                max_count=int(counts.max()))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -210,7 +213,9 @@ def hit_light(x, w, N, g, sb, active):
     i = dr.gather(mi.UInt32, sb["first"], g, active)          # current triangle
     end = i + dr.gather(mi.UInt32, sb["count"], g, active)
     t = mi.Float(dr.inf)                                      # nearest hit so far
-    while dr.hint(active & (i < end), label="hintegral_light_hit"):
+    # (an upper bound on the trip count, which reverse-mode AD needs to replay the loop)
+    max_tris = sb["max_count"]
+    while dr.hint(active & (i < end), label="hintegral_light_hit", max_iterations=max_tris, exclude=[sb]):
         t = dr.minimum(t, ray_triangle(x, w, dr.gather(mi.Vector3f, sb["p0"], i),
                                        dr.gather(mi.Vector3f, sb["p1"], i),
                                        dr.gather(mi.Vector3f, sb["p2"], i)))
@@ -241,7 +246,9 @@ def sample_light(x, N, R, n, c_lobe, q, g, sb, rng, active):
     a = mi.Vector3f(0)           # corners of the chosen triangle, relative to x
     b = mi.Vector3f(0)
     c = mi.Vector3f(0)
-    while dr.hint(active & (i < end), label="hintegral_light_triangles"):
+    max_tris = sb["max_count"]   # trip-count bound for reverse-mode AD's replay
+    while dr.hint(active & (i < end), label="hintegral_light_triangles",
+                  max_iterations=max_tris, exclude=[sb]):
         p0 = dr.gather(mi.Vector3f, sb["p0"], i) - x
         p1 = dr.gather(mi.Vector3f, sb["p1"], i) - x
         p2 = dr.gather(mi.Vector3f, sb["p2"], i) - x
@@ -262,7 +269,8 @@ def sample_light(x, N, R, n, c_lobe, q, g, sb, rng, active):
     w_lobe = sample_cosine_power(R, n, uv)          # the current lobe direction
     t_lobe = hit_light(x, w_lobe, N, g, sb, lobe)   # its distance to the light (inf: a miss)
     tries = mi.UInt32(1)                            # lobe directions drawn
-    while dr.hint(lobe & (t_lobe == dr.inf) & (tries < LOBE_TRIES), label="hintegral_lobe_tries"):
+    while dr.hint(lobe & (t_lobe == dr.inf) & (tries < LOBE_TRIES), label="hintegral_lobe_tries",
+                  max_iterations=LOBE_TRIES, exclude=[sb]):
         w_lobe = sample_cosine_power(R, n, mi.Point2f(rng.next_float32(), rng.next_float32()))
         t_lobe = hit_light(x, w_lobe, N, g, sb, True)
         tries += 1
@@ -298,7 +306,11 @@ def integrand(w, N, R, n, kd, ks, rad):
 
 @dr.syntax
 def shadow_sums(scene, sampler, si, N, R, n, kd, ks, res, K, sb, active):
-    """Sums over K light samples of the chosen light: ``(sum g (1 - V)/p, sum g/p)`` (Color3f).
+    """Sums over K light samples of the chosen light, split by the terms of g (module docstring)
+    so that the caller can attach the derivatives with respect to kd, ks, n and the radiance:
+    ``(num, den)``, each a tuple ``(sum G_d X/p, sum G_s X/p, sum G_s log(R.w) X/p)`` with
+    G_d = max(N.w, 0)/pi, G_s = (n+1)/(2 pi) max(R.w, 0)^n [N.w >= 0] and X = 1 - V for ``num``,
+    X = 1 for ``den``. Runs detached (the sampling density is not differentiated).
 
     The samples come from a PCG32 stream per lane seeded by two sampler dimensions: inside a
     symbolic loop a Mitsuba sampler hands every iteration the same dimension, which for the
@@ -312,27 +324,56 @@ def shadow_sums(scene, sampler, si, N, R, n, kd, ks, res, K, sb, active):
     state = (mi.UInt64(dr.reinterpret_array(mi.UInt32, s2.x)) << 32) | \
         mi.UInt64(dr.reinterpret_array(mi.UInt32, s2.y))
     rng = mi.PCG32(dr.width(x), state)
-    num = mi.Color3f(0)   # sum of g (1 - V) / p: the shadowed part
-    den = mi.Color3f(0)   # sum of g / p: the whole light
-    k = mi.UInt32(0)      # light samples taken
-    while dr.hint(active & (k < K), label="hintegral_shadow_samples"):
+    nd, ns, nl = mi.Float(0), mi.Float(0), mi.Float(0)   # shadowed part: G_d, G_s, G_s log(R.w)
+    dd, ds, dl = mi.Float(0), mi.Float(0), mi.Float(0)   # whole light: the same
+    k = mi.UInt32(0)                                      # light samples taken
+    while dr.hint(active & (k < K), label="hintegral_shadow_samples", max_iterations=K,
+                  exclude=[sb, scene]):
         w, t, pdf, hit = sample_light(x, N, R, n, c_lobe, q, g, sb, rng, active)
-        f = integrand(w, N, R, n, kd, ks, rad)
+        cn = dr.dot(N, w)
+        Gd = INV_PI * dr.maximum(cn, 0)
+        Gs = dr.select(cn >= 0, cosine_power_pdf(R, n, w), 0)
+        f = rad * (kd * Gd + ks * Gs)
         hit &= (pdf > 0) & (dr.max(f) > 0)
-        f = dr.select(hit, f / dr.select(hit, pdf, 1), 0)
+        inv_p = dr.select(hit, 1 / dr.select(hit, pdf, 1), 0)
+        Gd, Gs = Gd * inv_p, Gs * inv_p
+        Gl = Gs * dr.log(dr.maximum(dr.dot(R, w), 1e-30))
         blocked = scene.ray_test(si.spawn_ray_to(x + t * w), hit)
-        num += dr.select(blocked, f, 0)
-        den += f
+        nd += dr.select(blocked, Gd, 0)
+        ns += dr.select(blocked, Gs, 0)
+        nl += dr.select(blocked, Gl, 0)
+        dd += Gd
+        ds += Gs
+        dl += Gl
         k += 1
-    return num, den
+    return (nd, ns, nl), (dd, ds, dl)
+
+
+def _combine(sums, n, kd, ks, rad):
+    """rad (kd S_d + ks S_s) with the derivatives of the detached sums ``sums`` (see
+    :func:`shadow_sums`) attached: d/dn of G_s is G_s (1/(n+1) + log(R.w)), so
+    S_s(n) = s_s + (n - detach(n)) (s_s/(n+1) + s_l) (exact to first order)."""
+    Sd, Ss, Sl = sums
+    nd = dr.detach(n)
+    Ss = Ss + (n - nd) * (Ss / (nd + 1) + Sl)
+    return rad * (kd * Sd + ks * Ss)
 
 
 def shadow_correction(mode, scene, sampler, si, N, R, n, kd, ks, res, K, sb, active):
-    """The amount to add to the analytic value U (<= 0 in expectation): see the module docstring."""
+    """The amount to add to the analytic value U (<= 0 in expectation): see the module docstring.
+
+    Differentiable with respect to the shading parameters (kd, ks, n) and the chosen light's
+    radiance through the integrand g; the sampling (directions, densities, light choice) and the
+    ratio estimator's factor U_j are held fixed (docs/design.md §9)."""
     _, W, g, U, _, _ = res
     w = dr.mean(U)
     active = active & (W > 0) & (w > 0)
-    num, den = shadow_sums(scene, sampler, si, N, R, n, kd, ks, res, K, sb, active)
+    with dr.suspend_grad():
+        num, den = shadow_sums(scene, sampler, si, dr.detach(N), dr.detach(R), dr.detach(n),
+                               dr.detach(kd), dr.detach(ks), res, K, sb, active)
+    rad = mi.Color3f(dr.gather(mi.Vector3f, sb["radiance"], g, active))
+    num = _combine(num, n, kd, ks, rad)
+    den = _combine(den, n, kd, ks, rad)
     inv_pmf = W / dr.select(active, w, 1)
     if mode == "residual":
         corr = -num * (inv_pmf / mi.Float(K))

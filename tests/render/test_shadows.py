@@ -17,7 +17,8 @@ def _sb(tris, rgb=(1.0, 1.0, 1.0)):
     T = np.asarray(tris, dtype=np.float64)
     V = lambda A: mi.Vector3f(*(_owned(mi.Float, A[:, j]) for j in range(3)))
     return dict(p0=V(T[:, 0]), p1=V(T[:, 1]), p2=V(T[:, 2]), first=mi.UInt32([0]),
-                count=mi.UInt32([len(T)]), radiance=V(np.array([rgb])), gid=mi.UInt32([0]))
+                count=mi.UInt32([len(T)]), radiance=V(np.array([rgb])), gid=mi.UInt32([0]),
+                max_count=len(T))
 
 
 # An L-shaped light in the plane z = 1 (4 triangles, non-convex), facing down.
