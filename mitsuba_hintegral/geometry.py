@@ -184,7 +184,7 @@ def polygon_normal(vertices):
     return acc
 
 
-def lobe_integral(axis, n, vertices, tol=1e-5, clip_normal=None):
+def lobe_integral(axis, n, vertices, tol=1e-5, clip_normal=None, center=None):
     """int over P & {axis.w >= 0} (& {clip_normal.w >= 0}) of (axis.w)^n dw.
 
     Parameters
@@ -192,16 +192,47 @@ def lobe_integral(axis, n, vertices, tol=1e-5, clip_normal=None):
     axis : Vector3 array (normalised inside)
     n : number or float array, >= 1
     vertices : list of Vector3 arrays, the polygon's corners relative to the shading point (any
-        scale, either orientation; planar, not through the origin; convex or not)
+        scale, either orientation; planar, not through the origin; convex or not); with
+        ``center``, the corners relative to ``center`` instead
     tol : relative tolerance of each H-integral (see :func:`mitsuba_hintegral.L_arc`)
     clip_normal : optional Vector3 array; if given, the polygon is also clipped to its hemisphere
         (the Tanaka-Takahashi specular term uses axis = R, clip_normal = N)
+    center : optional Vector3 array, a reference point c in the polygon's plane near it, relative
+        to the shading point; ``vertices`` are then the offsets v_i - c (small for a small light,
+        so their rounding is relative to its size, not to its distance: the integrator's form,
+        docs/design.md §10). Default: c = the mean of the corners.
 
-    Returns the float array of the vertices' type. Its absolute error floor is about
-    tol * sum_e |T_e| / (n + 1): the edge terms cancel when the axis is far outside the light.
+    Lights that subtend little (where the bound of :mod:`mitsuba_hintegral.small_light` is below
+    tol / 10 and no horizon cuts them) are integrated over their area about c; the rest by the
+    edge sum (:func:`edge_sum_integral`), whose absolute error floor is about
+    tol * sum_e |T_e| / (n + 1): its terms cancel when the axis is far outside the light.
+
+    Returns the float array of the vertices' type.
     """
     if len(vertices) < 3:
         raise ValueError(f"vertices must hold at least 3 corners, got {len(vertices)}")
+    V, T = _vtypes(vertices[0])
+    A = dr.normalize(V(axis))
+    n1 = (T(n) if dr.is_array_v(n) else dr.opaque(T, float(n))) + 1
+    K = len(vertices)
+    if center is None:
+        corners = [V(v) for v in vertices]
+        c = sum(corners[1:], corners[0]) * (1.0 / K)
+        offsets = [v - c for v in corners]
+    else:
+        c = V(center)
+        offsets = [V(v) for v in vertices]
+        corners = [c + o for o in offsets]
+    N = None if clip_normal is None else dr.normalize(V(clip_normal))
+    edge_form = edge_sum_integral(A, n1 - 1, corners, tol, N)
+    # (a Python n = 1 takes the rule's power-free n = 1 form, as the integrator's diffuse term)
+    use, fan_sum = _small_light(A, n1, c, offsets, tol, N,
+                                diffuse=not dr.is_array_v(n) and float(n) == 1.0)
+    return dr.select(use, fan_sum, edge_form)
+
+
+def edge_sum_integral(axis, n, vertices, tol=1e-5, clip_normal=None):
+    """:func:`lobe_integral` by the edge sum alone (any light size; see its error floor there)."""
     V, T = _vtypes(vertices[0])
     A = dr.normalize(V(axis))
     vertices = [V(v) for v in vertices]
@@ -222,3 +253,28 @@ def lobe_integral(axis, n, vertices, tol=1e-5, clip_normal=None):
         total += t
         phi += p
     return close_polygon(total, phi, A, d) / n1
+
+
+def _small_light(A, n1, c, offsets, tol, clip, diffuse=False):
+    """(lanes where the fan rule's bound holds, its value) for reference point ``c`` and corner
+    offsets ``offsets``: see :mod:`mitsuba_hintegral.small_light`."""
+    from . import small_light
+    T = type(n1)
+    K = len(offsets)
+    pn = dr.norm(c)
+    ok = pn > 0
+    p_hat = c / dr.select(ok, pn, 1)
+    w = [o / dr.select(ok, pn, 1) for o in offsets]
+    rho = dr.norm(w[0])
+    for wi in w[1:]:
+        rho = dr.maximum(rho, dr.norm(wi))
+    dets = [dr.dot(p_hat, dr.cross(w[i], w[(i + 1) % K])) for i in range(K)]
+    signed = sum(dets[1:], dets[0])
+    fan = sum((dr.abs(x) for x in dets[1:]), dr.abs(dets[0])) / dr.maximum(dr.abs(signed), 1e-30)
+    log_budget = dr.opaque(T, math.log(0.1 * tol))
+    use, zero = small_light.usable(A, n1, p_hat, rho, fan, log_budget, clip)
+    Axp = dr.cross(A, p_hat)
+    acc = T(0)
+    for i in range(K):
+        acc += small_light.triangle(A, n1, p_hat, Axp, w[i], w[(i + 1) % K], diffuse=diffuse)
+    return use & ok, dr.select(zero, 0, dr.abs(acc))

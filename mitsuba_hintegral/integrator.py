@@ -59,7 +59,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from . import polygons
+from . import polygons, small_light
 from .emitter import emitted_radiance
 from .geometry import clipped_edge_terms, close_polygon, horizon_center
 from .kernel.arc import level
@@ -169,6 +169,24 @@ def _owned(T, values):
     return y
 
 
+def _small_flags(N, R, p_hat, rho, fan, n1, log_budget):
+    """Whether the diffuse and the specular term of a light use the fan rule (small_light.py)."""
+    small_d, _ = small_light.usable(N, mi.Float(2), p_hat, rho, fan, log_budget)
+    small_s, _ = small_light.usable(R, n1, p_hat, rho, fan, log_budget, clip=N)
+    return small_d, small_s
+
+
+def _specular(R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s, tol, method):
+    """(T_e, Phi_e) of the specular term of one edge: fan rule or clipped edge form."""
+    return dr.if_stmt(
+        args=(R, N, c0, pa, pb, n1, p, pn, wa, wb), cond=small_s,
+        true_fn=lambda R, N, c0, pa, pb, n1, p, pn, wa, wb: (
+            n1 * small_light.triangle(R, n1, p / pn, dr.cross(R, p / pn), wa, wb), mi.Float(0)),
+        false_fn=lambda R, N, c0, pa, pb, n1, p, pn, wa, wb: clipped_edge_terms(
+            R, N, c0, pa, pb, n1, tol, True, method=method),
+        label="hintegral_specular_form")
+
+
 def define():
     """Build the ``hintegral`` class for the active variant."""
 
@@ -200,8 +218,11 @@ def define():
             if E == 0:
                 return None
             f = lambda k: mi.Vector3f(*(_owned(mi.Float, buf[k][:, j]) for j in range(3)))
-            return dict(a=f("a"), b=f("b"), normal=f("normal"), radiance=f("radiance"),
-                        last=_owned(mi.Bool, buf["last"]), count=dr.opaque(mi.UInt32, E))
+            return dict(center=f("center"), center_lo=f("center_lo"), oa=f("oa"), ob=f("ob"), normal=f("normal"),
+                        radiance=f("radiance"), radius=_owned(mi.Float, buf["radius"]),
+                        fan=_owned(mi.Float, buf["fan"]), last=_owned(mi.Bool, buf["last"]),
+                        count=dr.opaque(mi.UInt32, E),
+                        log_budget=dr.opaque(mi.Float, math.log(0.1 * self.tol)))
 
         def sample(self, scene, sampler, ray, medium=None, active=True):
             edges = self._edges(scene)
@@ -238,23 +259,48 @@ def define():
             tol, method = self.tol, self.method
 
             # --- Sum over the light edges (one symbolic loop over a flat edge buffer) ------------
-            def body(i, Td, Ts, Ps, acc):
-                a = dr.gather(mi.Vector3f, edges["a"], i)
-                b = dr.gather(mi.Vector3f, edges["b"], i)
+            def body(i, Td, Ts, Ps, acc, first, small_d, small_s):
+                oa = dr.gather(mi.Vector3f, edges["oa"], i)
+                ob = dr.gather(mi.Vector3f, edges["ob"], i)
                 nf = dr.gather(mi.Vector3f, edges["normal"], i)
                 last = dr.gather(mi.Bool, edges["last"], i)
-                pa, pb = a - x, b - x
+                # corners relative to the light's reference point c = center + center_lo:
+                # p = c - x is rounded about once, the small offsets are exact to the light's
+                # size (docs/design.md §10)
+                p = (dr.gather(mi.Vector3f, edges["center"], i) - x
+                     + dr.gather(mi.Vector3f, edges["center_lo"], i))
+                pa, pb = p + oa, p + ob
                 front = shade & (dr.dot(-pa, nf) > 0)
                 d = -nf
                 c0 = horizon_center(N, d)
-                Td += clipped_edge_terms(N, N, c0, pa, pb, None, tol, front, lambert=True)
+                # lights that subtend little: the fan rule where its error bound holds, decided
+                # on a group's first edge from the group's data (kept for its other edges)
+                pn = dr.norm(p)
+                rho = dr.gather(mi.Float, edges["radius"], i) / pn
+                fan = dr.gather(mi.Float, edges["fan"], i)
+                small_d, small_s = dr.if_stmt(
+                    args=(p, pn, rho, fan, n1, small_d, small_s),
+                    cond=first & front & (rho < small_light.RHO_MAX),
+                    true_fn=lambda p, pn, rho, fan, n1, sd, ss: _small_flags(
+                        N, R, p / pn, rho, fan, n1, edges["log_budget"]),
+                    false_fn=lambda p, pn, rho, fan, n1, sd, ss: (sd & ~first, ss & ~first),
+                    label="hintegral_small_light")
+                wa, wb = oa / pn, ob / pn
+                Td += dr.if_stmt(
+                    args=(pa, pb, p, pn, wa, wb), cond=small_d & front,
+                    true_fn=lambda pa, pb, p, pn, wa, wb: 2 * small_light.triangle(
+                        N, mi.Float(2), p / pn, dr.cross(N, p / pn), wa, wb, diffuse=True),
+                    false_fn=lambda pa, pb, p, pn, wa, wb: clipped_edge_terms(
+                        N, N, c0, pa, pb, None, tol, front, lambert=True),
+                    label="hintegral_diffuse")
                 # specular term only where a lane needs it (packets of diffuse-only or
                 # back-facing lanes skip it)
                 ts, ps = dr.if_stmt(
-                    args=(R, N, c0, pa, pb, n1), cond=front & has_spec,
-                    true_fn=lambda R, N, c0, pa, pb, n1: clipped_edge_terms(
-                        R, N, c0, pa, pb, n1, tol, True, method=method),
-                    false_fn=lambda R, N, c0, pa, pb, n1: (mi.Float(0), mi.Float(0)),
+                    args=(R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s & front), cond=front & has_spec,
+                    true_fn=lambda R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s: _specular(
+                        R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s, tol, method),
+                    false_fn=lambda R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s: (
+                        mi.Float(0), mi.Float(0)),
                     label="hintegral_specular")
                 Ts += ts
                 Ps += ps
@@ -265,13 +311,18 @@ def define():
                 Td = dr.select(last, 0, Td)
                 Ts = dr.select(last, 0, Ts)
                 Ps = dr.select(last, 0, Ps)
-                return i + 1, Td, Ts, Ps, acc
+                return i + 1, Td, Ts, Ps, acc, mi.Bool(last), small_d, small_s
 
             zero = dr.zeros(mi.Float, dr.width(x))
-            _, _, _, _, acc = dr.while_loop(
-                state=(mi.UInt32(0), zero, mi.Float(zero), mi.Float(zero), mi.Color3f(0)),
-                cond=lambda i, Td, Ts, Ps, acc: i < edges["count"],
-                body=body, labels=("i", "Td", "Ts", "Ps", "acc"), label="hintegral_edges")
+            no = dr.full(mi.Bool, False, dr.width(x))
+            # state: edge index; diffuse, specular and azimuth sums of the current group; the
+            # radiance sum; whether the edge starts a group; the group's fan-rule flags
+            _, _, _, _, acc, _, _, _ = dr.while_loop(
+                state=(mi.UInt32(0), zero, mi.Float(zero), mi.Float(zero), mi.Color3f(0),
+                       ~no, no, mi.Bool(no)),
+                cond=lambda i, Td, Ts, Ps, acc, first, sd, ss: i < edges["count"],
+                body=body, labels=("i", "Td", "Ts", "Ps", "acc", "first", "small_d", "small_s"),
+                label="hintegral_edges")
             result += dr.select(shade, acc, 0)
             return _spectrum(result), valid, []
 

@@ -155,13 +155,23 @@ def _drop_collinear(V, tol=1e-9):
 def edge_buffer(groups):
     """Flatten groups into per-edge arrays for the integrator's symbolic loop.
 
-    ``groups``: list of ``(normal, loops, rgb)``. Returns a dict of numpy float32/bool arrays:
+    ``groups``: list of ``(normal, loops, rgb)``. Returns a dict of numpy float64/bool arrays:
     ``a``, ``b`` (E x 3) edge endpoints, ``normal`` (E x 3) the group's front normal, ``radiance``
-    (E x 3), ``last`` (E,) true on the last edge of each group.
+    (E x 3), ``last`` (E,) true on the last edge of each group; and, per group (repeated on each
+    of its edges), its reference point c, the area centroid, as two float32 parts ``center``
+    (c rounded to float32) and ``center_lo`` (c - center, rounded to float32), so that the
+    integrator forms p = c - x as (center - x) + center_lo, within float32 rounding of p even
+    where |x| is large; the edge's endpoints as offsets from c ``oa``, ``ob`` (E x 3, computed
+    in float64: small, so storing them in float32 rounds them relative to the light's size, not
+    its position); its radius ``radius`` (E,, max |offset|) and ``fan`` (E,,
+    sum |area| / |sum area| of the triangles (centre, edge): 1 for a convex light), see
+    :mod:`mitsuba_hintegral.small_light` (docs/design.md §10).
     """
-    a, b, nrm, rad, last = [], [], [], [], []
+    a, b, nrm, rad, last, cen, cen_lo, oa, ob, radius, fan = ([] for _ in range(11))
     for normal, loops, rgb in groups:
         start = len(a)
+        c, r, fr = _reference_point(normal, loops)
+        c32 = c.astype(np.float32).astype(np.float64)
         for V in loops:
             for i in range(len(V)):
                 a.append(V[i])
@@ -169,8 +179,39 @@ def edge_buffer(groups):
                 nrm.append(normal)
                 rad.append(rgb)
                 last.append(False)
+                cen.append(c32)
+                cen_lo.append(c - c32)
+                oa.append(V[i] - c)
+                ob.append(V[(i + 1) % len(V)] - c)
+                radius.append(r)
+                fan.append(fr)
         if len(a) > start:
             last[-1] = True
     f = lambda x: np.asarray(x, dtype=np.float64).reshape(-1, 3)
     return {"a": f(a), "b": f(b), "normal": f(nrm), "radiance": f(rad),
-            "last": np.asarray(last, dtype=bool)}
+            "last": np.asarray(last, dtype=bool), "center": f(cen), "center_lo": f(cen_lo), "oa": f(oa), "ob": f(ob),
+            "radius": np.asarray(radius, dtype=np.float64), "fan": np.asarray(fan, dtype=np.float64)}
+
+
+def _reference_point(normal, loops):
+    """(centre, radius, fan ratio) of a light group: its area centroid (float64), the largest distance of a corner from it (rounded up), and sum |A_T| / |sum A_T| over the
+    triangles (centre, v_i, v_i+1) of all loops (A_T signed about ``normal``)."""
+    normal = np.asarray(normal, dtype=np.float64)
+    V0 = np.concatenate([np.asarray(V, dtype=np.float64) for V in loops])
+    area, moment = 0.0, np.zeros(3)
+    for V in loops:
+        V = np.asarray(V, dtype=np.float64)
+        for i in range(1, len(V) - 1):
+            t = 0.5 * np.dot(np.cross(V[i] - V[0], V[i + 1] - V[0]), normal)
+            area += t
+            moment += t * (V[0] + V[i] + V[i + 1]) / 3
+    c = moment / area if abs(area) > 0 else V0.mean(axis=0)
+    signed, absolute = 0.0, 0.0
+    for V in loops:
+        O = np.asarray(V, dtype=np.float64) - c
+        t = 0.5 * np.cross(O, np.roll(O, -1, axis=0)) @ normal
+        signed += t.sum()
+        absolute += np.abs(t).sum()
+    r = float(np.max(np.linalg.norm(V0 - c, axis=1))) * (1 + 1e-6)
+    fan = absolute / abs(signed) if abs(signed) > 0 else float("inf")
+    return c, r, fan

@@ -1,0 +1,151 @@
+"""Lobe integrals of lights that subtend little: a fan quadrature with a proven error bound.
+
+The edge sum (:mod:`mitsuba_hintegral.geometry`) cancels: its terms are of the order of each edge's
+angle (or azimuth span), the polygon's value of the order of its solid angle, so its float32 error
+(and the kernel tolerance ``tol`` of every term) grows like distance / size. For a light that is
+small compared with the lobe and with its distance to the horizons, this module integrates over
+the light's area instead (docs/design.md §10):
+
+* Reference point c (the light's area centroid), p = c - x (the shading point's offset to it,
+  rounded once) and small vertex offsets o_i = v_i - c. Each edge (o_a, o_b) spans, with c, the
+  triangle y = u (o_a + v (o_b - o_a)), u, v in [0, 1], whose signed solid-angle element is
+  dw = det(p, o_a, o_b) u du dv / |p + y|^3 (exact for any c, convex or not: the signed fan of a
+  closed loop tiles its region, several loops add).
+* On it, with w = y / |p|, p^ = p / |p|, a = A.p^,
+
+      int_T (A.w)^n dw = det(p^, o_a / |p|, o_b / |p|) int int G(w) u du dv,
+      G(w) = (A.(p^ + w))^n / |p^ + w|^(n + 3),
+
+  integrated by a q x q Gauss-Legendre product rule in (u, v) (positive weights; exact for
+  polynomials of total degree D = 2 q - 2 in w).
+* Error bound. Along a ray w = t w0 (|w0| <= rho = max |o_i| / |p|), G is analytic in the complex
+  disc |t| <= R while x = R rho < 0.35 and a (1 - x) - x S > 0 (S = |A - a p^|), and there
+
+      |G| <= M = C^n (1 - 2x)^(-3/2),   C = (|a| + x' S) / sqrt(1 - x'^2),   x' = x / (1 - x)
+
+  (|p^ + t w|^2 = z^2 + zeta with z = 1 + t p^.w, |z| in [1 - x, 1 + x], |zeta| <= x^2, and
+  A.(p^ + t w) = a z + q, |q| <= x S; so cos(theta) = (a + q/z) / sqrt(1 + zeta/z^2), whose
+  first-order change is x S, not x: near the lobe's peak the bound scales with sqrt(n) rho, not
+  n rho; |p^ + t w|^2 >= 1 - 2x). Cauchy's estimate bounds the Taylor remainder of degree D at t = 1 by
+  M R^-(D+1) / (1 - 1/R); a rule exact to degree D with positive weights errs by at most twice
+  that per triangle, so over the fan
+
+      |E| <= 2 sum_T |Omega'_T| M R^-(D+1) / (1 - 1/R),   Omega'_T = det_T / (2 |p|^3).
+
+  Relative to the issue's yardstick (2 / (n + 1)) I_1 (I_1 >= Omega (1 - rho) / (1 + rho) and
+  Omega >= sum_T Omega'_T (1 + rho)^-3): |E| / ((2/(n+1)) I_1) <= (n + 1) fan (1 + rho)^4 / (1 - rho)
+  M R^-(D+1) / (1 - 1/R), fan = sum |Omega'_T| / |sum Omega'_T| (1 for a convex light about its
+  centroid). :func:`log_bound` minimises it over a grid of R.
+* Clipping: the rule is used only where the whole light is above the clip horizon (N.p^ > rho)
+  and above the axis' horizon (then a > rho) or entirely below it (a < -rho: the value is 0);
+  lights that straddle a horizon keep the exact edge form -- unless the lobe is negligible on the
+  whole light: (A.w)^n <= cos(angle(A, p^) - asin(rho))^n =: max there, so the value and the rule's (nodes
+  clipped at A.w = 0, the clip horizon ignored) both lie in [0, fan (1 + rho)^3 Omega max]; where
+  (n + 1)/2 fan (1 + rho)^7 / (1 - rho) max is within the budget, the rule is used whatever the
+  horizons (a specular lobe far from a small light, or a light straddling R's horizon).
+"""
+import math
+
+import drjit as dr
+import numpy as np
+
+from .kernel._jit import log1p
+
+Q = 4                         # Gauss-Legendre points per direction
+DEGREE = 2 * Q - 2            # total polynomial degree the fan rule integrates exactly
+_X_MAX = 0.35                 # x = R rho: keeps |p^ + t w|^2 off the negative real axis
+_X_FACTORS = (0.5, 1.0, 2.0)   # R grid: x* times these, and x_max
+_X_STEPS = len(_X_FACTORS) + 1
+RHO_MAX = 0.05                # no light with rho above this is tried (the bound fails there)
+
+
+def _rule():
+    t, w = np.polynomial.legendre.leggauss(Q)
+    t, w = 0.5 * (t + 1), 0.5 * w
+    # (u, v, weight) with the Duffy Jacobian u folded into the weight; weights sum to 1/2
+    return [(float(t[i]), float(t[j]), float(w[i] * w[j] * t[i])) for i in range(Q) for j in range(Q)]
+
+
+RULE = _rule()
+
+
+def log_bound(n1, a, S, rho, fan):
+    """log of the bound on |E| / ((2 / (n + 1)) I_1) (module docstring); +inf where none holds.
+
+    n1 = n + 1; a = A.p^; S = |A x p^|; rho = max |o_i| / |p|; fan >= 1 (see the docstring).
+    """
+    T = type(a)
+    n = n1 - 1
+    absa = dr.abs(a)
+    xcap = dr.minimum(_X_MAX, 0.95 * absa / (absa + S))
+    best = T(math.inf)
+    rho_safe = dr.maximum(rho, 1e-30)
+    # The exponent is about n x S / |a| + n x^2 / 2 - (D + 1) log x: its minimum x* and a few
+    # points about it (any x gives a valid bound; the grid only makes it tight)
+    g = n * S / dr.maximum(absa, 1e-30)
+    xs = (DEGREE + 1) * 2 / (g + dr.sqrt(g * g + 4 * (DEGREE + 1) * dr.maximum(n, 1)))
+    for k in range(_X_STEPS):
+        x = dr.minimum(xcap, xs * _X_FACTORS[k]) if k < len(_X_FACTORS) else xcap
+        R = x / rho_safe
+        lg1 = dr.log(1 - 2 * x)
+        xr = x / (1 - x)
+        logC = dr.log(absa + xr * S) - 0.5 * log1p(-xr * xr)
+        lb = (n * logC - 1.5 * lg1 - (DEGREE + 1) * dr.log(R)
+              - dr.log(1 - 1 / dr.maximum(R, 1.0001)))
+        best = dr.minimum(best, dr.select(R > 1.5, lb, math.inf))
+    rel = dr.log(n1 * fan) + 4 * log1p(rho) - log1p(-dr.minimum(rho, 0.5))
+    return best + rel
+
+
+def usable(A, n1, p_hat, rho, fan, log_budget, clip=None):
+    """Lanes where the fan rule's bound is within the budget and no horizon cuts the light.
+
+    Returns (use, zero): ``zero`` where the light lies entirely below A's horizon (value 0)."""
+    a = dr.dot(A, p_hat)
+    S = dr.norm(dr.cross(A, p_hat))
+    margin = rho * 1.001 + 1e-6
+    above = a > margin
+    zero = a < -margin
+    ok = (rho < RHO_MAX) & (above | zero)
+    if clip is not None:
+        ok &= dr.dot(clip, p_hat) > margin
+    lb = log_bound(n1, a, S, rho, fan)
+    # Negligible lobe: (A.w)^n <= ((a + rho) / (1 - rho))^n on the light; the true value and the
+    # rule's (which clips A.w at 0 per node and ignores the clip horizon) both lie in
+    # [0, fan (1 + rho)^3 Omega max], so either is within that of the other, whatever the horizons.
+    # (every direction of the light is within asin(rho) of p^, so A.w <= cos(angle(A, p^) - asin(rho)))
+    gap = dr.maximum(dr.atan2(S, a) - dr.asin(dr.minimum(rho, 0.5)), 0)
+    sh = dr.sin(0.5 * gap)
+    log_top = dr.select(gap < 0.5 * math.pi, log1p(-2 * sh * sh), -math.inf)
+    small = dr.log(n1 * 0.5 * fan) + 7 * log1p(rho) - log1p(-dr.minimum(rho, 0.5)) + (n1 - 1) * log_top
+    negligible = (rho < RHO_MAX) & (n1 > 2) & (small <= log_budget)
+    return negligible | (ok & (zero | (lb <= log_budget))), zero & ok
+
+
+def triangle(A, n1, p_hat, Axp, wa, wb, diffuse=False):
+    """sum over the rule's nodes of G(w) u du dv times det(p^, wa, wb) for the triangle (0, wa, wb).
+
+    ``p_hat``: unit direction to the reference point; ``Axp`` = A x p^ (per lane, once);
+    ``wa``, ``wb``: the vertex offsets divided by |p|. Signed (the fan's orientation).
+    ``diffuse=True``: n = 1 (``n1`` ignored), without the power.
+    """
+    T = type(n1)
+    n = n1 - 1
+    ap = dr.dot(A, p_hat)
+    e = wb - wa
+    acc = T(0)
+    for u, v, wt in RULE:
+        y = u * dr.fma(e, v, wa)                          # node offset / |p|
+        Ay = ap + dr.dot(A, y)                            # A.(p^ + y)
+        uu = 1 + dr.fma(2, dr.dot(p_hat, y), dr.squared_norm(y))   # |p^ + y|^2
+        if diffuse:
+            g = Ay / (uu * uu)                            # n = 1: cos(theta) / |u|^3
+        else:
+            c = Axp + dr.cross(A, y)                      # A x (p^ + y), no cancellation
+            # 1 - cos(theta) = |A x u|^2 / (|u| (|u| + A.u)), u = p^ + y: cos^n without
+            # cancellation (its relative error is then ~ eps n theta, <= eps sqrt(n) where it matters)
+            nu = dr.sqrt(uu)
+            h = dr.squared_norm(c) / (nu * (nu + Ay))
+            g = dr.exp(n * log1p(-dr.minimum(h, 1))) / (uu * nu)
+        acc += wt * dr.select(Ay > 0, g, 0)
+    return dr.dot(p_hat, dr.cross(wa, wb)) * acc

@@ -1,0 +1,249 @@
+"""Float32 accuracy of small and distant lights (issue 11, docs/design.md §10).
+
+* The sweep: random lights with size/distance s in 2e-1 ... 2e-6, the shading point 1 ... 1e4
+  from the world origin, n in {1, 10, 100, 1e3, 1e4}, the whole light >= 1 deg above the clip
+  horizon, axes: the normal (the diffuse term), near the light, about a lobe width off it, and
+  uniformly random. Float32 against Float64 **on the same float32 inputs** (the integrator's:
+  the reference point relative to the shading point, rounded in float32, and the corners' float32
+  offsets from it), the error measured relative to I + (2/(n+1)) I_1 (I_1: n = 1 about the
+  light's own direction). Target 2e-5.
+  - Met (asserted) for s <= 2e-4 at every n, and for s = 2e-3 at n <= 1e3.
+  - Not met (strict xfail, so a fix shows up) where the edge sum must still be used: larger
+    lights seen by narrow lobes, where the kernel tolerance ``tol`` of every edge term, times the
+    cancellation, dominates (docs/design.md §10, "What is left").
+  - Negative control: the old edge sum alone on the old inputs fails the target by >= 10x there.
+* The fan rule against the independent brute force (tests/bruteforce.py) in Float64, convex and
+  non-convex lights: within its proven bound (0.1 tol (2/(n+1)) I_1) -- the bound is honest.
+* Small lights straddling a horizon (edge form) against the brute force, with the tolerance of
+  tests/test_geometry.py: as good as before.
+* The edge buffer's reference point: corners = centre + centre_lo + offsets, per group.
+"""
+import math
+import os
+import sys
+
+import numpy as np
+import pytest
+
+import drjit as dr
+import mitsuba as mi
+from drjit.llvm.ad import Array3f64
+
+sys.path.insert(0, os.path.dirname(__file__))
+import bruteforce as bf  # noqa: E402
+
+from mitsuba_hintegral import geometry, polygons, small_light  # noqa: E402
+
+TARGET = 2e-5
+TOL = 1e-5
+NS = (1.0, 10.0, 100.0, 1e3, 1e4)
+DISTS = (1.0, 1e2, 1e4)
+KINDS = ("normal", "near", "lobe", "random")
+LANES = 60
+
+
+def unit(x):
+    return x / np.linalg.norm(x, axis=-1, keepdims=True)
+
+
+def make_cases(rng, L, s, D, n, kind):
+    """L random lanes (float32 inputs); see the module docstring and benchmarks/small_light_accuracy.py."""
+    N = unit(rng.normal(size=(L, 3)))
+    e1 = unit(np.cross(N, rng.normal(size=(L, 3))))
+    el = np.radians(rng.uniform(1.0, 89.0, L)) + 0.7 * s        # whole light >= 1 deg up
+    u = np.cos(el)[:, None] * e1 + np.sin(el)[:, None] * N
+    r = 10.0 ** rng.uniform(-1, 2, L)
+    nl = unit(-u + 0.4 * unit(rng.normal(size=(L, 3))))         # facing, tilted <= ~24 deg
+    f1 = unit(np.cross(nl, rng.normal(size=(L, 3))))
+    f2 = np.cross(nl, f1)
+    xy = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * np.array([0.5, 0.35])
+    O = (s * r)[:, None, None] * (xy[None, :, 0:1] * f1[:, None, :] + xy[None, :, 1:2] * f2[:, None, :])
+    x = unit(rng.normal(size=(L, 3))) * D
+    C = x + u * r[:, None]
+    C32, x32 = C.astype(np.float32), x.astype(np.float32)
+    Clo32 = (C - C32.astype(np.float64)).astype(np.float32)
+    p = ((C32 - x32).astype(np.float32) + Clo32).astype(np.float32)
+    old = ((C[:, None, :] + O).astype(np.float32) - x32[:, None, :]).astype(np.float32)
+    if kind == "normal":
+        A = N
+    elif kind == "near":
+        A = unit(u + s * rng.uniform(0, 3, L)[:, None] * unit(rng.normal(size=(L, 3))))
+    elif kind == "lobe":
+        A = unit(u + rng.uniform(0.3, 3, L)[:, None] / math.sqrt(n) * unit(rng.normal(size=(L, 3))))
+    else:
+        A = unit(rng.normal(size=(L, 3)))
+    return dict(p=p, off=O.astype(np.float32), old=old, A=A.astype(np.float32),
+                N=N.astype(np.float32), u=unit(p.astype(np.float64)), n=np.full(L, n))
+
+
+def _vec(Vec, a):
+    return Vec(*np.asarray(a, dtype=np.float64).T)
+
+
+def errors(cases, old=False):
+    """|f32 - f64| / (I + 2/(n+1) I_1) per lane, same float32 inputs (new path, or the old one)."""
+    out = {}
+    for prec, Vec in (("f32", mi.Vector3f), ("f64", Array3f64)):
+        Flt = dr.value_t(Vec)
+        A, N, n = _vec(Vec, cases["A"]), _vec(Vec, cases["N"]), Flt(cases["n"])
+        c = _vec(Vec, cases["p"])
+        offs = [_vec(Vec, cases["off"][:, k]) for k in range(4)]
+        if old:
+            corners = [_vec(Vec, cases["old"][:, k]) for k in range(4)]
+            val = geometry.edge_sum_integral(A, n, corners, tol=TOL, clip_normal=N)
+        else:
+            val = geometry.lobe_integral(A, n, offs, tol=TOL, clip_normal=N, center=c)
+        out[prec] = np.array(val, dtype=np.float64)
+        if prec == "f64":
+            out["I1"] = np.array(geometry.lobe_integral(_vec(Vec, cases["u"]), 1.0, offs, center=c),
+                                 dtype=np.float64)
+    nn = cases["n"]
+    with np.errstate(all="ignore"):
+        e = np.abs(out["f32"] - out["f64"]) / (out["f64"] + 2 / (nn + 1) * out["I1"])
+    return np.where(np.isfinite(e), e, np.inf)
+
+
+def cells(sizes, ns, seed):
+    rng = np.random.default_rng(seed)
+    parts, labels = [], []
+    for s in sizes:
+        for D in DISTS:
+            for n in ns:
+                for kind in KINDS:
+                    if (kind == "normal") != (n == 1.0):
+                        continue
+                    parts.append(make_cases(rng, LANES, s, D, n, kind))
+                    labels += [(s, D, n, kind)] * LANES
+    return {k: np.concatenate([c[k] for c in parts]) for k in parts[0]}, labels
+
+
+def worst(e, labels):
+    i = int(np.argmax(e))
+    return f"max {e[i]:.3g} at (s, D, n, axis) = {labels[i]}"
+
+
+@pytest.mark.parametrize("s", [2e-4, 2e-5, 2e-6])
+def test_sweep_small_lights_meet_target(s):
+    cases, labels = cells([s], NS, seed=int(-math.log10(s) * 7))
+    e = errors(cases)
+    assert e.max() <= TARGET, worst(e, labels)
+
+
+def test_sweep_2e3_meets_target_up_to_n_1000():
+    cases, labels = cells([2e-3], NS[:-1], seed=3)
+    e = errors(cases)
+    assert e.max() <= TARGET, worst(e, labels)
+
+
+@pytest.mark.xfail(strict=True, reason="edge-sum regime: tol x cancellation (docs/design.md §10)")
+@pytest.mark.parametrize("s,ns", [(2e-3, (1e4,)), (2e-2, NS), (2e-1, NS)])
+def test_sweep_larger_lights_target(s, ns):
+    cases, labels = cells([s], ns, seed=5)
+    e = errors(cases)
+    assert e.max() <= TARGET, worst(e, labels)
+
+
+def test_negative_control_old_edge_sum_fails():
+    """The edge sum alone, on the corners the integrator used to form (a - x), misses the target
+    by far for small lights (so the sweep above can fail)."""
+    cases, labels = cells([2e-4], (1.0, 100.0), seed=9)
+    e = errors(cases, old=True)
+    near = np.array([lab[1] == 1.0 for lab in labels])    # inputs not yet destroyed by a - x
+    assert np.max(e[near]) > 10 * TARGET
+    assert np.max(e) > 1e3 * TARGET
+
+
+# ---- the fan rule against the brute force --------------------------------------------------
+DART = np.array([[0.0, 1.0], [-0.8, -0.7], [0.0, -0.1], [0.8, -0.7]])
+STAR = np.stack([np.where(np.arange(10) % 2 == 0, 1.0, 0.4) * np.cos(np.arange(10) * math.pi / 5),
+                 np.where(np.arange(10) % 2 == 0, 1.0, 0.4) * np.sin(np.arange(10) * math.pi / 5)], 1)
+
+
+def _v3(v):
+    return Array3f64(*[float(t) for t in v])
+
+
+def _place(xy, C, nrm, scale):
+    e1 = unit(np.cross(nrm, [1.0, 0, 0] if abs(nrm[0]) < 0.9 else [0, 1.0, 0]))
+    e2 = np.cross(nrm, e1)
+    return C + scale * (xy[:, :1] * e1 + xy[:, 1:] * e2)
+
+
+def fan_cases():
+    rng = np.random.default_rng(77)
+    out = []
+    for i in range(18):
+        shape = (DART, STAR, DART[[0, 1, 3]])[i % 3]
+        C = unit(rng.normal(size=3)) * rng.uniform(1, 3)
+        nrm = unit(-unit(C) + 0.4 * unit(rng.normal(size=3)))
+        s = (1e-2, 2e-3, 3e-4)[i % 3 if i < 9 else (i // 3) % 3]
+        V = _place(shape, C, nrm, s * np.linalg.norm(C))
+        n = (1.0, 10.0, 100.0, 1000.0, 7.5, 1e4)[i % 6]
+        A = unit(unit(C) + rng.uniform(0, 2) / math.sqrt(n + 1) * unit(rng.normal(size=3)))
+        N = unit(unit(C) + 0.8 * unit(rng.normal(size=3)))
+        out.append((V, A, N, n))
+    return out
+
+
+def test_fan_rule_within_its_bound_against_bruteforce():
+    """Float64: where the fan rule is used, |value - brute force| <= 0.1 tol (2/(n+1)) I_1."""
+    cs = fan_cases()
+    used = 0
+    for V, A, N, n in cs:
+        Vec = Array3f64
+        verts = [_v3(v) for v in V]
+        c = sum(verts[1:], verts[0]) * (1 / len(verts))
+        use, _ = geometry._small_light(dr.normalize(_v3(A)), dr.llvm.ad.Float64(n + 1), c,
+                                       [v - c for v in verts], TOL, dr.normalize(_v3(N)))
+        got = float(geometry.lobe_integral(_v3(A), n, verts, tol=TOL, clip_normal=_v3(N))[0])
+        ref, rerr = bf.lobe_reference(V, A, n, N, rtol=1e-12)
+        I1, _ = bf.lobe_reference(V, unit(V.mean(0)), 1.0, rtol=1e-12)
+        if bool(use[0]):
+            used += 1
+            assert abs(got - ref) <= 0.1 * TOL * 2 / (n + 1) * I1 + rerr, (n, got, ref)
+    assert used >= 12
+
+
+def test_horizon_straddling_small_lights_as_before():
+    """Small lights cut by N's horizon use the edge form; same tolerance as test_geometry.py."""
+    rng = np.random.default_rng(5)
+    for i in range(8):
+        C = unit(rng.normal(size=3)) * 2.0
+        nrm = unit(-unit(C) + 0.3 * unit(rng.normal(size=3)))
+        V = _place(DART if i % 2 else STAR, C, nrm, 2e-3 * 2.0)
+        X = V.mean(0)
+        N = unit(np.cross(unit(X), unit(rng.normal(size=3))))      # horizon through the light
+        assert np.min(V @ N) < 0 < np.max(V @ N)
+        n = (1.0, 100.0)[i % 2]
+        A = N if n == 1.0 else unit(unit(X) + 0.05 * unit(rng.normal(size=3)))
+        ref, _ = bf.lobe_reference(V, A, n, N)
+        S = bf.edge_abs_sum(V, A, n, N)
+        got = float(geometry.lobe_integral(_v3(A), n, [_v3(v) for v in V], tol=TOL,
+                                           clip_normal=_v3(N))[0])
+        assert abs(got - ref) <= 3 * TOL * ref + TOL * S / (n + 1), (i, got, ref)
+
+
+def test_edge_buffer_reference_point():
+    """Per group: centre (float32) + centre_lo + offsets = the corners; radius and fan ratio."""
+    sq = np.array([[1e4, 0, 5], [1e4 + 0.02, 0, 5], [1e4 + 0.02, 0.02, 5], [1e4, 0.02, 5]])
+    Lshape = np.array([[0, 0, 1], [2, 0, 1], [2, 1, 1], [1, 1, 1], [1, 2, 1], [0, 2, 1]], float)
+    hole = np.array([[0.2, 0.2, 1], [0.2, 0.6, 1], [0.6, 0.6, 1], [0.6, 0.2, 1]])
+    buf = polygons.edge_buffer([(np.array([0, 0, 1.0]), [sq], (1, 1, 1)),
+                                (np.array([0, 0, 1.0]), [Lshape, hole], (1, 1, 1))])
+    c = buf["center"]
+    assert np.array_equal(c, c.astype(np.float32).astype(np.float64))
+    corners = c + buf["center_lo"] + buf["oa"]
+    np.testing.assert_allclose(corners, buf["a"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(c[0] + buf["center_lo"][0], [1e4 + 0.01, 0.01, 5], rtol=0, atol=1e-9)
+    assert np.all(np.abs(buf["oa"][:4]) <= 0.0101)              # small: relative to the light
+    np.testing.assert_allclose(buf["radius"][0], math.sqrt(2) * 0.01, rtol=1e-5)
+    assert buf["fan"][0] == pytest.approx(1.0)
+    assert buf["fan"][4] > 1.0                                    # L minus a hole: not star-shaped
+    assert len(set(buf["fan"][4:])) == 1 and len(set(buf["radius"][4:])) == 1
+
+
+def test_bound_is_infinite_without_a_disc():
+    """No disc of analyticity (light on the axis' horizon): the bound is +inf, the rule unused."""
+    T = dr.llvm.ad.Float64
+    lb = small_light.log_bound(T(101.0), T(0.0), T(1.0), T(1e-3), T(1.0))
+    assert math.isinf(float(lb[0]))
