@@ -112,15 +112,15 @@ def evaluate(cases):
             out["I1"] = np.array(I1, dtype=np.float64), np.array(I1_old, dtype=np.float64)
     nn = cases["n"]
     e_new = np.abs(out["f32"][0] - out["f64"][0]) / (out["f64"][0] + 2 / (nn + 1) * out["I1"][0])
-    e_old = np.abs(out["f32"][1] - out["f64"][1]) / (out["f64"][1] + 2 / (nn + 1) * out["I1"][1])
-    return e_new, e_old, out["f32"][2]
+    with np.errstate(all="ignore"):   # degenerate old inputs (non-finite) count as failures
+        e_old = np.abs(out["f32"][1] - out["f64"][1]) / (out["f64"][1] + 2 / (nn + 1) * out["I1"][1])
+    return e_new, np.where(np.isfinite(e_old), e_old, np.inf), out["f32"][2]
 
 
 def table(e_new, e_old, used, labels, key, values, name):
     idx = {v: [] for v in values}
     for i, lab in enumerate(labels):
         idx[lab[key]].append(i)
-    e_old = np.where(np.isfinite(e_old), e_old, np.inf)   # degenerate old inputs count as failures
     print(f"{name:>8s} {'old max':>9s} {'old med':>9s} {'new max':>9s} {'new med':>9s} {'fan rule':>8s}")
     for v in values:
         j = np.array(idx[v])

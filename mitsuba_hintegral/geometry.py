@@ -27,7 +27,7 @@ import math
 
 import drjit as dr
 
-from .kernel.arc import arc_core, phi_span
+from .kernel.arc import arc_core, atan2, phi_span
 
 HALF_PI = math.pi / 2
 
@@ -58,7 +58,9 @@ def edge_lambert(A, a, b):
     c = dr.cross(a, b - a)   # = a x b; b - a keeps float32 precision for small/far edges
     sc = dr.norm(c)
     ok = sc > 0
-    return dr.select(ok, dr.dot(A, c) / dr.select(ok, sc, 1) * dr.atan2(sc, dr.dot(a, b)), 0)
+    # atan2 with a Newton step (kernel/arc.py): Dr.Jit's float32 atan2 errs by up to 8e-7,
+    # which the cancelling sum of a small light amplifies (docs/design.md §10)
+    return dr.select(ok, dr.dot(A, c) / dr.select(ok, sc, 1) * atan2(sc, dr.dot(a, b)), 0)
 
 
 def edge_term(A, a, b, n1, tol=1e-5, active=True, method='arc'):
@@ -225,6 +227,8 @@ def lobe_integral(axis, n, vertices, tol=1e-5, clip_normal=None, center=None):
         corners = [c + o for o in offsets]
     N = None if clip_normal is None else dr.normalize(V(clip_normal))
     edge_form = edge_sum_integral(A, n1 - 1, corners, tol, N)
+    if dr.is_array_v(n) or float(n) == 1.0:
+        edge_form = _lambert_telescoped(A, c, offsets, N, edge_form, n1 == 2)
     # (a Python n = 1 takes the rule's power-free n = 1 form, as the integrator's diffuse term)
     use, fan_sum = _small_light(A, n1, c, offsets, tol, N,
                                 diffuse=not dr.is_array_v(n) and float(n) == 1.0)
@@ -255,6 +259,27 @@ def edge_sum_integral(axis, n, vertices, tol=1e-5, clip_normal=None):
     return close_polygon(total, phi, A, d) / n1
 
 
+def _lambert_telescoped(A, c, offsets, clip, edge_form, lanes):
+    """n = 1 (on ``lanes``) for a light wholly above A's (and the clip's) horizon, rho < RHO_MAX: the edge
+    sum with its cancelling part summed exactly (small_light.lambert_telescoped); else
+    ``edge_form``."""
+    from . import small_light
+    K = len(offsets)
+    pn = dr.norm(c)
+    rho = dr.norm(offsets[0])
+    for o in offsets[1:]:
+        rho = dr.maximum(rho, dr.norm(o))
+    rho = rho / dr.select(pn > 0, pn, 1)
+    margin = rho * 1.001 + 1e-6
+    ok = lanes & (pn > 0) & (rho < small_light.RHO_MAX) & (dr.dot(A, c) > margin * pn)
+    if clip is not None:
+        ok &= dr.dot(clip, c) > margin * pn
+    total = small_light.lambert_telescoped(A, c, offsets[0], offsets[1 % K])
+    for i in range(1, K):
+        total += small_light.lambert_telescoped(A, c, offsets[i], offsets[(i + 1) % K])
+    return dr.select(ok, 0.5 * dr.abs(total), edge_form)
+
+
 def _small_light(A, n1, c, offsets, tol, clip, diffuse=False):
     """(lanes where the fan rule's bound holds, its value) for reference point ``c`` and corner
     offsets ``offsets``: see :mod:`mitsuba_hintegral.small_light`."""
@@ -273,7 +298,7 @@ def _small_light(A, n1, c, offsets, tol, clip, diffuse=False):
     fan = sum((dr.abs(x) for x in dets[1:]), dr.abs(dets[0])) / dr.maximum(dr.abs(signed), 1e-30)
     log_budget = dr.opaque(T, math.log(0.1 * tol))
     use, zero = small_light.usable(A, n1, p_hat, rho, fan, log_budget, clip)
-    Axp = dr.cross(A, p_hat)
+    Axp = small_light.cross_accurate(A, c) / dr.select(ok, pn, 1)
     acc = T(0)
     for i in range(K):
         acc += small_light.triangle(A, n1, p_hat, Axp, w[i], w[(i + 1) % K], diffuse=diffuse)

@@ -176,12 +176,26 @@ def _small_flags(N, R, p_hat, rho, fan, n1, log_budget):
     return small_d, small_s
 
 
+def _diffuse_edge(N, c0, pa, pb, p, pn, rho, oa, ob, tol, front):
+    """T_e of the diffuse (n = 1) term by the edge form: for a small light wholly above the
+    horizon with its cancelling part summed exactly (small_light.lambert_telescoped), else
+    clipped to the horizon."""
+    tele = front & (rho < small_light.RHO_MAX) & (dr.dot(N, p) > (rho * 1.001 + 1e-6) * pn)
+    return dr.if_stmt(
+        args=(pa, pb, p, oa, ob), cond=tele,
+        true_fn=lambda pa, pb, p, oa, ob: small_light.lambert_telescoped(N, p, oa, ob),
+        false_fn=lambda pa, pb, p, oa, ob: clipped_edge_terms(
+            N, N, c0, pa, pb, None, tol, front, lambert=True),
+        label="hintegral_diffuse_form")
+
+
 def _specular(R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s, tol, method):
     """(T_e, Phi_e) of the specular term of one edge: fan rule or clipped edge form."""
     return dr.if_stmt(
         args=(R, N, c0, pa, pb, n1, p, pn, wa, wb), cond=small_s,
         true_fn=lambda R, N, c0, pa, pb, n1, p, pn, wa, wb: (
-            n1 * small_light.triangle(R, n1, p / pn, dr.cross(R, p / pn), wa, wb), mi.Float(0)),
+            n1 * small_light.triangle(R, n1, p / pn, small_light.cross_accurate(R, p) / pn, wa, wb),
+            mi.Float(0)),
         false_fn=lambda R, N, c0, pa, pb, n1, p, pn, wa, wb: clipped_edge_terms(
             R, N, c0, pa, pb, n1, tol, True, method=method),
         label="hintegral_specular_form")
@@ -290,8 +304,8 @@ def define():
                     args=(pa, pb, p, pn, wa, wb), cond=small_d & front,
                     true_fn=lambda pa, pb, p, pn, wa, wb: 2 * small_light.triangle(
                         N, mi.Float(2), p / pn, dr.cross(N, p / pn), wa, wb, diffuse=True),
-                    false_fn=lambda pa, pb, p, pn, wa, wb: clipped_edge_terms(
-                        N, N, c0, pa, pb, None, tol, front, lambert=True),
+                    false_fn=lambda pa, pb, p, pn, wa, wb: _diffuse_edge(
+                        N, c0, pa, pb, p, pn, rho, oa, ob, tol, front),
                     label="hintegral_diffuse")
                 # specular term only where a lane needs it (packets of diffuse-only or
                 # back-facing lanes skip it)

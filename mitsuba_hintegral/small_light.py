@@ -122,10 +122,25 @@ def usable(A, n1, p_hat, rho, fan, log_budget, clip=None):
     return negligible | (ok & (zero | (lb <= log_budget))), zero & ok
 
 
+def _diff_products(a, b, c, d):
+    """a b - c d to about one rounding of the result (Kahan's fma form)."""
+    w = c * d
+    return dr.fma(a, b, -w) + dr.fma(-c, d, w)
+
+
+def cross_accurate(a, b):
+    """a x b with each component to about one rounding of itself (not of |a| |b|): A x p^ for a
+    lobe axis A close to the light's direction p^, where the plain product would leave an error
+    of eps relative to the lobe's angle, i.e. eps n theta in cos^n."""
+    return type(a)(_diff_products(a.y, b.z, a.z, b.y), _diff_products(a.z, b.x, a.x, b.z),
+                   _diff_products(a.x, b.y, a.y, b.x))
+
+
 def triangle(A, n1, p_hat, Axp, wa, wb, diffuse=False):
     """sum over the rule's nodes of G(w) u du dv times det(p^, wa, wb) for the triangle (0, wa, wb).
 
-    ``p_hat``: unit direction to the reference point; ``Axp`` = A x p^ (per lane, once);
+    ``p_hat``: unit direction to the reference point; ``Axp`` = A x p^ (per lane, once; from
+    :func:`cross_accurate` of A and p, divided by |p|, so that its rounding is relative to it);
     ``wa``, ``wb``: the vertex offsets divided by |p|. Signed (the fan's orientation).
     ``diffuse=True``: n = 1 (``n1`` ignored), without the power.
     """
@@ -149,3 +164,35 @@ def triangle(A, n1, p_hat, Axp, wa, wb, diffuse=False):
             g = dr.exp(n * log1p(-dr.minimum(h, 1))) / (uu * nu)
         acc += wt * dr.select(Ay > 0, g, 0)
     return dr.dot(p_hat, dr.cross(wa, wb)) * acc
+
+
+def lambert_telescoped(A, p, oa, ob):
+    """The n = 1 edge term (A.m_e) theta_e of the edge p + oa -> p + ob, rewritten so that the
+    part that cancels over a closed loop is summed exactly (docs/design.md §10).
+
+    (A.m_e) theta_e = A.c_e w_e with c_e = a x b = p x (ob - oa) + oa x ob and
+    w_e = theta_e / |c_e| = (theta / sin theta) / (|a| |b|). With w = 1 / |p|^2,
+    sum_e c_e w = w sum_e oa x ob (the p x (ob - oa) parts telescope), so the term returned,
+
+        A.c_e (w_e - w) + w A.(oa x ob),
+
+    sums to the same over a loop, but each is of the order of the light's solid angle, not of its
+    angle: w_e - w = t / (|a| |b|) - (|p|^2 (al_a + al_b) + al_a al_b) / ((|p|^2 + |a||b|) |a||b| |p|^2),
+    t = theta / sin(theta) - 1, al = 2 p.o + |o|^2 (= |a|^2 - |p|^2), all without cancellation.
+    Valid for a loop wholly above A's horizon (no clipping), as the plain n = 1 form.
+    """
+    from .kernel.arc import atan2
+    c = dr.cross(p, ob - oa) + dr.cross(oa, ob)
+    sc = dr.norm(c)
+    pp = dr.squared_norm(p)
+    al_a = dr.fma(2, dr.dot(p, oa), dr.squared_norm(oa))
+    al_b = dr.fma(2, dr.dot(p, ob), dr.squared_norm(ob))
+    ab = dr.sqrt((pp + al_a) * (pp + al_b))
+    dot_ab = pp + dr.dot(p, oa + ob) + dr.dot(oa, ob)
+    theta = atan2(sc, dot_ab)
+    q = theta * theta
+    series = q * (1 / 6 + q * (7 / 360 + q * (31 / 15120 + q * (127 / 604800))))
+    direct = theta * ab / dr.select(sc > 0, sc, 1) - 1
+    t = dr.select(theta < 0.25, series, direct)
+    dw = t / ab - dr.fma(pp, al_a + al_b, al_a * al_b) / ((pp + ab) * ab * pp)
+    return dr.dot(A, c) * dw + dr.dot(A, dr.cross(oa, ob)) / pp
