@@ -169,11 +169,66 @@ def _owned(T, values):
     return y
 
 
+def _group_start(edges, i, x, shade, N, R, n1, oa, nf):
+    """(p, |p|, rho, fan rule for the diffuse term, for the specular term) of the light group
+    starting at edge ``i``: p = c - x from c = center + center_lo (rounded about once, however
+    large |x| is), rho = radius / |p|."""
+    p = (dr.gather(mi.Vector3f, edges["center"], i) - x
+         + dr.gather(mi.Vector3f, edges["center_lo"], i))
+    pn = dr.norm(p)
+    rho = dr.gather(mi.Float, edges["radius"], i) / pn
+    front = shade & (dr.dot(-(p + oa), nf) > 0)
+    small_d, small_s = dr.if_stmt(
+        args=(p, pn, rho, n1, i), cond=front & (rho < small_light.RHO_MAX),
+        true_fn=lambda p, pn, rho, n1, i: _small_flags(
+            N, R, p / pn, rho, dr.gather(mi.Float, edges["fan"], i), n1, edges["log_budget"]),
+        false_fn=lambda p, pn, rho, n1, i: (mi.Bool(False), mi.Bool(False)),
+        label="hintegral_small_light")
+    return p, pn, rho, small_d, small_s
+
+
 def _small_flags(N, R, p_hat, rho, fan, n1, log_budget):
     """Whether the diffuse and the specular term of a light use the fan rule (small_light.py)."""
     small_d, _ = small_light.usable(N, mi.Float(2), p_hat, rho, fan, log_budget)
     small_s, _ = small_light.usable(R, n1, p_hat, rho, fan, log_budget, clip=N)
     return small_d, small_s
+
+
+def _plain_edge(R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front, has_spec,
+                tol, method):
+    """(diffuse T_e, specular T_e, specular Phi_e) of one edge by the edge form, clipped to N."""
+    td = clipped_edge_terms(N, N, c0, pa, pb, None, tol, front, lambert=True)
+    # specular term only where a lane needs it (packets of diffuse-only or back-facing lanes
+    # skip it)
+    ts, ps = dr.if_stmt(
+        args=(R, N, c0, pa, pb, n1), cond=front & has_spec,
+        true_fn=lambda R, N, c0, pa, pb, n1: clipped_edge_terms(
+            R, N, c0, pa, pb, n1, tol, True, method=method),
+        false_fn=lambda R, N, c0, pa, pb, n1: (mi.Float(0), mi.Float(0)),
+        label="hintegral_specular")
+    return td, ts, ps
+
+
+def _small_light_edge(R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front, has_spec,
+                      tol, method):
+    """The same for a light with rho < RHO_MAX: the fan rule where its bound holds (flags from
+    the group's first edge), else the telescoped n = 1 sum or the clipped edge form."""
+    p_hat = p / pn
+    wa, wb = oa / pn, ob / pn
+    td = dr.if_stmt(
+        args=(pa, pb, p, oa, ob, wa, wb), cond=small_d,
+        true_fn=lambda pa, pb, p, oa, ob, wa, wb: 2 * small_light.triangle(
+            N, mi.Float(2), p_hat, dr.cross(N, p_hat), wa, wb, diffuse=True),
+        false_fn=lambda pa, pb, p, oa, ob, wa, wb: _diffuse_edge(N, c0, pa, pb, p, pn, rho, oa, ob,
+                                                                 tol, front),
+        label="hintegral_diffuse")
+    ts, ps = dr.if_stmt(
+        args=(R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s), cond=front & has_spec,
+        true_fn=lambda R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s: _specular(
+            R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s, tol, method),
+        false_fn=lambda R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s: (mi.Float(0), mi.Float(0)),
+        label="hintegral_specular_small")
+    return td, ts, ps
 
 
 def _diffuse_edge(N, c0, pa, pb, p, pn, rho, oa, ob, tol, front):
@@ -273,49 +328,33 @@ def define():
             tol, method = self.tol, self.method
 
             # --- Sum over the light edges (one symbolic loop over a flat edge buffer) ------------
-            def body(i, Td, Ts, Ps, acc, first, small_d, small_s):
+            def body(i, Td, Ts, Ps, acc, first, small_d, small_s, p, pn, rho):
                 oa = dr.gather(mi.Vector3f, edges["oa"], i)
                 ob = dr.gather(mi.Vector3f, edges["ob"], i)
                 nf = dr.gather(mi.Vector3f, edges["normal"], i)
                 last = dr.gather(mi.Bool, edges["last"], i)
-                # corners relative to the light's reference point c = center + center_lo:
-                # p = c - x is rounded about once, the small offsets are exact to the light's
-                # size (docs/design.md §10)
-                p = (dr.gather(mi.Vector3f, edges["center"], i) - x
-                     + dr.gather(mi.Vector3f, edges["center_lo"], i))
+                # per group, on its first edge (the same edge for every lane): the offset p of its
+                # reference point and the fan-rule flags (docs/design.md §10)
+                p, pn, rho, small_d, small_s = dr.if_stmt(
+                    args=(p, pn, rho, small_d, small_s, i, oa, nf), cond=first,
+                    true_fn=lambda p, pn, rho, sd, ss, i, oa, nf: _group_start(
+                        edges, i, x, shade, N, R, n1, oa, nf),
+                    false_fn=lambda p, pn, rho, sd, ss, i, oa, nf: (p, pn, rho, sd, ss),
+                    label="hintegral_group")
                 pa, pb = p + oa, p + ob
                 front = shade & (dr.dot(-pa, nf) > 0)
                 d = -nf
                 c0 = horizon_center(N, d)
-                # lights that subtend little: the fan rule where its error bound holds, decided
-                # on a group's first edge from the group's data (kept for its other edges)
-                pn = dr.norm(p)
-                rho = dr.gather(mi.Float, edges["radius"], i) / pn
-                fan = dr.gather(mi.Float, edges["fan"], i)
-                small_d, small_s = dr.if_stmt(
-                    args=(p, pn, rho, fan, n1, small_d, small_s),
-                    cond=first & front & (rho < small_light.RHO_MAX),
-                    true_fn=lambda p, pn, rho, fan, n1, sd, ss: _small_flags(
-                        N, R, p / pn, rho, fan, n1, edges["log_budget"]),
-                    false_fn=lambda p, pn, rho, fan, n1, sd, ss: (sd & ~first, ss & ~first),
-                    label="hintegral_small_light")
-                wa, wb = oa / pn, ob / pn
-                Td += dr.if_stmt(
-                    args=(pa, pb, p, pn, wa, wb), cond=small_d & front,
-                    true_fn=lambda pa, pb, p, pn, wa, wb: 2 * small_light.triangle(
-                        N, mi.Float(2), p / pn, dr.cross(N, p / pn), wa, wb, diffuse=True),
-                    false_fn=lambda pa, pb, p, pn, wa, wb: _diffuse_edge(
-                        N, c0, pa, pb, p, pn, rho, oa, ob, tol, front),
-                    label="hintegral_diffuse")
-                # specular term only where a lane needs it (packets of diffuse-only or
-                # back-facing lanes skip it)
-                ts, ps = dr.if_stmt(
-                    args=(R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s & front), cond=front & has_spec,
-                    true_fn=lambda R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s: _specular(
-                        R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s, tol, method),
-                    false_fn=lambda R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s: (
-                        mi.Float(0), mi.Float(0)),
-                    label="hintegral_specular")
+                # lights with rho < RHO_MAX (decided per group) take the small-light forms;
+                # the others the plain edge form, exactly as before (one branch per edge)
+                small = (rho < small_light.RHO_MAX) & front
+                td, ts, ps = dr.if_stmt(
+                    args=(R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front),
+                    cond=small,
+                    true_fn=lambda *a: _small_light_edge(*a, has_spec, tol, method),
+                    false_fn=lambda *a: _plain_edge(*a, has_spec, tol, method),
+                    label="hintegral_edge_form")
+                Td += td
                 Ts += ts
                 Ps += ps
                 rad = mi.Color3f(dr.gather(mi.Vector3f, edges["radiance"], i))
@@ -325,17 +364,19 @@ def define():
                 Td = dr.select(last, 0, Td)
                 Ts = dr.select(last, 0, Ts)
                 Ps = dr.select(last, 0, Ps)
-                return i + 1, Td, Ts, Ps, acc, mi.Bool(last), small_d, small_s
+                return i + 1, Td, Ts, Ps, acc, mi.Bool(last), small_d, small_s, p, pn, rho
 
             zero = dr.zeros(mi.Float, dr.width(x))
             no = dr.full(mi.Bool, False, dr.width(x))
             # state: edge index; diffuse, specular and azimuth sums of the current group; the
-            # radiance sum; whether the edge starts a group; the group's fan-rule flags
-            _, _, _, _, acc, _, _, _ = dr.while_loop(
+            # radiance sum; whether the edge starts a group; the group's fan-rule flags, its
+            # reference point relative to x, that point's distance, the group's angular radius
+            _, _, _, _, acc, _, _, _, _, _, _ = dr.while_loop(
                 state=(mi.UInt32(0), zero, mi.Float(zero), mi.Float(zero), mi.Color3f(0),
-                       ~no, no, mi.Bool(no)),
-                cond=lambda i, Td, Ts, Ps, acc, first, sd, ss: i < edges["count"],
-                body=body, labels=("i", "Td", "Ts", "Ps", "acc", "first", "small_d", "small_s"),
+                       ~no, no, mi.Bool(no), mi.Vector3f(zero), mi.Float(zero), mi.Float(zero)),
+                cond=lambda i, Td, Ts, Ps, acc, first, sd, ss, p, pn, rho: i < edges["count"],
+                body=body, labels=("i", "Td", "Ts", "Ps", "acc", "first", "small_d", "small_s",
+                                   "p", "pn", "rho"),
                 label="hintegral_edges")
             result += dr.select(shade, acc, 0)
             return _spectrum(result), valid, []

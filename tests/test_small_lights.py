@@ -7,7 +7,8 @@
   the reference point relative to the shading point, rounded in float32, and the corners' float32
   offsets from it), the error measured relative to I + (2/(n+1)) I_1 (I_1: n = 1 about the
   light's own direction). Target 2e-5.
-  - Met (asserted) for s <= 2e-4 at every n, and for s = 2e-3 at n <= 1e3.
+  - Met (asserted) for s <= 2e-4 at every n, for s = 2e-3 at n <= 1e3, and for the diffuse
+    term (n = 1 about the normal) at every s.
   - Not met (strict xfail, so a fix shows up) where the edge sum must still be used: larger
     lights seen by narrow lobes, where the kernel tolerance ``tol`` of every edge term, times the
     cancellation, dominates (docs/design.md §10, "What is left").
@@ -125,6 +126,13 @@ def worst(e, labels):
 @pytest.mark.parametrize("s", [2e-4, 2e-5, 2e-6])
 def test_sweep_small_lights_meet_target(s):
     cases, labels = cells([s], NS, seed=int(-math.log10(s) * 7))
+    e = errors(cases)
+    assert e.max() <= TARGET, worst(e, labels)
+
+
+def test_sweep_diffuse_term_meets_target_at_every_size():
+    """n = 1 about the normal (the integrator's diffuse term), s = 2e-1 ... 2e-6."""
+    cases, labels = cells([2e-1, 2e-2, 2e-3, 2e-4, 2e-5, 2e-6], (1.0,), seed=13)
     e = errors(cases)
     assert e.max() <= TARGET, worst(e, labels)
 
