@@ -37,6 +37,10 @@ and stock ``diffuse`` (its reflectance as :math:`k_d`), and ``twosided`` wrapper
 spot light, a textured area light, another BSDF) is an error at the first render, naming the
 object. Shading is front side only, like the two BSDFs (both sides under ``twosided``).
 
+Lights that subtend little (a bulb across a room, a lamp down a street) are integrated over
+their area by a fan rule with a proven error bound where it holds, so that their float32 error
+does not grow as they shrink (docs/design.md §10); all others by the edge sum.
+
 **Not modelled: shadows.** Every light is assumed fully visible from every shading point that
 faces it (the paper's model); occluders between a surface and a light are ignored.
 
