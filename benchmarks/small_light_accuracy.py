@@ -84,7 +84,7 @@ def batch(rng, lanes):
     return cases, labels
 
 
-def evaluate(cases):
+def evaluate(cases, tol=1e-5):
     """(err_new, err_old, fan_rule_used) per lane."""
     import drjit as dr
     import mitsuba as mi
@@ -100,10 +100,10 @@ def evaluate(cases):
         A, N, n = vec(Vec, cases["A"]), vec(Vec, cases["N"]), Flt(cases["n"])
         c = vec(Vec, cases["p"])
         offs = [vec(Vec, cases["off"][:, k]) for k in range(4)]
-        new = geometry.lobe_integral(A, n, offs, clip_normal=N, center=c)
+        new = geometry.lobe_integral(A, n, offs, tol=tol, clip_normal=N, center=c)
         old = geometry.edge_sum_integral(A, n, [vec(Vec, cases["old"][:, k]) for k in range(4)],
-                                         clip_normal=N)
-        use, _ = geometry._small_light(dr.normalize(A), n + 1, c, offs, 1e-5, dr.normalize(N))
+                                         tol=tol, clip_normal=N)
+        use, _ = geometry._small_light(dr.normalize(A), n + 1, c, offs, tol, dr.normalize(N))
         out[prec] = (np.array(new, dtype=np.float64), np.array(old, dtype=np.float64), np.array(use))
         if prec == "f64":
             I1 = geometry.lobe_integral(vec(Vec, cases["u"]), 1.0, offs, center=c)
@@ -132,12 +132,13 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--lanes", type=int, default=200, help="lanes per (s, D, n, axis) cell")
     ap.add_argument("--seed", type=int, default=11)
+    ap.add_argument("--tol", type=float, default=1e-5, help="kernel tolerance (the fan rule's budget is tol/10)")
     args = ap.parse_args(argv)
     import mitsuba as mi
     mi.set_variant("llvm_ad_rgb")
     cases, labels = batch(np.random.default_rng(args.seed), args.lanes)
-    e_new, e_old, used = evaluate(cases)
-    print(f"{len(labels)} lanes; error = |f32 - f64| / (I + 2/(n+1) I_1), same float32 inputs\n")
+    e_new, e_old, used = evaluate(cases, args.tol)
+    print(f"tol = {args.tol:g}; {len(labels)} lanes; error = |f32 - f64| / (I + 2/(n+1) I_1), same float32 inputs\n")
     table(e_new, e_old, used, labels, 0, SIZES, "s")
     for s in SIZES:
         print(f"\ns = {s:.0e}: by n and axis (new max / old max)")

@@ -10,7 +10,7 @@
   - Met (asserted) for s <= 2e-4 at every n, for s = 2e-3 at n <= 1e3, and for the diffuse
     term (n = 1 about the normal) at every s.
   - Not met (strict xfail, so a fix shows up) where the edge sum must still be used: larger
-    lights seen by narrow lobes, where the kernel tolerance ``tol`` of every edge term, times the
+    lights seen by narrow lobes, where the float32 rounding of the edge terms, times their
     cancellation, dominates (docs/design.md §10, "What is left").
   - Negative control: the old edge sum alone on the old inputs fails the target by >= 10x there.
 * The fan rule against the independent brute force (tests/bruteforce.py) in Float64, convex and
@@ -143,7 +143,7 @@ def test_sweep_2e3_meets_target_up_to_n_1000():
     assert e.max() <= TARGET, worst(e, labels)
 
 
-@pytest.mark.xfail(strict=True, reason="edge-sum regime: tol x cancellation (docs/design.md §10)")
+@pytest.mark.xfail(strict=True, reason="edge-sum regime: float32 rounding x cancellation (docs/design.md §10)")
 @pytest.mark.parametrize("s,ns", [(2e-3, (1e4,)), (2e-2, NS), (2e-1, NS)])
 def test_sweep_larger_lights_target(s, ns):
     cases, labels = cells([s], ns, seed=5)
