@@ -25,14 +25,18 @@ def _indices(P, loop):
 
 
 def light_topology(shape):
-    """[(normal, [index loops])] of a light mesh, oriented to the side it emits to."""
+    """[(normal, [index loops], reference)] of a light mesh, oriented to the side it emits to;
+    ``reference`` is :func:`mitsuba_hintegral.render.polygons.reference_point` of the group (its
+    area centroid, radius and fan ratio, from the current vertex positions)."""
     P, F, Nv = polygons.mesh_arrays(shape)
     flip = shape.has_flipped_normals()
     out = []
     # collinear corners are kept: moving one of them bends the boundary there
     for normal, loops in polygons.boundary_polygons_cached(P, F, Nv, drop_collinear=False):
         idx = [_indices(P, V) for V in loops]
-        out.append((-normal, [i[::-1] for i in idx]) if flip else (normal, idx))
+        if flip:
+            normal, idx = -normal, [i[::-1] for i in idx]
+        out.append((normal, idx, polygons.reference_point(normal, [P[i] for i in idx])))
     return out
 
 
@@ -51,13 +55,15 @@ def gather_edges(lights):
 
     Returns ``None`` without edges, else a dict of Dr.Jit arrays: ``a``, ``b`` (Vector3f, edge
     endpoints), ``normal`` (Vector3f, detached), ``radiance`` (Vector3f), ``last`` (Bool),
-    ``count`` (opaque UInt32), ``E`` (the edge count as a Python int) and ``last_host`` (the
+    ``center``, ``center_lo`` (Vector3f, each edge's group reference point as two float32
+    parts), ``oa``, ``ob`` (Vector3f, the endpoints as offsets from it), ``radius``, ``fan``
+    (Float, the group's radius and fan ratio), ``count`` (opaque UInt32), ``E`` (the edge count as a Python int) and ``last_host`` (the
     ``last`` flags as a numpy array, for host-side buffers built in the same group order) and
     ``group_radiance`` (Vector3f, one per group, in the same order).
     """
-    ia, ib, light, nrm, last = [], [], [], [], []
+    ia, ib, light, nrm, last, cen, radius, fan = [], [], [], [], [], [], [], []
     for j, shape in enumerate(lights):
-        for normal, loops in light_topology(shape):
+        for normal, loops, (c, r, fr) in light_topology(shape):
             start = len(ia)
             for idx in loops:
                 ia.extend(idx)
@@ -65,6 +71,9 @@ def gather_edges(lights):
                 light.extend([j] * len(idx))
                 nrm.extend([normal] * len(idx))
                 last.extend([False] * len(idx))
+                cen.extend([c] * len(idx))
+                radius.extend([r] * len(idx))
+                fan.extend([fr] * len(idx))
             if len(ia) > start:
                 last[-1] = True
     E = len(ia)
@@ -90,8 +99,21 @@ def gather_edges(lights):
     from .integrator import _owned  # Dr.Jit-allocated copies: no alignment-dependent kernels
     N = np.asarray(nrm, dtype=np.float64).reshape(-1, 3)
     normal = mi.Vector3f(*(_owned(mi.Float, N[:, c]) for c in range(3)))
+    # each group's reference point c as two float32 parts (center + center_lo), and the edge
+    # endpoints as offsets from it, formed on the device from the (differentiable) endpoints:
+    # a - center is one rounding of a small difference, so the offsets keep float32 precision
+    # relative to the light's size, not its position (docs/design.md §10)
+    C = np.asarray(cen, dtype=np.float64).reshape(-1, 3)
+    C_hi = C.astype(np.float32).astype(np.float64)
+    center = mi.Vector3f(*(_owned(mi.Float, C_hi[:, k]) for k in range(3)))
+    center_lo = mi.Vector3f(*(_owned(mi.Float, (C - C_hi)[:, k]) for k in range(3)))
+    oa = (a - center) - center_lo
+    ob = (b - center) - center_lo
+    radius = _owned(mi.Float, np.asarray(radius, dtype=np.float64))
+    fan = _owned(mi.Float, np.asarray(fan, dtype=np.float64))
     last_host = np.array(last, dtype=bool)
     last = _owned(mi.Bool, last_host)
-    dr.eval(a, b, rad, normal, last, group_rad)
-    return dict(a=a, b=b, normal=normal, radiance=rad, last=last, count=dr.opaque(UInt, E), E=E,
+    dr.eval(a, b, oa, ob, rad, normal, last, group_rad)
+    return dict(a=a, b=b, center=center, center_lo=center_lo, oa=oa, ob=ob, radius=radius, fan=fan,
+                normal=normal, radiance=rad, last=last, count=dr.opaque(UInt, E), E=E,
                 last_host=last_host, group_radiance=group_rad)

@@ -69,6 +69,8 @@ def edge_lambert(A, a, b):
     c = dr.cross(a, b - a)   # = a x b; b - a keeps float32 precision for small/far edges
     sc = _norm(c)
     ok = sc > 0
+    # atan2 with a Newton step (kernel/arc.py): Dr.Jit's float32 atan2 errs by up to 8e-7,
+    # which the cancelling sum of a small light amplifies (docs/design.md §10)
     return dr.select(ok, dr.dot(A, c) / dr.select(ok, sc, 1) * atan2(sc, dr.dot(a, b)), 0)
 
 
@@ -195,7 +197,7 @@ def polygon_normal(vertices):
     return acc
 
 
-def lobe_integral(axis, n, vertices, tol=1e-5, clip_normal=None):
+def lobe_integral(axis, n, vertices, tol=1e-5, clip_normal=None, center=None):
     """int over P & {axis.w >= 0} (& {clip_normal.w >= 0}) of (axis.w)^n dw.
 
     Parameters
@@ -203,16 +205,77 @@ def lobe_integral(axis, n, vertices, tol=1e-5, clip_normal=None):
     axis : Vector3 array (normalised inside)
     n : number or float array, >= 1
     vertices : list of Vector3 arrays, the polygon's corners relative to the shading point (any
-        scale, either orientation; planar, not through the origin; convex or not)
+        scale, either orientation; planar, not through the origin; convex or not); with
+        ``center``, the corners relative to ``center`` instead
     tol : relative tolerance of each H-integral (see :func:`mitsuba_hintegral.L_arc`)
     clip_normal : optional Vector3 array; if given, the polygon is also clipped to its hemisphere
         (the Tanaka-Takahashi specular term uses axis = R, clip_normal = N)
+    center : optional Vector3 array, a reference point c in the polygon's plane near it, relative
+        to the shading point; ``vertices`` are then the offsets v_i - c (small for a small light,
+        so their rounding is relative to its size, not to its distance: the integrator's form,
+        docs/design.md §10). Default: c = the mean of the corners.
 
-    Returns the float array of the vertices' type. Its absolute error floor is about
-    tol * sum_e |T_e| / (n + 1): the edge terms cancel when the axis is far outside the light.
+    Lights that subtend little (where the bound of :mod:`mitsuba_hintegral.render.small_light` is below
+    tol / 10 and no horizon cuts them) are integrated over their area about c; the rest by the
+    edge sum (:func:`edge_sum_integral`), whose absolute error floor is about
+    tol * sum_e |T_e| / (n + 1): its terms cancel when the axis is far outside the light.
+
+    Returns the float array of the vertices' type.
     """
     if len(vertices) < 3:
         raise ValueError(f"vertices must hold at least 3 corners, got {len(vertices)}")
+    from . import small_light
+    V, T = _vtypes(vertices[0])
+    A = dr.normalize(V(axis))
+    n1 = (T(n) if dr.is_array_v(n) else dr.opaque(T, float(n))) + 1
+    K = len(vertices)
+    if center is None:
+        corners = [V(v) for v in vertices]
+        c = sum(corners[1:], corners[0]) * (1.0 / K)
+        offsets = [v - c for v in corners]
+    else:
+        c = V(center)
+        offsets = [V(v) for v in vertices]
+        corners = [c + o for o in offsets]
+    N = None if clip_normal is None else dr.normalize(V(clip_normal))
+    # (a Python n = 1 takes the rule's power-free n = 1 form, as the integrator's diffuse term)
+    diffuse = not dr.is_array_v(n) and float(n) == 1.0
+    lambert = dr.is_array_v(n) or float(n) == 1.0
+    # per-polygon quantities (cheap, unrolled): the side d of the polygon's plane, the reference
+    # point's distance, the angular radius and the fan ratio of the rule (small_light.py)
+    nP = polygon_normal(corners)
+    d = dr.select(dr.dot(nP, corners[0]) >= 0, nP, -nP)
+    c0 = horizon_center(N, d) if N is not None else V(0)
+    pn = dr.norm(c)
+    ok = pn > 0
+    p_hat = c / dr.select(ok, pn, 1)
+    w = [o / dr.select(ok, pn, 1) for o in offsets]
+    rho = dr.norm(w[0])
+    for wi in w[1:]:
+        rho = dr.maximum(rho, dr.norm(wi))
+    dets = [dr.dot(p_hat, dr.cross(w[i], w[(i + 1) % K])) for i in range(K)]
+    signed = sum(dets[1:], dets[0])
+    fan = sum((dr.abs(x) for x in dets[1:]), dr.abs(dets[0])) / dr.maximum(dr.abs(signed), 1e-30)
+    Axp = small_light.cross_accurate(A, c) / dr.select(ok, pn, 1)
+    # the per-edge terms in one symbolic loop over the corners (an unrolled loop made kernels,
+    # and their reverse-mode AD, too large to compile in reasonable time)
+    total, phi, tele, fan_sum = _polygon_loop(A, N, c0, n1, tol, c, p_hat, Axp,
+                                              _stack(V, corners), _stack(V, offsets),
+                                              _stack(V, w), K, lambert, diffuse)
+    edge_form = close_polygon(total, phi, A, d) / n1
+    if lambert:
+        margin = rho * 1.001 + 1e-6
+        t_ok = (n1 == 2) & ok & (rho < small_light.RHO_MAX) & (dr.dot(A, c) > margin * pn)
+        if N is not None:
+            t_ok &= dr.dot(N, c) > margin * pn
+        edge_form = dr.select(t_ok, 0.5 * dr.abs(tele), edge_form)
+    log_budget = dr.opaque(T, math.log(0.1 * tol))
+    use, zero = small_light.usable(A, n1, p_hat, rho, fan, log_budget, N)
+    return dr.select(use & ok, dr.select(zero, 0, dr.abs(fan_sum)), edge_form)
+
+
+def edge_sum_integral(axis, n, vertices, tol=1e-5, clip_normal=None):
+    """:func:`lobe_integral` by the edge sum alone (any light size; see its error floor there)."""
     V, T = _vtypes(vertices[0])
     A = dr.normalize(V(axis))
     vertices = [V(v) for v in vertices]
@@ -233,3 +296,69 @@ def lobe_integral(axis, n, vertices, tol=1e-5, clip_normal=None):
         total += t
         phi += p
     return close_polygon(total, phi, A, d) / n1
+
+
+def _stack(V, vs):
+    """K Vector3 arrays (broadcast to a common width W) as one array of width K*W, corner-major,
+    and W."""
+    W = max(dr.width(v) for v in vs)
+    out = dr.zeros(V, len(vs) * W)
+    lane = dr.arange(dr.uint32_array_t(dr.value_t(V)), W)
+    for k, v in enumerate(vs):
+        dr.scatter(out, V(v) + dr.zeros(V, W), k * W + lane)
+    return out, W
+
+
+@dr.syntax
+def _polygon_loop(A, N, c0, n1, tol, c, p_hat, Axp, corners, offsets, w, K, lambert, diffuse):
+    """Sums over the K edges of a polygon: edge terms T_e and Phi_e (clipped to N when given),
+    the telescoped n = 1 terms, and the fan rule's triangles (see :func:`lobe_integral`)."""
+    from . import small_light
+    (P, W), (O, _), (Wn, _) = corners, offsets, w
+    T = type(n1)
+    UInt = dr.uint32_array_t(T)
+    lane = dr.arange(UInt, W)
+    total, phi, tele, fan_sum = T(0), T(0), T(0), T(0)   # the four sums
+    i = UInt(0)                                           # edge index
+    while dr.hint(i < K, label="hintegral_polygon_edges", max_iterations=K,
+                  exclude=[P, O, Wn]):
+        ia, ib = i * W + lane, ((i + 1) % K) * W + lane
+        a, b = dr.gather(type(A), P, ia), dr.gather(type(A), P, ib)
+        if N is None:
+            t, p = edge_term(A, a, b, n1, tol)
+        else:
+            t, p = clipped_edge_terms(A, N, c0, a, b, n1, tol)
+        total += t
+        phi += p
+        oa, ob = dr.gather(type(A), O, ia), dr.gather(type(A), O, ib)
+        if lambert:
+            tele += small_light.lambert_telescoped(A, c, oa, ob)
+        fan_sum += small_light.triangle(A, n1, p_hat, Axp, dr.gather(type(A), Wn, ia),
+                                        dr.gather(type(A), Wn, ib), diffuse=diffuse)
+        i += 1
+    return total, phi, tele, fan_sum
+
+
+def _small_light(A, n1, c, offsets, tol, clip, diffuse=False):
+    """(lanes where the fan rule's bound holds, its value) for reference point ``c`` and corner
+    offsets ``offsets``: see :mod:`mitsuba_hintegral.render.small_light`."""
+    from . import small_light
+    T = type(n1)
+    K = len(offsets)
+    pn = dr.norm(c)
+    ok = pn > 0
+    p_hat = c / dr.select(ok, pn, 1)
+    w = [o / dr.select(ok, pn, 1) for o in offsets]
+    rho = dr.norm(w[0])
+    for wi in w[1:]:
+        rho = dr.maximum(rho, dr.norm(wi))
+    dets = [dr.dot(p_hat, dr.cross(w[i], w[(i + 1) % K])) for i in range(K)]
+    signed = sum(dets[1:], dets[0])
+    fan = sum((dr.abs(x) for x in dets[1:]), dr.abs(dets[0])) / dr.maximum(dr.abs(signed), 1e-30)
+    log_budget = dr.opaque(T, math.log(0.1 * tol))
+    use, zero = small_light.usable(A, n1, p_hat, rho, fan, log_budget, clip)
+    Axp = small_light.cross_accurate(A, c) / dr.select(ok, pn, 1)
+    acc = T(0)
+    for i in range(K):
+        acc += small_light.triangle(A, n1, p_hat, Axp, w[i], w[(i + 1) % K], diffuse=diffuse)
+    return use & ok, dr.select(zero, 0, dr.abs(acc))

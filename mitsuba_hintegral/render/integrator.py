@@ -65,6 +65,10 @@ BSDF occludes, lights included (a light behind another one is shadowed by it).
 biased for small ``shadow_samples``); ``shadows="none"`` is the paper's model, in which every
 light is fully visible from every point that faces it (bit-identical to earlier versions).
 
+Lights that subtend little (a bulb across a room, a lamp down a street) are integrated over
+their area by a fan rule with a proven error bound where it holds, so that their float32 error
+does not grow as they shrink (docs/design.md §10); all others by the edge sum.
+
 **Differentiable** in forward and reverse mode (``mi.render`` + ``dr.backward`` / ``dr.forward``)
 with respect to the ttphong ``exponent``, ``diffuse_reflectance`` and ``specular_reflectance``, the
 stock ``diffuse`` reflectance, the ``ttarea`` / ``area`` radiance and the light geometry (a mesh's
@@ -96,7 +100,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..kernel.arc import level
-from . import adjoint, edge_topology, shadows
+from . import adjoint, edge_topology, shadows, small_light
 from .geometry import clipped_edge_terms, close_polygon, horizon_center
 from .scene_support import check_bsdfs, scene_lights
 
@@ -124,6 +128,110 @@ def _owned(T, values):
     dr.scatter(y, x, dr.arange(dr.uint32_array_t(T), dr.width(x)))
     dr.eval(y)
     return y
+
+
+def _if(cond, args, true_fn, false_fn, label):
+    """``dr.if_stmt`` or, where an argument carries derivatives, both branches and a select.
+
+    Dr.Jit 1.5's forward-mode AD failed on these conditionals inside the edge loop ("evaluate a
+    symbolic variable ... not permitted" for light-vertex derivatives), so differentiated renders
+    evaluate both branches; primal renders keep the conditional (packets skip what no lane needs).
+    """
+    if dr.grad_enabled(args):
+        t, f = true_fn(*args), false_fn(*args)
+        if isinstance(t, tuple):
+            return tuple(dr.select(cond, a, b) for a, b in zip(t, f))
+        return dr.select(cond, t, f)
+    return dr.if_stmt(args=args, cond=cond, true_fn=true_fn, false_fn=false_fn, label=label)
+
+
+def _group_start(edges, i, x, shade, N, R, n1, oa, nf):
+    """(p, |p|, rho, fan rule for the diffuse term, for the specular term) of the light group
+    starting at edge ``i``: p = c - x from c = center + center_lo (rounded about once, however
+    large |x| is), rho = radius / |p|."""
+    p = (dr.gather(mi.Vector3f, edges["center"], i) - x
+         + dr.gather(mi.Vector3f, edges["center_lo"], i))
+    pn = dr.norm(p)
+    rho = dr.gather(mi.Float, edges["radius"], i) / pn
+    front = shade & (dr.dot(-(p + oa), nf) > 0)
+    # (every array the branches read is passed as an argument: Dr.Jit 1.5's reverse-mode AD
+    # emitted invalid code for AD values captured by a conditional inside the edge loop)
+    small_d, small_s = _if(
+        front & (rho < small_light.RHO_MAX), (p, pn, rho, n1, i, N, R),
+        lambda p, pn, rho, n1, i, N, R: _small_flags(
+            N, R, p / pn, rho, dr.gather(mi.Float, edges["fan"], i), n1, edges["log_budget"]),
+        lambda p, pn, rho, n1, i, N, R: (mi.Bool(False), mi.Bool(False)),
+        label="hintegral_small_light")
+    return p, pn, rho, small_d, small_s
+
+
+def _small_flags(N, R, p_hat, rho, fan, n1, log_budget):
+    """Whether the diffuse and the specular term of a light use the fan rule (small_light.py)."""
+    small_d, _ = small_light.usable(N, mi.Float(2), p_hat, rho, fan, log_budget)
+    small_s, _ = small_light.usable(R, n1, p_hat, rho, fan, log_budget, clip=N)
+    return small_d, small_s
+
+
+def _plain_edge(R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front, has_spec,
+                tol, method):
+    """(diffuse T_e, specular T_e, specular Phi_e) of one edge by the edge form, clipped to N."""
+    td = clipped_edge_terms(N, N, c0, pa, pb, None, tol, front, lambert=True)
+    # specular term only where a lane needs it (packets of diffuse-only or back-facing lanes
+    # skip it)
+    ts, ps = _if(
+        front & has_spec, (R, N, c0, pa, pb, n1),
+        lambda R, N, c0, pa, pb, n1: clipped_edge_terms(
+            R, N, c0, pa, pb, n1, tol, True, method=method),
+        lambda R, N, c0, pa, pb, n1: (mi.Float(0), mi.Float(0)),
+        label="hintegral_specular")
+    return td, ts, ps
+
+
+def _small_light_edge(R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front, has_spec,
+                      tol, method):
+    """The same for a light with rho < RHO_MAX: the fan rule where its bound holds (flags from
+    the group's first edge), else the telescoped n = 1 sum or the clipped edge form."""
+    p_hat = p / pn
+    wa, wb = oa / pn, ob / pn
+    td = _if(
+        small_d, (N, c0, pa, pb, p, pn, rho, oa, ob, p_hat, wa, wb, front),
+        lambda N, c0, pa, pb, p, pn, rho, oa, ob, p_hat, wa, wb, front: 2 * small_light.triangle(
+            N, mi.Float(2), p_hat, dr.cross(N, p_hat), wa, wb, diffuse=True),
+        lambda N, c0, pa, pb, p, pn, rho, oa, ob, p_hat, wa, wb, front: _diffuse_edge(
+            N, c0, pa, pb, p, pn, rho, oa, ob, tol, front),
+        label="hintegral_diffuse")
+    ts, ps = _if(
+        front & has_spec, (R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s),
+        lambda R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s: _specular(
+            R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s, tol, method),
+        lambda R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s: (mi.Float(0), mi.Float(0)),
+        label="hintegral_specular_small")
+    return td, ts, ps
+
+
+def _diffuse_edge(N, c0, pa, pb, p, pn, rho, oa, ob, tol, front):
+    """T_e of the diffuse (n = 1) term by the edge form: for a small light wholly above the
+    horizon with its cancelling part summed exactly (small_light.lambert_telescoped), else
+    clipped to the horizon."""
+    tele = front & (rho < small_light.RHO_MAX) & (dr.dot(N, p) > (rho * 1.001 + 1e-6) * pn)
+    return _if(
+        tele, (N, c0, pa, pb, p, oa, ob, front),
+        lambda N, c0, pa, pb, p, oa, ob, front: small_light.lambert_telescoped(N, p, oa, ob),
+        lambda N, c0, pa, pb, p, oa, ob, front: clipped_edge_terms(
+            N, N, c0, pa, pb, None, tol, front, lambert=True),
+        label="hintegral_diffuse_form")
+
+
+def _specular(R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s, tol, method):
+    """(T_e, Phi_e) of the specular term of one edge: fan rule or clipped edge form."""
+    return _if(
+        small_s, (R, N, c0, pa, pb, n1, p, pn, wa, wb),
+        lambda R, N, c0, pa, pb, n1, p, pn, wa, wb: (
+            n1 * small_light.triangle(R, n1, p / pn, small_light.cross_accurate(R, p) / pn, wa, wb),
+            mi.Float(0)),
+        lambda R, N, c0, pa, pb, n1, p, pn, wa, wb: clipped_edge_terms(
+            R, N, c0, pa, pb, n1, tol, True, method=method),
+        label="hintegral_specular_form")
 
 
 def define():
@@ -160,6 +268,8 @@ def define():
             check_bsdfs(scene)
             scene_lights(scene)
             edges = edge_topology.gather_edges([s for s in scene.shapes() if s.emitter() is not None])
+            if edges is not None:  # the fan rule's error budget (docs/design.md §10)
+                edges["log_budget"] = dr.opaque(mi.Float, math.log(0.1 * self.tol))
             if edges is not None and self.shadows != "none":
                 edges["shadow"] = shadows.shadow_buffers(scene, edges, _owned)
             return edges
@@ -208,24 +318,48 @@ def define():
             extra = (shadows.reservoir_init(sampler.next_1d(shade)),) if sb is not None else ()
 
             # --- Sum over the light edges (one symbolic loop over a flat edge buffer) ------------
-            def body(i, Td, Ts, Ps, acc, n1, x, N, R, *res):
-                a = dr.gather(mi.Vector3f, edges["a"], i)
-                b = dr.gather(mi.Vector3f, edges["b"], i)
+            def body(i, Td, Ts, Ps, acc, n1, x, N, R, small_du, small_su, p, pn, rho, *res):
+                # (Bool loop state broke Dr.Jit 1.5's reverse-mode loop recording, whose stored
+                # trajectories hold masks as bytes: the flags travel as UInt32, and whether an
+                # edge starts a group is read from the previous edge's 'last')
+                first = (i == 0) | dr.gather(mi.Bool, edges["last"], dr.select(i > 0, i - 1, 0))
+                small_d, small_s = small_du != 0, small_su != 0
+                oa = dr.gather(mi.Vector3f, edges["oa"], i)
+                ob = dr.gather(mi.Vector3f, edges["ob"], i)
+                ad = dr.grad_enabled(oa, ob, n1, N, R)   # a differentiated render (see _if)
                 nf = dr.gather(mi.Vector3f, edges["normal"], i)
                 last = dr.gather(mi.Bool, edges["last"], i)
-                pa, pb = a - x, b - x
+                # per group, on its first edge (the same edge for every lane): the offset p of its
+                # reference point and the fan-rule flags (docs/design.md §10)
+                # (detached: the reference point and the flags only choose the forms; every
+                # derivative flows through the offsets oa, ob, n1, N and R below)
+                with dr.suspend_grad():
+                    if ad:   # (see _if: every edge recomputes it in differentiated renders)
+                        g = _group_start(edges, i, *dr.detach((x,)), shade,
+                                         *dr.detach((N, R, n1, oa)), nf)
+                        p, pn, rho, small_d, small_s = (dr.select(first, a, b) for a, b in
+                                                        zip(g, (p, pn, rho, small_d, small_s)))
+                    else:
+                        p, pn, rho, small_d, small_s = dr.if_stmt(
+                            args=(p, pn, rho, small_d, small_s, i, *dr.detach((oa, nf, x, N, R, n1))),
+                            cond=first,
+                            true_fn=lambda p, pn, rho, sd, ss, i, oa, nf, x, N, R, n1: _group_start(
+                                edges, i, x, shade, N, R, n1, oa, nf),
+                            false_fn=lambda p, pn, rho, sd, ss, i, oa, nf, x, N, R, n1: (p, pn, rho, sd, ss),
+                            label="hintegral_group")
+                pa, pb = p + oa, p + ob
                 front = shade & (dr.dot(-pa, nf) > 0)
                 d = -nf
                 c0 = horizon_center(N, d)
-                Td += clipped_edge_terms(N, N, c0, pa, pb, None, tol, front, lambert=True)
-                # specular term only where a lane needs it (packets of diffuse-only or
-                # back-facing lanes skip it)
-                ts, ps = dr.if_stmt(
-                    args=(R, N, c0, pa, pb, n1), cond=front & has_spec,
-                    true_fn=lambda R, N, c0, pa, pb, n1: clipped_edge_terms(
-                        R, N, c0, pa, pb, n1, tol, True, method=method),
-                    false_fn=lambda R, N, c0, pa, pb, n1: (mi.Float(0), mi.Float(0)),
-                    label="hintegral_specular")
+                # lights with rho < RHO_MAX (decided per group) take the small-light forms;
+                # the others the plain edge form (one branch per edge)
+                small = (rho < small_light.RHO_MAX) & front
+                td, ts, ps = _if(
+                    small, (R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front),
+                    lambda *a: _small_light_edge(*a, has_spec, tol, method),
+                    lambda *a: _plain_edge(*a, has_spec, tol, method),
+                    label="hintegral_edge_form")
+                Td += td
                 Ts += ts
                 Ps += ps
                 rad = mi.Color3f(dr.gather(mi.Vector3f, edges["radiance"], i))
@@ -241,23 +375,31 @@ def define():
                 Td = dr.select(last, 0, Td)
                 Ts = dr.select(last, 0, Ts)
                 Ps = dr.select(last, 0, Ps)
-                return (i + 1, Td, Ts, Ps, acc, n1, x, N, R) + tuple(res)
+                return (i + 1, Td, Ts, Ps, acc, n1, x, N, R, dr.select(small_d, one, 0),
+                        dr.select(small_s, one, 0), p, pn, rho) + tuple(res)
 
             zero = dr.zeros(mi.Float, dr.width(x))
-            # n1, x, N, R are loop state (unchanged) rather than captured: Dr.Jit 1.5's
-            # reverse-mode replay fails on AD values captured by the loop and passed on to the
-            # nested conditionals (docs/design.md §9); max_iterations: the replay's trip count
+            one = mi.UInt32(1)
+            nou = dr.zeros(mi.UInt32, dr.width(x))
+            # state: edge index; diffuse, specular and azimuth sums of the current group; the
+            # radiance sum; n1, x, N, R (unchanged: loop state rather than captured, since Dr.Jit
+            # 1.5's reverse-mode replay fails on AD values captured by the loop and passed on to
+            # the nested conditionals, docs/design.md §9); the group's fan-rule flags (as UInt32), its reference point relative to x, that point's distance,
+            # the group's angular radius; the shadow reservoir. max_iterations: the replay's
+            # trip count.
             state = dr.while_loop(
                 state=(mi.UInt32(0), zero, mi.Float(zero), mi.Float(zero), mi.Color3f(0),
-                       n1, x, N, R) + extra,
+                       n1, x, N, R, nou, mi.UInt32(nou), mi.Vector3f(zero), mi.Float(zero),
+                       mi.Float(zero)) + extra,
                 cond=lambda i, *rest: i < edges["count"],
-                body=body, labels=("i", "Td", "Ts", "Ps", "acc", "n1", "x", "N", "R")
+                body=body, labels=("i", "Td", "Ts", "Ps", "acc", "n1", "x", "N", "R",
+                                   "small_d", "small_s", "p", "pn", "rho")
                 + ("reservoir",) * len(extra),
                 label="hintegral_edges", max_iterations=edges["E"])
             acc = state[4]
             if sb is not None:  # --- Shadows: minus the occluded part of the chosen light --------
                 acc += shadows.shadow_correction(self.shadows, scene, sampler, si, N, R, n, kd, ks,
-                                                 state[9], self.shadow_samples, sb, shade)
+                                                 state[14], self.shadow_samples, sb, shade)
             result += dr.select(shade, acc, 0)
             return _spectrum(result), valid, []
 

@@ -162,7 +162,7 @@ def test_parameter_changes_do_not_recompile(clean):
     finally:
         dr.set_flag(dr.JitFlag.KernelHistory, False)
     assert len(hist) >= len(changes)
-    assert all(k.get("cache_hit", False) for k in hist), [(k.get("cache_hit"), k.get("hash")) for k in hist]
+    assert all(k.get("cache_hit", False) for k in hist), [(k.get("cache_hit"), k.get("hash"), k.get("size")) for k in hist if not k.get("cache_hit")]
     # and the changes took effect
     assert not np.allclose(images[0], first) and not np.allclose(images[1], images[0])
     del params, scene, integ
