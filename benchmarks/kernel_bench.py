@@ -300,6 +300,74 @@ def paper_nodes(dr, mi, mix, jit_args):
 
 
 # ---------------------------------------------------------------------------------------------
+# The arc-length entry point and the bare 8-node rule (issue 10's yardstick)
+# ---------------------------------------------------------------------------------------------
+
+def arc_inputs(mix):
+    """(n, sigma, lambda1, lambda2) float64 numpy of a mix, tan(lambda) = sigma tan(beta)."""
+    sigma = np.sin(mix["alpha"])
+    lam1 = np.arctan2(sigma * np.sin(mix["beta1"]), np.cos(mix["beta1"]))
+    lam2 = np.where(mix["horizon"], HP,
+                    np.arctan2(sigma * np.sin(mix["beta2"]), np.cos(mix["beta2"])))
+    return mix["n"], sigma, lam1, np.maximum(lam2, lam1)
+
+
+def arc_jit(mi, mh, mix):
+    """Evaluated Float32 (n, sigma, lambda1, lambda2) of a mix (horizon = float32(pi/2)) and the
+    Float64 reference L_arc at tol 1e-8 on exactly these float32 values."""
+    import drjit as dr
+    n, sigma, lam1, lam2 = arc_inputs(mix)
+    f32 = lambda v: np.ascontiguousarray(v, dtype=np.float32)
+    sigma, lam1 = f32(sigma), f32(lam1)
+    lam2 = np.maximum(f32(np.minimum(lam2, F32_BELOW_HP)), lam1)
+    hor = mix["horizon"]
+    F64 = mi.Float64
+    ref = np.array(mh.L_arc(F64(n), F64(sigma.astype(np.float64)), F64(lam1.astype(np.float64)),
+                            F64(np.where(hor, HP, lam2.astype(np.float64))), tol=1e-8), dtype=np.float64)
+    args = tuple(mi.Float(f32(v)) for v in (n, sigma, lam1, np.where(hor, F32_HP, lam2)))
+    dr.eval(*args)
+    return args, ref
+
+
+def bare_g8(dr, T, n1, sigma, lam1, lam2):
+    """8-point Gauss-Legendre on [lambda1, lambda2] of sigma S_m(sigma^2 + k^2 sin^2 lambda).
+
+    Nodes and weights as literals, no trivial test, no cut, no tail, no loop: 8 integrand
+    evaluations and the least setup (m, k^2, sigma^2, h). Not accurate (the yardstick of issue 10).
+    """
+    from mitsuba_hintegral.kernel.arc import S
+    x, w = np.polynomial.legendre.leggauss(8)
+    m = n1 * 0.5
+    k2 = (1 - sigma) * (1 + sigma)
+    sig2 = sigma * sigma
+    h = lam2 - lam1
+    acc = T(0)
+    for xi, wi in zip(x, w):
+        sl = dr.sin(dr.fma(h, float((xi + 1) / 2), lam1))
+        acc = dr.fma(float(wi / 2), S(m, dr.fma(k2, sl * sl, sig2)), acc)
+    return sigma * h * acc
+
+
+def arc_entry_rows(dr, mi, mh, mix, reps):
+    """L_arc at tol 1e-3/1e-5/1e-6 against the bare 8-node rule, timed interleaved on one mix."""
+    args, ref = arc_jit(mi, mh, mix)
+    n, s, l1, l2 = args
+    n1 = n + 1
+    dr.eval(n1)
+    fns = {f"L_arc tol {t:g}": (lambda t=t: mh.L_arc(n, s, l1, l2, tol=t)) for t in (1e-3, 1e-5, 1e-6)}
+    fns["bare G8 (arc-length, 8 nodes, no cut/tail)"] = lambda: bare_g8(dr, mi.Float, n1, s, l1, l2)
+    load0 = os.getloadavg()[0]
+    stats, outs = _util.time_group(fns, reps)
+    N = len(ref)
+    bare = stats["bare G8 (arc-length, 8 nodes, no cut/tail)"]
+    rows = [{"label": k, **st, "L_per_s": N / st["kernel_s_min"],
+             "time_over_bare_min": st["kernel_s_min"] / bare["kernel_s_min"],
+             "time_over_bare_median": st["kernel_s_median"] / bare["kernel_s_median"],
+             **err_stats(np.array(outs[k], dtype=np.float64), ref)} for k, st in stats.items()]
+    return {"rows": rows, "load_avg_before": load0, "load_avg_after": os.getloadavg()[0]}
+
+
+# ---------------------------------------------------------------------------------------------
 # Timed rows
 # ---------------------------------------------------------------------------------------------
 
@@ -400,6 +468,7 @@ def bench_mix(dr, mi, mh, kind, N, reps, cfg):
         if method == "arc":
             out["roofline"]["arc"].append(arc_vs_roofline(out["roofline"], row, N))
     out["rows"] = rows
+    out["arc_entry"] = arc_entry_rows(dr, mi, mh, mix, reps)
     out["numpy"] = numpy_rows(subset(mix, sub), ref[sub], reps)
     out["scipy_quad"] = scipy_row(mix, ref, cfg["quad_points"])
     out["paper_reachable"] = paper_reachable(mi, mh, mix, ref, paper_err, reps)
@@ -644,6 +713,16 @@ def markdown(res):
         q = m["scipy_quad"]
         lines.append(f"| {q['label']} | {_rate(q['L_per_s'])} | {q['s_per_point'] * 1e6:.0f} µs/pt | adaptive | "
                      f"{_e(q['max_rel_err'])} | {_e(q['mean_rel_err'])} |")
+        ae = m.get("arc_entry")
+        if ae:
+            lines += ["", f"Arc-length entry point `L_arc` against the bare 8-node rule, timed interleaved "
+                          f"(load average {ae['load_avg_before']:.1f} before, {ae['load_avg_after']:.1f} after):", "",
+                      "| kernel | L/s (min kernel time) | kernel ms min / median | time ÷ bare G8 (min / median) | max rel. err |",
+                      "|---|---:|---:|---:|---:|"]
+            for r in ae["rows"]:
+                lines.append(f"| {r['label']} | {_rate(r['L_per_s'])} | {r['kernel_s_min'] * 1e3:.0f} / "
+                             f"{r['kernel_s_median'] * 1e3:.0f} | {r['time_over_bare_min']:.2f} / "
+                             f"{r['time_over_bare_median']:.2f} | {_e(r['max_rel_err'])} |")
         sh = ", ".join(f"{k} {v:.0%}" for k, v in m["paper_branch_shares"].items() if v > 0)
         lines += ["", f"'paper' branches: {sh} (evals per L counts Gauss nodes only)."]
         pr = m.get("paper_reachable")
@@ -695,7 +774,14 @@ def markdown(res):
         lines.append(f"| {k} | {_e(v['max_rel_err'])} | {v['share_within_1e-3']:.1%} |")
     b = next(r for r in res["mixes"]["render"]["rows"] if r.get("label") == "arc tol 1e-5")
     lines += ["", f"Target 'arc' tol 1e-5 ≥ 1e8 L/s over mix (b): measured {_rate(b['L_per_s'])} L/s "
-                  f"({b['L_per_s'] / 1e8:.2f}× target).", ""]
+                  f"({b['L_per_s'] / 1e8:.2f}× target)."]
+    ae = res["mixes"]["render"].get("arc_entry")
+    if ae:
+        a = next(r for r in ae["rows"] if r["label"] == "L_arc tol 1e-05")
+        lines.append(f"`L_arc` tol 1e-5 over mix (b): {_rate(a['L_per_s'])} L/s, "
+                     f"{a['time_over_bare_min']:.2f}× the bare 8-node rule's time (min; "
+                     f"{a['time_over_bare_median']:.2f}× by medians).")
+    lines.append("")
     return "\n".join(lines)
 
 

@@ -26,6 +26,13 @@ def float_type(*args, default=None):
     return default
 
 
+def array2_t(T):
+    """The Dr.Jit 2-vector type of the float JIT array type ``T`` (``Array2f`` / ``Array2f64``)."""
+    import importlib
+    mod = importlib.import_module(T.__module__)
+    return mod.Array2f if dr.type_v(T) == dr.VarType.Float32 else mod.Array2f64
+
+
 def opaque(T, value):
     """A scalar ``T`` that is a kernel input, not a literal (changing it does not recompile)."""
     return dr.opaque(T, value)

@@ -28,7 +28,7 @@ import math
 import drjit as dr
 
 from . import arc_rule, gauss
-from ._jit import expm1, log1p, opaque
+from ._jit import array2_t, expm1, log1p, opaque
 
 TOL_MIN, TOL_MAX = arc_rule.LEVELS[-1], arc_rule.LEVELS[0]
 _NX = max(len(r) for r in arc_rule.GENERAL + arc_rule.SYMMETRIC
@@ -93,42 +93,56 @@ def arc_core(n1, sigma, k, lam1, dlam, dphi=None, tol=1e-5, horizon=None):
 
     n1: n + 1 as a float array; sigma, k: sin and cos of alpha; lam1: start of the interval;
     dlam: its length (passed separately so tiny intervals keep their precision); dphi: the
-    phi-span beta2 - beta1 if the caller has it exactly (otherwise it is computed from lambda).
+    phi-span beta2 - beta1 if the caller has it exactly (otherwise the trivial lanes compute it,
+    and the result is clipped to [0, pi/2] instead of [0, dphi]).
     horizon: mask of lanes whose interval ends exactly at pi/2; by default
     ``lam1 + dlam >= float(pi/2)`` in the working precision.
     """
     T = type(sigma)
-    UInt = dr.uint32_array_t(T)
-    lvl = level(tol)
-    log_delta = opaque(T, math.log(arc_rule.DELTA[lvl]))
-    Xg = _thresholds(T, arc_rule.GENERAL, lvl)
-    Xs = _thresholds(T, arc_rule.SYMMETRIC, lvl)
-    # non-integer n: (k cos lambda)^(n+1) is not analytic at lambda = pi/2, which slows Gauss
-    # down for small n; these lanes use a rule calibrated on fractional n as well
-    Xgf = _thresholds(T, arc_rule.GENERAL_FRACTIONAL, lvl)
-    Xsf = _thresholds(T, arc_rule.SYMMETRIC_FRACTIONAL, lvl)
-
-    m = n1 * 0.5
     lam2 = lam1 + dlam
     if horizon is None:
         horizon = lam2 >= T(math.pi / 2)
     s1, c1 = dr.sincos(lam1)
     s2, c2 = dr.sincos(lam2)
+    return arc_core_sc(n1, sigma, k, lam1, dlam, s1, c1, s2, c2, dphi, tol, horizon)
+
+
+def arc_core_sc(n1, sigma, k, lam1, dlam, s1, c1, s2, c2, dphi, tol, horizon):
+    """:func:`arc_core` given also sin/cos of lambda1 and lambda2 (``L`` has them without sincos).
+
+    Work per lane, in order (docs/design.md §2): one log (of k) and one expm1 give the cut point
+    lambda_c, its cosine and sine, and the trivial test lambda1 >= lambda_c (equivalent to
+    (k cos lambda1)^(n+1) <= delta); the Gauss order from thresholds selected per lane; the node
+    loop; one exact phi-span from lambda_s to lambda2, lambda_s = lambda_c for a cut lane (the
+    tail) or lambda1 for a trivial lane (the whole value), with atan2's Newton step only where
+    the tolerance needs it.
+    """
+    T = type(sigma)
+    UInt = dr.uint32_array_t(T)
+    lvl = level(tol)
+    log_delta = opaque(T, math.log(arc_rule.DELTA[lvl]))
+    # per threshold j: (symmetric integer, symmetric fractional, general integer, general fractional);
+    # non-integer n: (k cos lambda)^(n+1) is not analytic at lambda = pi/2, which slows Gauss
+    # down for small n; these lanes use a rule calibrated on fractional n as well
+    X = list(zip(*(_thresholds(T, r, lvl) for r in (arc_rule.SYMMETRIC, arc_rule.SYMMETRIC_FRACTIONAL,
+                                                    arc_rule.GENERAL, arc_rule.GENERAL_FRACTIONAL))))
+    m = n1 * 0.5
+    lam2 = lam1 + dlam
     c2 = dr.select(horizon, 0, c2)
     s2 = dr.select(horizon, 1, s2)
     c1 = dr.maximum(c1, 0)
-    if dphi is None:
-        dphi = phi_span(sigma, c1, s1, c2, s2, dr.sin(dlam))
+    exact1 = n1 == 2  # n = 1 is exact below
 
-    # --- Trivial cutoff: f(n, alpha; beta1) = (k cos lambda1)^(n+1) <= delta --------------------
-    # (not for n = 1, which is exact below)
-    exact1 = n1 == 2
-    logk = dr.log(k)
-    trivial = (n1 * (logk + dr.log(c1)) <= log_delta) & ~exact1
+    # --- Cut point lambda_c: (k cos lambda_c)^(n+1) = delta, cos lambda_c = exp(ell) -----------
+    ell = log_delta / n1 - dr.log(k)
+    below = ell < 0
+    em = expm1(dr.minimum(ell, 0))                       # cos(lambda_c) - 1, without cancellation
+    lamc = dr.select(below, 2 * dr.asin(dr.sqrt(dr.maximum(-em * 0.5, 0))), 0)
+    cc = dr.select(below, 1 + em, 1)
+    sc = dr.select(below, dr.sqrt(dr.maximum(-em * (2 + em), 0)), 0)
 
-    # --- Cut point lambda_c: (k cos lambda_c)^(n+1) = delta ------------------------------------
-    ell = log_delta / n1 - logk
-    lamc = dr.select(ell < 0, 2 * dr.asin(dr.sqrt(dr.maximum(-expm1(dr.minimum(ell, 0)) * 0.5, 0))), 0)
+    # --- Trivial cutoff f(n, alpha; beta1) = (k cos lambda1)^(n+1) <= delta, i.e. lambda1 >= lambda_c
+    trivial = (lam1 >= lamc) & ~exact1
     cut = (lam2 > lamc) & (dlam > lamc * 0.25) & ~trivial
     # h = hi - lam1, but from dlam when not cut: (lam1 + dlam) - lam1 would lose a tiny dlam
     h = dr.select(cut, dr.maximum(lamc - lam1, 0), dlam)
@@ -137,27 +151,36 @@ def arc_core(n1, sigma, k, lam1, dlam, dphi=None, tol=1e-5, horizon=None):
     symmetric = lam1 == 0
     x = h * dr.sqrt(n1)
     integer_n = dr.floor(n1) == n1
-    M = dr.select(symmetric, dr.select(integer_n, _order(x, Xs), _order(x, Xsf)),
-                  dr.select(integer_n, _order(x, Xg), _order(x, Xgf)))
+    M = UInt(1)
+    for xs, xsf, xg, xgf in X:
+        Xj = dr.select(symmetric, dr.select(integer_n, xs, xsf), dr.select(integer_n, xg, xgf))
+        M += dr.select(x > Xj, UInt(1), UInt(0))
     active = ~trivial & ~exact1 & (sigma > 0) & (h > 0)
     M = dr.select(active, M, 0)
-    base = gauss.offset(M, symmetric)
-    nodes, weights = gauss.tables(T)
-    sig2, k2 = sigma * sigma, k * k
+    acc = _gauss_sum(T, M, gauss.offset(M, symmetric), m, sigma * sigma, k * k, lam1, h)
 
-    def body(i, acc):
-        t = dr.gather(T, nodes, base + i)
-        w = dr.gather(T, weights, base + i)
-        sl = dr.sin(lam1 + h * t)
-        return i + 1, dr.fma(w, S(m, dr.fma(k2, sl * sl, sig2)), acc)
-
-    _, acc = dr.while_loop(state=(UInt(0), T(0)), cond=lambda i, acc: i < M, body=body,
-                           labels=("i", "acc"), label="hintegral_arc_gauss")
-
-    # --- Exact tail on [lambda_c, lambda2] and assembly -----------------------------------------
-    sc, cc = dr.sincos(lamc)
-    tail = dr.select(cut, phi_span(sigma, cc, sc, c2, s2, dr.sin(dlam - (lamc - lam1))), 0)
-    L = sigma * h * acc + tail
+    # --- Exact phi-span on [lambda_s, lambda2] (tail of a cut lane, all of a trivial one) -------
+    cs = dr.select(trivial, c1, cc)
+    ss = dr.select(trivial, s1, sc)
+    span = phi_span(sigma, cs, ss, c2, s2, dr.sin(dr.select(trivial, dlam, dlam - (lamc - lam1))))
+    L = sigma * h * acc + dr.select(cut, span, 0)
     L = dr.select(exact1, sigma * dlam, L)
+    if dphi is None:
+        L = dr.select(trivial, span, L)
+        return dr.clip(L, 0, T(math.pi / 2))
     L = dr.select(trivial, dphi, L)
     return dr.clip(L, 0, dphi)
+
+
+@dr.syntax
+def _gauss_sum(T, M, base, m, sig2, k2, lam1, h):
+    """sum_{i<M} w_i S_m(sigma^2 + k^2 sin^2(lambda1 + h t_i)), nodes t_i of order M at ``base``."""
+    table, pair = gauss.pairs(T), array2_t(T)
+    i = dr.zeros(dr.uint32_array_t(T), dr.width(M))      # node index within the lane's rule
+    acc = dr.zeros(T, dr.width(M))                         # weighted sum of S_m over the nodes so far
+    while dr.hint(i < M, label="hintegral_arc_gauss"):
+        t, w = dr.gather(pair, table, base + i)            # one packet gather: node and weight
+        sl = dr.sin(dr.fma(h, t, lam1))
+        acc = dr.fma(w, S(m, dr.fma(k2, sl * sl, sig2)), acc)
+        i += 1
+    return acc

@@ -7,7 +7,8 @@ Two layouts are stored in one flat table so a kernel can gather the nodes of any
 * symmetric order M: the M positive nodes of the 2M-point rule on [-1, 1] with their weights, so
   for an even integrand ``int_0^h g ~= h * sum_i w_i g(h t_i)`` (2M-point accuracy at M evaluations).
 
-Order M of a layout starts at ``offset(M) = M (M - 1) / 2`` (plus ``MMAX (MMAX + 1) / 2`` for the
+``pairs`` holds the same tables interleaved (node, weight), for one gather per node. Order M of a
+layout starts at ``offset(M) = M (M - 1) / 2`` (plus ``MMAX (MMAX + 1) / 2`` for the
 symmetric layout).
 """
 from functools import lru_cache
@@ -51,6 +52,18 @@ def tables(T):
         t, w = _flat()
         _tables[key] = (T(t), T(w))
     return _tables[key]
+
+
+_pairs = {}
+
+
+def pairs(T):
+    """(node, weight) interleaved in one array of float type ``T``: entry j of the flat table is at
+    2j, 2j + 1, so one packet gather of a 2-vector fetches both (cached per type)."""
+    if T not in _pairs:
+        t, w = _flat()
+        _pairs[T] = T(np.stack([t, w], axis=1).ravel())
+    return _pairs[T]
 
 
 def offset(M, symmetric):
