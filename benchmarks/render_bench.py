@@ -11,6 +11,10 @@ rectangle). Run ``python benchmarks/render_bench.py [--quick]`` or through ``run
   the pixel antialiasing (box filter) noise, which also decays as 1/sqrt(spp); its size is
   estimated from the two halves, mean((A1 - A2)^2) / 4, and subtracted (in quadrature) from every
   measured mean squared error (``rel_rmse`` is the corrected value, ``rel_rmse_raw`` the measured).
+* Samplers: the analytic image uses the scene's own sampler (``multijitter``, see
+  ``sampler_bench.py``), so its error falls faster than 1/sqrt(spp): the spp it needs for a target
+  is interpolated between measured points (``spp_for``). ``path`` uses ``independent``.
+* Cost: kernel time per spp of both integrators from 16-spp frames timed interleaved in one run.
 * ``path`` (max_depth 2: direct light with MIS, the same expectation as the analytic image) at a
   few spp; its relative RMSE is fitted by c / sqrt(spp) (the fitted free slope is reported as a
   check), and the spp -- hence the time, at the measured time per spp -- it needs for a target
@@ -28,9 +32,9 @@ import _util  # noqa: E402
 
 SCENE = os.path.join(_util.ROOT, "scenes", "plane_rect.xml")
 
-CONFIG = {"full": dict(res=512, ref_spp=32, analytic_spp=[1, 4], path_spp=[1, 4, 16, 64],
+CONFIG = {"full": dict(res=512, ref_spp=256, analytic_spp=[1, 4, 16, 64], path_spp=[1, 4, 16, 64],
                        seeds=2, reps=3),
-          "quick": dict(res=256, ref_spp=16, analytic_spp=[1, 4], path_spp=[1, 4, 16],
+          "quick": dict(res=256, ref_spp=128, analytic_spp=[1, 4, 16], path_spp=[1, 4, 16],
                         seeds=1, reps=2)}
 
 
@@ -97,37 +101,70 @@ def cost_to(c, t_per_spp, spp_max, target):
     return {"spp": spp, "kernel_s": spp * t_per_spp, "extrapolated": spp > spp_max}
 
 
+def spp_for(rows, target):
+    """spp (at least 1) at which the measured error curve reaches ``target``.
+
+    Piecewise log-log interpolation between the measured (spp, rel_rmse) points (a low-discrepancy
+    sampler does not follow one power law); below the smallest measured error, the last segment's
+    slope is extended (flagged as extrapolated).
+    """
+    pts = sorted((r["spp"], r["rel_rmse"]) for r in rows)
+    if target >= pts[0][1]:
+        return {"spp": float(pts[0][0]), "extrapolated": False}
+    for (s0, e0), (s1, e1) in zip(pts, pts[1:]):
+        if e1 <= target <= e0 and e1 < e0:
+            f = np.log(e0 / target) / np.log(e0 / e1)
+            return {"spp": float(s0 * (s1 / s0) ** f), "extrapolated": False}
+    (s0, e0), (s1, e1) = pts[-2], pts[-1]
+    slope = np.log(e1 / e0) / np.log(s1 / s0) if e1 < e0 else -0.5
+    return {"spp": float(s1 * (target / e1) ** (1 / slope)), "extrapolated": True}
+
+
 def run(quick=False):
     """Run the render benchmark; writes results/render.json (and render_rmse.png), returns it."""
     dr, mi, mh = _util.setup()
     cfg = CONFIG["quick" if quick else "full"]
     t0 = time.perf_counter()
-    scene = mi.load_file(SCENE, res=cfg["res"], spp=1)
+    scene = mi.load_file(SCENE, res=cfg["res"], spp=1)                 # the scene's multijitter
+    sampler = str(scene.sensors()[0].sampler()).split("[")[0].strip()
+    scene_p = mi.load_file(SCENE, res=cfg["res"], spp=1, sampler="independent")
     analytic = scene.integrator()
     path = mi.load_dict({"type": "path", "max_depth": 2})
     ref, ref_mse, ref_info = reference(mi, scene, cfg["ref_spp"])
     ana = measure(mi, scene, analytic, cfg["analytic_spp"], cfg["seeds"], ref, ref_mse, cfg["reps"])
-    pth = measure(mi, scene, path, cfg["path_spp"], cfg["seeds"], ref, ref_mse,
+    pth = measure(mi, scene_p, path, cfg["path_spp"], cfg["seeds"], ref, ref_mse,
                   reps=cfg["reps"] if quick else 1)
     c_a, slope_a = fit_inv_sqrt(ana)
     c_p, slope_p = fit_inv_sqrt(pth)
-    t_a = min(r["kernel_s_per_spp"] for r in ana)   # per-spp cost (the 4-spp frame amortises setup)
-    t_p = min(r["kernel_s_per_spp"] for r in pth)
+    # per-spp costs of both integrators from 16-spp frames timed interleaved (one run, same load)
+    T_SPP = 16
+    load0 = os.getloadavg()[0]
+    tstats, _ = _util.time_group({"analytic": lambda: mi.render(scene, integrator=analytic, spp=T_SPP, seed=5),
+                                  "path": lambda: mi.render(scene_p, integrator=path, spp=T_SPP, seed=5)},
+                                 cfg["reps"])
+    t_a = tstats["analytic"]["kernel_s_min"] / T_SPP
+    t_p = tstats["path"]["kernel_s_min"] / T_SPP
+    timing = {"spp": T_SPP, "reps": cfg["reps"], "load_avg_before": load0,
+              "load_avg_after": os.getloadavg()[0],
+              "analytic_kernel_s_median": tstats["analytic"]["kernel_s_median"],
+              "path_kernel_s_median": tstats["path"]["kernel_s_median"]}
     targets = [("analytic 1 spp frame's own error", ana[0]["rel_rmse"]), ("1e-2", 1e-2), ("1e-3", 1e-3)]
     compare = []
     for name, tgt in targets:
         p = cost_to(c_p, t_p, max(cfg["path_spp"]), tgt)
-        a = cost_to(c_a, t_a, max(cfg["analytic_spp"]), tgt)
+        a = spp_for(ana, tgt)
+        a["kernel_s"] = a["spp"] * t_a
         if name.startswith("analytic"):
-            a = {"spp": 1.0, "kernel_s": ana[0]["kernel_s"], "extrapolated": False}
+            a = {"spp": 1.0, "kernel_s": t_a, "extrapolated": False}
         compare.append({"target": name, "rel_rmse": tgt, "path": p, "analytic": a,
                         "ratio_path_over_analytic": p["kernel_s"] / a["kernel_s"]})
     res = {"machine": _util.machine(), "quick": quick, "config": cfg, "scene": "scenes/plane_rect.xml",
+           "analytic_sampler": sampler, "path_sampler": "independent",
            "metric": "sqrt(mean((I-R)^2) - ref_mse) / mean(R), R = analytic reference",
            "reference": ref_info, "analytic": ana, "path": pth,
            "fit": {"analytic_c": c_a, "analytic_slope": slope_a, "path_c": c_p, "path_slope": slope_p,
                    "analytic_kernel_s_per_spp": t_a, "path_kernel_s_per_spp": t_p},
-           "compare": compare}
+           "compare": compare, "timing": timing}
     plot(res, os.path.join(_util.RESULTS, "render_rmse.png"))
     res["seconds"] = time.perf_counter() - t0
     _util.write_json(os.path.join(_util.RESULTS, "render.json"), res)
@@ -165,7 +202,9 @@ def markdown(res):
     """The render section of SUMMARY.md."""
     cfg, f = res["config"], res["fit"]
     ri = res["reference"]
-    lines = [f"### Render: `{res['scene']}` at {cfg['res']}², analytic (`hintegral`, tol 1e-5) vs `path` (max_depth 2)",
+    tm = res.get("timing", {})
+    lines = [f"### Render: `{res['scene']}` at {cfg['res']}², analytic (`hintegral`, tol 1e-5, "
+             f"`{res.get('analytic_sampler', '?')}`) vs `path` (max_depth 2, `{res.get('path_sampler', '?')}`)",
              "",
              f"Reference: analytic at {ri['spp']} spp (two seeds averaged); its own AA error, estimated from "
              f"the two halves, {ri['rel_rmse_estimate']:.1e} relative RMSE, is subtracted in quadrature. "
@@ -176,10 +215,12 @@ def markdown(res):
         for r in res[key]:
             lines.append(f"| {key} | {r['spp']} | {_t(r['kernel_s'])} | {r['rel_rmse']:.2e} | "
                          f"{r['rel_rmse_raw']:.2e} | {r['mean_bias']:+.1e} |")
-    lines += ["", f"Fits rel. RMSE = c/√spp: analytic c = {f['analytic_c']:.3g} (free slope "
-                  f"{f['analytic_slope']:.2f}), path c = {f['path_c']:.3g} (free slope {f['path_slope']:.2f}); "
-                  f"kernel time per spp: analytic {_t(f['analytic_kernel_s_per_spp'])}, path "
-                  f"{_t(f['path_kernel_s_per_spp'])}.", "",
+    lines += ["", f"path: rel. RMSE = c/√spp, c = {f['path_c']:.3g} (free slope {f['path_slope']:.2f}); "
+                  f"analytic: spp for a target interpolated log-log between the measured points (free slope "
+                  f"{f['analytic_slope']:.2f}). Kernel time per spp, from {tm.get('spp', '?')}-spp frames of both "
+                  f"timed interleaved ({tm.get('reps', '?')} rounds, min; load average "
+                  f"{tm.get('load_avg_before', float('nan')):.1f} → {tm.get('load_avg_after', float('nan')):.1f}): "
+                  f"analytic {_t(f['analytic_kernel_s_per_spp'])}, path {_t(f['path_kernel_s_per_spp'])}.", "",
               "| target rel. RMSE | path spp | path time | analytic spp | analytic time | path / analytic |",
               "|---|---:|---:|---:|---:|---:|"]
     for c in res["compare"]:

@@ -1,8 +1,8 @@
 """Entry point of ``make bench``: the kernel and render benchmarks, and results/SUMMARY.md.
 
-    python benchmarks/run.py [--quick] [--only kernel|render|shadow]
+    python benchmarks/run.py [--quick] [--only kernel|render|shadow|sampler]
 
-Writes ``benchmarks/results/{kernel,render,shadow}.json``, ``kernel_error.png``, ``render_rmse.png`` and
+Writes ``benchmarks/results/{kernel,render,shadow,sampler}.json``, ``kernel_error.png``, ``render_rmse.png`` and
 ``SUMMARY.md`` (a Markdown section for the README, built from whichever JSON files exist, so
 ``--only`` refreshes one half and keeps the other). See the docstrings of ``kernel_bench.py`` and
 ``render_bench.py`` / ``shadow_bench.py`` for what is measured and how.
@@ -16,22 +16,33 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _util  # noqa: E402
 
 
-def summary(kernel, render, command, seconds, shadow=None):
+def summary(kernel, render, command, seconds, shadow=None, sampler=None):
     """SUMMARY.md from the result dicts (any may be None)."""
     import kernel_bench
     import render_bench
+    import sampler_bench
     import shadow_bench
-    m = (kernel or render or shadow)["machine"]
+    m = (kernel or render or shadow or sampler)["machine"]
     lines = ["## Benchmarks", "",
              f"Machine: {m['cpu']}, {m['cores']} cores (Dr.Jit {m['drjit']} LLVM backend, "
              f"{m['drjit_threads']} threads), Mitsuba {m['mitsuba']}, variant `{m['variant']}`, numpy "
              f"{m['numpy']}. Date: {m['date']}. Command: `{command}` ({seconds:.0f} s). The machine was "
              f"shared with other jobs (load average {m['load_avg_at_start']:.1f} at start): kernel times "
              "are the minimum over repetitions, and comparisons are between rows of one run.", ""]
+    runs = [("kernel", kernel), ("render", render), ("sampler", sampler), ("shadow", shadow)]
+    lines += ["| part | date | load average at start | CPU, cores, Dr.Jit threads |", "|---|---|---:|---|"]
+    for name, r in runs:
+        if r:
+            mm = r["machine"]
+            lines.append(f"| {name} | {mm['date']} | {mm['load_avg_at_start']:.1f} | {mm['cpu']}, "
+                         f"{mm['cores']}, {mm['drjit_threads']} |")
+    lines.append("")
     if kernel:
         lines += [kernel_bench.markdown(kernel), ""]
     if render:
         lines += [render_bench.markdown(render), ""]
+    if sampler:
+        lines += [sampler_bench.markdown(sampler), ""]
     if shadow:
         lines += [shadow_bench.markdown(shadow), ""]
     return "\n".join(lines)
@@ -40,10 +51,10 @@ def summary(kernel, render, command, seconds, shadow=None):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short run (fewer lanes, spp, repetitions)")
-    ap.add_argument("--only", choices=("kernel", "render", "shadow"), help="run one benchmark only")
+    ap.add_argument("--only", choices=("kernel", "render", "shadow", "sampler"), help="run one benchmark only")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
-    kernel = render = shadow = None
+    kernel = render = shadow = sampler = None
     if args.only in (None, "kernel"):
         import kernel_bench
         kernel = kernel_bench.run(quick=args.quick)
@@ -52,6 +63,10 @@ def main(argv=None):
         import render_bench
         render = render_bench.run(quick=args.quick)
         print(f"render benchmark: {render['seconds']:.0f} s", flush=True)
+    if args.only in (None, "sampler"):
+        import sampler_bench
+        sampler = sampler_bench.run(quick=args.quick)
+        print(f"sampler benchmark: {sampler['seconds']:.0f} s", flush=True)
     if args.only in (None, "shadow"):
         import shadow_bench
         shadow = shadow_bench.run(quick=args.quick)
@@ -61,7 +76,8 @@ def main(argv=None):
     command = "python benchmarks/run.py" + "".join(
         f" {a}" for a in (["--quick"] if args.quick else []) + (["--only", args.only] if args.only else []))
     shadow = shadow or _util.read_json(os.path.join(_util.RESULTS, "shadow.json"))
-    text = summary(kernel, render, command, time.perf_counter() - t0, shadow)
+    sampler = sampler or _util.read_json(os.path.join(_util.RESULTS, "sampler.json"))
+    text = summary(kernel, render, command, time.perf_counter() - t0, shadow, sampler)
     _util.write_text(os.path.join(_util.RESULTS, "SUMMARY.md"), text)
     print(text)
 

@@ -3,7 +3,7 @@
 For every ``scenes/*.xml`` (at ``--res`` x ``--res``, default 96):
 
 * **analytic**: this package's ``hintegral`` integrator (its defaults: ``shadows="residual"``)
-  with a ``stratified`` sampler at ``--analytic-spp`` (default 16) samples per pixel -- in scenes
+  with the scenes' ``multijitter`` sampler at ``--analytic-spp`` (default 16) samples per pixel -- in scenes
   without occluders the only noise left is the pixel footprint (anti-aliasing) integral; in the
   scenes with occluders (ball_over_floor, box_two_lights, coloured_lights, light_hides_light,
   shelf, star_slot) the shadow term's Monte Carlo noise is added, in penumbra and umbra only;
@@ -11,7 +11,7 @@ For every ``scenes/*.xml`` (at ``--res`` x ``--res``, default 96):
   measured against (unbiased with shadows too; its own noise, 1/16 of the analytic image's
   variance, is not subtracted);
 * **path**: Mitsuba's ``path`` integrator (``max_depth = 2``: direct lighting, the same quantity)
-  with the scene's independent sampler at 1, 4, 16, ..., ``--max-path-spp`` spp.
+  with an ``independent`` sampler (where ``c / sqrt(spp)`` holds) at 1, 4, 16, ..., ``--max-path-spp`` spp.
 
 Relative RMSE = RMSE / mean|target| over all pixels and channels. Path tracing's error follows
 ``c / sqrt(spp)`` (fit with the slope fixed at -1/2 on the points up to 256 spp, where noise
@@ -61,14 +61,13 @@ def run_scene(path, res, analytic_spp, max_path_spp):
 
     from mitsuba_hintegral import reference
 
-    strat = {"sampler": "stratified"}
-    scene_a = reference.load_scene(path, resolution=(res, res), params=strat)
+    scene_a = reference.load_scene(path, resolution=(res, res), params={"sampler": "multijitter"})
     hint = reference.make_integrator("hintegral")
     analytic, t_analytic = _timed_render(mi, scene_a, hint, analytic_spp, seed=1, repeats=3)
     target, t_target = _timed_render(mi, scene_a, hint, 16 * analytic_spp, seed=2)
     e_analytic = _rel_rmse(analytic, target)
 
-    scene_p = reference.load_scene(path, resolution=(res, res))
+    scene_p = reference.load_scene(path, resolution=(res, res), params={"sampler": "independent"})
     path_integ = reference.make_integrator("path", max_depth=2)
     spps, errors, times, images = [], [], [], {}
     spp = 1
@@ -127,7 +126,7 @@ def write_outputs(results, out_dir, analytic_spp, max_path_spp):
     lines = [
         "<!-- made by scripts/gallery.py (make gallery); do not edit by hand -->",
         "",
-        f"Resolution {results[0]['resolution']}², analytic: `hintegral`, stratified, "
+        f"Resolution {results[0]['resolution']}², analytic: `hintegral`, multijitter, "
         f"{analytic_spp} spp; target: the same at {16 * analytic_spp} spp; path: Mitsuba "
         "`path`, max_depth 2, independent sampler. Equal error: the spp at which the fit "
         "c/√spp meets the analytic image's own relative RMSE; time ratio = path time at that "
