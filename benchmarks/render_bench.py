@@ -11,7 +11,7 @@ rectangle). Run ``python benchmarks/render_bench.py [--quick]`` or through ``run
   the pixel antialiasing (box filter) noise, which also decays as 1/sqrt(spp); its size is
   estimated from the two halves, mean((A1 - A2)^2) / 4, and subtracted (in quadrature) from every
   measured mean squared error (``rel_rmse`` is the corrected value, ``rel_rmse_raw`` the measured).
-* Samplers: the analytic image uses the scene's own sampler (``multijitter``, see
+* Samplers: the analytic image uses ``multijitter`` (the README's advice, see
   ``sampler_bench.py``), so its error falls faster than 1/sqrt(spp): the spp it needs for a target
   is interpolated between measured points (``spp_for``). ``path`` uses ``independent``.
 * Cost: kernel time per spp of both integrators from 16-spp frames timed interleaved in one run.
@@ -125,7 +125,7 @@ def run(quick=False):
     dr, mi, mh = _util.setup()
     cfg = CONFIG["quick" if quick else "full"]
     t0 = time.perf_counter()
-    scene = mi.load_file(SCENE, res=cfg["res"], spp=1)                 # the scene's multijitter
+    scene = mi.load_file(SCENE, res=cfg["res"], spp=1, sampler="multijitter")
     sampler = str(scene.sensors()[0].sampler()).split("[")[0].strip()
     scene_p = mi.load_file(SCENE, res=cfg["res"], spp=1, sampler="independent")
     analytic = scene.integrator()

@@ -12,6 +12,7 @@ installed wheel in any folder: ``hintegral demo [-o DIR] [--scene NAME|PATH] [--
 """
 import importlib.resources
 import os
+import re
 import time
 from pathlib import Path
 
@@ -39,6 +40,20 @@ def shipped_scene(name):
     return os.fspath(scenes_dir() / (name if name.endswith(".xml") else name + ".xml"))
 
 
+def analytic_params(scene_path):
+    """``{'sampler': 'multijitter'}`` for a scene file with a ``$sampler`` default, else ``{}``.
+
+    The analytic image's only error is pixel antialiasing, which a low-discrepancy sampler makes
+    fall much faster than 1/sqrt(spp) (``benchmarks/sampler_bench.py``). The shipped files keep
+    ``independent`` as their default: their path-traced references were made with it and are tied
+    to the file's hash. Its variance estimate (from the samples as if independent) then
+    over-estimates the error, which keeps the comparison conservative.
+    """
+    with open(scene_path, encoding="utf-8") as f:
+        text = f.read()
+    return {"sampler": "multijitter"} if re.search(r'<default\s+name="sampler"', text) else {}
+
+
 def run(outdir="demo-out", scene=DEFAULT_SCENE, res=256, spp=256, variant="llvm_ad_rgb"):
     """Render the demo into ``outdir`` and print the comparison; returns 0 when the analytic
     image passes the acceptance rule against the path-traced one
@@ -55,7 +70,7 @@ def run(outdir="demo-out", scene=DEFAULT_SCENE, res=256, spp=256, variant="llvm_
 
     t = time.time()
     analytic = reference.render(scene_path, integrator="hintegral", spp=16, variance=True,
-                                resolution=resolution)
+                                resolution=resolution, params=analytic_params(scene_path))
     ta = time.time() - t
     t = time.time()
     traced = reference.render_reference(scene_path, spp=spp, seed=1, resolution=resolution)

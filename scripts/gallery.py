@@ -3,7 +3,7 @@
 For every ``scenes/*.xml`` (at ``--res`` x ``--res``, default 96):
 
 * **analytic**: this package's ``hintegral`` integrator (its defaults: ``shadows="residual"``)
-  with the scenes' ``multijitter`` sampler at ``--analytic-spp`` (default 16) samples per pixel -- in scenes
+  with a ``multijitter`` sampler at ``--analytic-spp`` (default 16) samples per pixel -- in scenes
   without occluders the only noise left is the pixel footprint (anti-aliasing) integral; in the
   scenes with occluders (ball_over_floor, box_two_lights, coloured_lights, light_hides_light,
   shelf, star_slot) the shadow term's Monte Carlo noise is added, in penumbra and umbra only;
