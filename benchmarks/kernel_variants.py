@@ -21,8 +21,8 @@ Variants (cumulative; each is ``_variant`` with one more option switched on):
   (from lambda1); no separate phi_span for dphi (clip to [0, pi/2] when dphi is not given).
 * ``+packed``: node and weight interleaved, one 2-vector gather per node (= ``shipped``).
 * ``rejected: ...``: tried, not faster (kept as a row to show it).
-* ``L shipped`` / ``L with sincos(lambda)``: the beta entry point, sin/cos of lambda from
-  (sigma sin beta, cos beta) / r against sincos(lambda).
+* ``L shipped`` / ``rejected: L with sin/cos(lambda) from beta``: the beta entry point, with
+  sincos(lambda) inside arc_core against sin/cos of lambda as (sigma sin beta, cos beta) / r.
 * ``probe nogauss`` / ``probe notail``: the shipped steps without the node loop / without the tail
   (wrong values; they show where the time goes).
 
@@ -198,10 +198,11 @@ def _loop_variant(dr, T, M, symmetric, m, sig2, k2, lam1, h, pair, packed):
     return acc
 
 
-def _L_sincos(dr, mh, n, alpha, beta1, beta2, tol):
-    """``L``'s arc path with sin/cos of lambda from sincos (as before issue 10)."""
+def _L_unit(dr, mh, n, alpha, beta1, beta2, tol):
+    """``L``'s arc path with sin/cos of lambda as (sigma sin beta, cos beta) / r (rsqrt instead of
+    two sincos; measured no faster, not shipped)."""
     from mitsuba_hintegral.kernel import api
-    from mitsuba_hintegral.kernel.arc import arc_core, atan2
+    from mitsuba_hintegral.kernel.arc import arc_core_sc, atan2
     T = type(alpha)
     horizon = beta2 >= T(math.pi / 2)
     dbeta = dr.maximum(beta2 - beta1 + dr.select(horizon, api._half_pi_correction(T), 0), 0)
@@ -214,7 +215,15 @@ def _L_sincos(dr, mh, n, alpha, beta1, beta2, tol):
     sin_dbeta = dr.select(horizon, cb1, dr.sin(dbeta))
     lam1 = atan2(sigma * sb1, cb1)
     dlam = atan2(sigma * sin_dbeta, cb1 * cb2 + sigma * sigma * sb1 * sb2)
-    return arc_core(n + 1, sigma, dr.maximum(k, 0), lam1, dlam, dbeta, tol, horizon=horizon)
+    def unit(y, x):
+        r2 = dr.fma(y, y, x * x)
+        ok = r2 > 0
+        inv = dr.rsqrt(dr.select(ok, r2, 1))
+        return dr.select(ok, y * inv, 1), dr.select(ok, x * inv, 0)
+    sl1, cl1 = unit(sigma * sb1, cb1)
+    sl2, cl2 = unit(sigma * sb2, cb2)
+    return arc_core_sc(n + 1, sigma, dr.maximum(k, 0), lam1, dlam, sl1, cl1, sl2, cl2, dbeta, tol,
+                       horizon)
 
 
 def _sq_thresholds(T, rows, lvl):
@@ -274,7 +283,7 @@ def run(lanes, reps, tol=1e-5):
     # the beta entry point L(n, alpha, beta1, beta2): shipped (sin/cos of lambda from beta) vs sincos
     na, a, b1, b2 = kb.to_jit(mi, mix)
     fns["L shipped"] = lambda: mh.L(na, a, b1, b2, method="arc", tol=tol)
-    fns["L with sincos(lambda)"] = lambda: _L_sincos(dr, mh, na, a, b1, b2, tol)
+    fns["rejected: L with sin/cos(lambda) from beta"] = lambda: _L_unit(dr, mh, na, a, b1, b2, tol)
     for o in PROBES:
         fns["probe " + o] = lambda o=frozenset(opts | {o}): _variant(dr, T, n1, ss, k, l1, dlam, hor, tol, o)
     stats, outs = _util.time_group(fns, reps)
@@ -284,7 +293,7 @@ def run(lanes, reps, tol=1e-5):
     ref_beta = kb.fine_reference(mi, mh, mix)
     for name, st in stats.items():
         y = np.array(outs[name], dtype=np.float64)
-        rf = ref_beta if name.startswith("L ") else ref
+        rf = ref_beta if name.startswith(("L ", "rejected: L ")) else ref
         rows.append({"label": name, **st, "L_per_s": lanes / st["kernel_s_median"], "L_per_s_min_time": lanes / st["kernel_s_min"],
                      "ratio_to_bare_median": st["kernel_s_median"] / stats["bare G8"]["kernel_s_median"],
                      **kb.err_stats(y, rf)})
@@ -294,6 +303,7 @@ def run(lanes, reps, tol=1e-5):
 
 def markdown(res):
     lines = [f"Kernel variants, mix (b), {res['lanes']} Float32 lanes, tol {res['tol']:g}, "
+             f"{res['machine']['drjit_threads']} Dr.Jit thread(s), "
              f"{res['reps']} interleaved rounds; load average {res['load_before'][0]:.1f} before, "
              f"{res['load_after'][0]:.1f} after.", "",
              "| variant | kernel ms median / min | M L/s (median) | time ÷ bare G8 | max rel. err |",
@@ -314,5 +324,7 @@ if __name__ == "__main__":
         import drjit
         drjit.set_thread_count(a.threads)
     res = run(a.lanes, a.reps)
-    _util.write_json(os.path.join(_util.RESULTS, "kernel_variants.json"), res)
+    res["drjit_threads"] = res["machine"]["drjit_threads"]
+    name = "kernel_variants.json" if not a.threads else f"kernel_variants_{a.threads}thread.json"
+    _util.write_json(os.path.join(_util.RESULTS, name), res)
     print(markdown(res))

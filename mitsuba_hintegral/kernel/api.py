@@ -10,7 +10,7 @@ import numbers
 import drjit as dr
 
 from ._jit import float_type, opaque
-from .arc import arc_core, arc_core_sc, atan2, level
+from .arc import arc_core, atan2, level
 
 METHODS = ("auto", "arc", "paper", "gauss", "chebyshev")
 HALF_PI = math.pi / 2
@@ -141,19 +141,8 @@ def L(n, alpha, beta1, beta2, method="auto", tol=1e-5, order=8, check=False,
     # at the horizon this is atan2(cos beta1, sigma sin beta1) = pi/2 - lam1 without the rounding
     # of pi/2 - lam1 (which in float32 loses a short interval below the horizon)
     dlam = atan2(sigma * sin_dbeta, cb1 * cb2 + sigma * sigma * sb1 * sb2)
-    # sin/cos of lambda from tan(lambda) = sigma tan(beta), without sincos: (cos, sigma sin) / r
-    sl1, cl1 = _unit(sigma * sb1, cb1)
-    sl2, cl2 = _unit(sigma * sb2, cb2)
-    return arc_core_sc(_n_plus_1(T, n), sigma, dr.maximum(k, 0), lam1, dlam, sl1, cl1, sl2, cl2,
-                       dbeta, tol, horizon)
-
-
-def _unit(y, x):
-    """(y, x) / |(y, x)|, (1, 0) for the zero vector (sin and cos of atan2(y, x) for y, x >= 0)."""
-    r2 = dr.fma(y, y, x * x)
-    ok = r2 > 0
-    inv = dr.rsqrt(dr.select(ok, r2, 1))
-    return dr.select(ok, y * inv, 1), dr.select(ok, x * inv, 0)
+    return arc_core(_n_plus_1(T, n), sigma, dr.maximum(k, 0), lam1, dlam, dbeta, tol,
+                    horizon=horizon)
 
 
 def _half_pi_correction(T):
