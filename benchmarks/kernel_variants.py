@@ -20,8 +20,8 @@ Variants (cumulative; each is ``_variant`` with one more option switched on):
 * ``+onetail``: one exact phi-span serves the tail (from lambda_c) and the trivial lanes' value
   (from lambda1); no separate phi_span for dphi (clip to [0, pi/2] when dphi is not given).
 * ``+packed``: node and weight interleaved, one 2-vector gather per node (= ``shipped``).
-* ``rejected: ...``: tried, not faster (kept as a row to show it).
-* ``L shipped`` / ``rejected: L with sin/cos(lambda) from beta``: the beta entry point, with
+* ``rejected: ...`` / ``not shipped: ...``: tried; slower, or within the noise (kept as rows).
+* ``L shipped`` / ``not shipped: L with sin/cos(lambda) from beta``: the beta entry point, with
   sincos(lambda) inside arc_core against sin/cos of lambda as (sigma sin beta, cos beta) / r.
 * ``probe nogauss`` / ``probe notail``: the shipped steps without the node loop / without the tail
   (wrong values; they show where the time goes).
@@ -279,11 +279,11 @@ def run(lanes, reps, tol=1e-5):
         opts.add(o)
         fns["+" + o] = lambda o=frozenset(opts): _variant(dr, T, n1, ss, k, l1, dlam, hor, tol, o)
     fns["rejected: 2 nodes per trip (padded table)"] = lambda o=frozenset(opts | {"pair"}): _variant(dr, T, n1, ss, k, l1, dlam, hor, tol, o)
-    fns["rejected: x^2 vs X^2 (no sqrt)"] = lambda o=frozenset(opts | {"xsq"}): _variant(dr, T, n1, ss, k, l1, dlam, hor, tol, o)
+    fns["not shipped: x^2 vs X^2 (no sqrt)"] = lambda o=frozenset(opts | {"xsq"}): _variant(dr, T, n1, ss, k, l1, dlam, hor, tol, o)
     # the beta entry point L(n, alpha, beta1, beta2): shipped (sin/cos of lambda from beta) vs sincos
     na, a, b1, b2 = kb.to_jit(mi, mix)
     fns["L shipped"] = lambda: mh.L(na, a, b1, b2, method="arc", tol=tol)
-    fns["rejected: L with sin/cos(lambda) from beta"] = lambda: _L_unit(dr, mh, na, a, b1, b2, tol)
+    fns["not shipped: L with sin/cos(lambda) from beta"] = lambda: _L_unit(dr, mh, na, a, b1, b2, tol)
     for o in PROBES:
         fns["probe " + o] = lambda o=frozenset(opts | {o}): _variant(dr, T, n1, ss, k, l1, dlam, hor, tol, o)
     stats, outs = _util.time_group(fns, reps)
@@ -293,7 +293,7 @@ def run(lanes, reps, tol=1e-5):
     ref_beta = kb.fine_reference(mi, mh, mix)
     for name, st in stats.items():
         y = np.array(outs[name], dtype=np.float64)
-        rf = ref_beta if name.startswith(("L ", "rejected: L ")) else ref
+        rf = ref_beta if name.startswith(("L ", "not shipped: L ")) else ref
         rows.append({"label": name, **st, "L_per_s": lanes / st["kernel_s_median"], "L_per_s_min_time": lanes / st["kernel_s_min"],
                      "ratio_to_bare_median": st["kernel_s_median"] / stats["bare G8"]["kernel_s_median"],
                      **kb.err_stats(y, rf)})
@@ -306,12 +306,29 @@ def markdown(res):
              f"{res['machine']['drjit_threads']} Dr.Jit thread(s), "
              f"{res['reps']} interleaved rounds; load average {res['load_before'][0]:.1f} before, "
              f"{res['load_after'][0]:.1f} after.", "",
-             "| variant | kernel ms median / min | M L/s (median) | time ÷ bare G8 | max rel. err |",
+             "| variant | kernel ms median / min | M L/s (median) | time ÷ bare G8 (median / min) | max rel. err |",
              "|---|---:|---:|---:|---:|"]
+    bare = next(r for r in res["rows"] if r["label"] == "bare G8")
     for r in res["rows"]:
         lines.append(f"| {r['label']} | {r['kernel_s_median'] * 1e3:.1f} / {r['kernel_s_min'] * 1e3:.1f} | "
-                     f"{r['L_per_s'] / 1e6:.1f} | {r['ratio_to_bare_median']:.2f} | {r['max_rel_err']:.1e} |")
+                     f"{r['L_per_s'] / 1e6:.1f} | {r['ratio_to_bare_median']:.2f} / "
+                     f"{r['kernel_s_min'] / bare['kernel_s_min']:.2f} | {r['max_rel_err']:.1e} |")
     return "\n".join(lines)
+
+
+def run_and_save(lanes, reps, threads=0):
+    """Run (with ``threads`` Dr.Jit threads, 0 = default), write the JSON, restore the threads."""
+    import drjit
+    old = drjit.thread_count()
+    if threads:
+        drjit.set_thread_count(threads)
+    try:
+        res = run(lanes, reps)
+    finally:
+        drjit.set_thread_count(old)
+    name = "kernel_variants.json" if not threads else f"kernel_variants_{threads}thread.json"
+    _util.write_json(os.path.join(_util.RESULTS, name), res)
+    return res
 
 
 if __name__ == "__main__":

@@ -39,6 +39,12 @@ def summary(kernel, render, command, seconds, shadow=None, sampler=None):
     lines.append("")
     if kernel:
         lines += [kernel_bench.markdown(kernel), ""]
+    import kernel_variants
+    for name in ("kernel_variants.json", "kernel_variants_1thread.json"):
+        kv = _util.read_json(os.path.join(_util.RESULTS, name))
+        if kv:
+            lines += ["### Kernel speed, step by step (`benchmarks/kernel_variants.py`)", "",
+                      kernel_variants.markdown(kv), ""]
     if render:
         lines += [render_bench.markdown(render), ""]
     if sampler:
@@ -59,6 +65,9 @@ def main(argv=None):
         import kernel_bench
         kernel = kernel_bench.run(quick=args.quick)
         print(f"kernel benchmark: {kernel['seconds']:.0f} s", flush=True)
+        import kernel_variants
+        for threads in (0, 1):
+            kernel_variants.run_and_save(1 << (20 if args.quick else 22), 5 if args.quick else 15, threads)
     if args.only in (None, "render"):
         import render_bench
         render = render_bench.run(quick=args.quick)
