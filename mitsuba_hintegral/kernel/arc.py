@@ -13,14 +13,17 @@ length scale, 1/sqrt(n + 1). See docs/design.md §2. The pieces:
 * n = 1 is exact: L = sigma (lambda2 - lambda1).
 * Trivial cutoff (the paper's section 4, with its misprint corrected: the test is at the *lower*
   end, f decreases in phi): if f(n, alpha; beta1) = (k cos lambda1)^(n+1) <= delta, L = beta2 - beta1
-  to relative accuracy delta / (1 - delta).
+  to relative accuracy delta / (1 - delta). The test is made as lambda1 >= lambda_c (below).
 * Cut: beyond lambda_c, where (k cos lambda_c)^(n+1) = delta, the integrand is sigma/D up to delta,
   whose integral is exactly the phi-span; Gauss-Legendre runs on [lambda1, min(lambda2, lambda_c)].
+  One exact phi-span per lane serves both the tail [lambda_c, lambda2] of a cut lane and the value
+  [lambda1, lambda2] of a trivial one.
 * The Gauss order M per lane is the smallest whose calibrated threshold (``arc_rule.py``, made by
   ``scripts/calibrate_arc.py``) exceeds x = (hi - lambda1) sqrt(n + 1); for lambda1 = 0 the integrand
   is even, and the symmetric 2M-point rule on [-hi, hi] needs only its M positive nodes.
 
-The loop over nodes is a symbolic ``dr.while_loop`` whose trip count differs per lane; ``n``,
+The loop over nodes is a symbolic loop whose trip count differs per lane (one gather of the
+interleaved node/weight table per node); ``n``,
 ``tol`` and every table entry enter the kernel as opaque values, so changing them never recompiles.
 """
 import math
@@ -108,14 +111,13 @@ def arc_core(n1, sigma, k, lam1, dlam, dphi=None, tol=1e-5, horizon=None):
 
 
 def arc_core_sc(n1, sigma, k, lam1, dlam, s1, c1, s2, c2, dphi, tol, horizon):
-    """:func:`arc_core` given also sin/cos of lambda1 and lambda2 (``L`` has them without sincos).
+    """:func:`arc_core` given also sin/cos of lambda1 and lambda2.
 
     Work per lane, in order (docs/design.md §2): one log (of k) and one expm1 give the cut point
     lambda_c, its cosine and sine, and the trivial test lambda1 >= lambda_c (equivalent to
     (k cos lambda1)^(n+1) <= delta); the Gauss order from thresholds selected per lane; the node
     loop; one exact phi-span from lambda_s to lambda2, lambda_s = lambda_c for a cut lane (the
-    tail) or lambda1 for a trivial lane (the whole value), with atan2's Newton step only where
-    the tolerance needs it.
+    tail) or lambda1 for a trivial lane (the whole value).
     """
     T = type(sigma)
     UInt = dr.uint32_array_t(T)
