@@ -227,7 +227,7 @@ def markdown(res):
         p, a = c["path"], c["analytic"]
         star = lambda d: " (extrap.)" if d["extrapolated"] else ""
         lines.append(f"| {c['target']} ({c['rel_rmse']:.1e}) | {p['spp']:.0f}{star(p)} | {_t(p['kernel_s'])} | "
-                     f"{a['spp']:.0f}{star(a)} | {_t(a['kernel_s'])} | **{c['ratio_path_over_analytic']:.0f}×** |")
+                     f"{a['spp']:.3g}{star(a)} | {_t(a['kernel_s'])} | **{c['ratio_path_over_analytic']:.0f}×** |")
     lines.append("")
     return "\n".join(lines)
 
