@@ -74,6 +74,7 @@ def edge_lambert(A, a, b):
     return dr.select(ok, dr.dot(A, c) / dr.select(ok, sc, 1) * atan2(sc, dr.dot(a, b)), 0)
 
 
+@dr.syntax
 def edge_term(A, a, b, n1, tol=1e-5, active=True, method='arc'):
     """Signed edge term T_e and signed azimuth span Phi_e for the arc from ``a`` to ``b``.
 
@@ -118,10 +119,10 @@ def edge_term(A, a, b, n1, tol=1e-5, active=True, method='arc'):
     L_in = _piece(method, n1, sigma, k, p_lo, dr.select(inside, p_hi - p_lo, 0), tol)
     # The second piece only where the edge straddles its foot: a symbolic conditional, so SIMD
     # packets (GPU warps) without such a lane skip its setup entirely.
-    L_in += dr.if_stmt(
-        args=(n1, sigma, k, q_hi), cond=inside & straddle,
-        true_fn=lambda n1, sigma, k, q_hi: _piece(method, n1, sigma, k, T(0), q_hi, tol),
-        false_fn=lambda n1, sigma, k, q_hi: T(0), label="hintegral_edge_second_piece")
+    second = T(0)                        # L over the second piece [0, q_hi]
+    if dr.hint(inside & straddle, label="hintegral_edge_second_piece"):
+        second = _piece(method, n1, sigma, k, T(0), q_hi, tol)
+    L_in += second
 
     # Azimuth span of the whole arc and of its inside part; the rest lies below the horizon.
     sa, ca = dr.sincos(la)
@@ -158,6 +159,7 @@ def horizon_center(N, d):
     return dr.select(ok, c / dr.select(ok, nc, 1), dr.normalize(alt))
 
 
+@dr.syntax
 def clipped_edge_terms(A, N, c0, a, b, n1, tol=1e-5, active=True, lambert=False, method='arc'):
     """T_e of edge a -> b for the polygon clipped to N.w >= 0, plus its horizon-arc term.
 
@@ -173,7 +175,7 @@ def clipped_edge_terms(A, N, c0, a, b, n1, tol=1e-5, active=True, lambert=False,
     act = active & (ina | inb)
     # exit (a inside, b outside): the boundary goes on along the horizon from X: -E(c0 -> X)
     sgn = dr.select(ina, -1, 1)
-    if lambert:
+    if dr.hint(lambert, mode="scalar"):
         body = dr.select(act, edge_lambert(A, a2, b2), 0)
         arc = dr.select(active & cross, edge_lambert(A, c0, X), 0)
         return body + sgn * arc
@@ -181,10 +183,9 @@ def clipped_edge_terms(A, N, c0, a, b, n1, tol=1e-5, active=True, lambert=False,
     # The horizon arc only for edges that cross N's horizon (a symbolic conditional: packets
     # without a crossing skip it).
     T = type(da)
-    arc, arc_phi = dr.if_stmt(
-        args=(A, c0, X, n1), cond=active & cross,
-        true_fn=lambda A, c0, X, n1: edge_term(A, c0, X, n1, tol, True, method),
-        false_fn=lambda A, c0, X, n1: (T(0), T(0)), label="hintegral_horizon_arc")
+    arc, arc_phi = T(0), T(0)            # E(c0 -> X) and its azimuth span
+    if dr.hint(active & cross, label="hintegral_horizon_arc"):
+        arc, arc_phi = edge_term(A, c0, X, n1, tol, True, method)
     return body + sgn * arc, body_phi + sgn * arc_phi
 
 
@@ -324,14 +325,14 @@ def _polygon_loop(A, N, c0, n1, tol, c, p_hat, Axp, corners, offsets, w, K, lamb
                   exclude=[P, O, Wn]):
         ia, ib = i * W + lane, ((i + 1) % K) * W + lane
         a, b = dr.gather(type(A), P, ia), dr.gather(type(A), P, ib)
-        if N is None:
+        if dr.hint(N is None, mode="scalar"):
             t, p = edge_term(A, a, b, n1, tol)
         else:
             t, p = clipped_edge_terms(A, N, c0, a, b, n1, tol)
         total += t
         phi += p
         oa, ob = dr.gather(type(A), O, ia), dr.gather(type(A), O, ib)
-        if lambert:
+        if dr.hint(lambert, mode="scalar"):
             tele += small_light.lambert_telescoped(A, c, oa, ob)
         fan_sum += small_light.triangle(A, n1, p_hat, Axp, dr.gather(type(A), Wn, ia),
                                         dr.gather(type(A), Wn, ib), diffuse=diffuse)

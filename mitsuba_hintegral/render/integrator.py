@@ -130,14 +130,15 @@ def _owned(T, values):
     return y
 
 
-def _if(cond, args, true_fn, false_fn, label):
+def _if(cond, args, true_fn, false_fn, label, both=None):
     """``dr.if_stmt`` or, where an argument carries derivatives, both branches and a select.
 
     Dr.Jit 1.5's forward-mode AD failed on these conditionals inside the edge loop ("evaluate a
     symbolic variable ... not permitted" for light-vertex derivatives), so differentiated renders
     evaluate both branches; primal renders keep the conditional (packets skip what no lane needs).
+    ``both`` overrides the test (for detached arguments in a differentiated render).
     """
-    if dr.grad_enabled(args):
+    if dr.grad_enabled(args) if both is None else both:
         t, f = true_fn(*args), false_fn(*args)
         if isinstance(t, tuple):
             return tuple(dr.select(cond, a, b) for a, b in zip(t, f))
@@ -234,6 +235,93 @@ def _specular(R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s, tol, method):
         label="hintegral_specular_form")
 
 
+@dr.syntax
+def _edge_sums(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method):
+    """The analytic value of every light group at the shading points, summed (a Color3f), and the
+    shadow reservoir after offering it every group (``res``; ``None`` without shadows).
+
+    One symbolic loop over the flat edge buffer (docs/design.md §4.4); a group's value is complete
+    at its ``last`` edge. n1, x, N, R are loop state although the loop does not change them: Dr.Jit
+    1.5's reverse-mode replay failed on AD values that a loop captures and hands on to nested
+    conditionals (docs/design.md §9); ``max_iterations`` is the replay's trip count.
+    """
+    zero = dr.zeros(mi.Float, dr.width(x))
+    i = mi.UInt32(0)                     # edge index
+    Td = mi.Float(zero)                  # diffuse edge sum of the current group
+    Ts = mi.Float(zero)                  # specular edge sum of the current group
+    Ps = mi.Float(zero)                  # azimuth sum of the current group (its winding)
+    acc = mi.Color3f(0)                  # the finished groups' analytic values
+    # the group's fan-rule flags (diffuse, specular) as UInt32: Bool loop state broke Dr.Jit 1.5's
+    # reverse-mode loop recording (its stored trajectories hold masks as bytes)
+    small_du = dr.zeros(mi.UInt32, dr.width(x))
+    small_su = dr.zeros(mi.UInt32, dr.width(x))
+    p = mi.Vector3f(zero)                # the group's reference point relative to x
+    pn = mi.Float(zero)                  # its distance
+    rho = mi.Float(zero)                 # the group's angular radius (radius / distance)
+    while dr.hint(i < edges["count"], label="hintegral_edges", max_iterations=edges["E"],
+                  exclude=[edges, sb, tol, method]):
+        # a group starts where the previous edge was its group's last
+        first = (i == 0) | dr.gather(mi.Bool, edges["last"], dr.select(i > 0, i - 1, 0))
+        oa = dr.gather(mi.Vector3f, edges["oa"], i)
+        ob = dr.gather(mi.Vector3f, edges["ob"], i)
+        nf = dr.gather(mi.Vector3f, edges["normal"], i)
+        last = dr.gather(mi.Bool, edges["last"], i)
+        # per group, on its first edge: the offset p of its reference point and the fan-rule
+        # flags (docs/design.md §10); detached, since they only choose the forms (every
+        # derivative flows through oa, ob, n1, N and R)
+        p, pn, rho, small_du, small_su = _group_state(
+            edges, i, first, shade, p, pn, rho, small_du, small_su,
+            *dr.detach((x, N, R, n1, oa)), nf, dr.grad_enabled(oa, ob, n1, N, R))
+        pa, pb = p + oa, p + ob
+        front = shade & (dr.dot(-pa, nf) > 0)
+        d = -nf
+        c0 = horizon_center(N, d)
+        # lights with rho < RHO_MAX (decided per group) take the small-light forms, the others
+        # the plain edge form (one branch per edge)
+        td, ts, ps = _if(
+            (rho < small_light.RHO_MAX) & front,
+            (R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_du != 0, small_su != 0, front),
+            lambda *a: _small_light_edge(*a, has_spec, tol, method),
+            lambda *a: _plain_edge(*a, has_spec, tol, method),
+            label="hintegral_edge_form")
+        Td += td
+        Ts += ts
+        Ps += ps
+        rad = mi.Color3f(dr.gather(mi.Vector3f, edges["radiance"], i))
+        Is = dr.select(has_spec, close_polygon(Ts, Ps, R, d), 0)
+        contrib = rad * (kd * dr.abs(Td) + ks * Is) * (0.5 / math.pi)
+        acc += dr.select(last & front, contrib, 0)
+        if dr.hint(res is not None, mode="scalar"):
+            # (detached: the light choice is part of the sampling, not differentiated)
+            res = shadows.reservoir_step(
+                res, last & front, dr.gather(mi.UInt32, sb["gid"], i),
+                *dr.detach((contrib, rad * kd * dr.abs(Td), rad * ks * Is, Is * (0.5 / math.pi))))
+        Td = dr.select(last, 0, Td)
+        Ts = dr.select(last, 0, Ts)
+        Ps = dr.select(last, 0, Ps)
+        i += 1
+    return acc, res
+
+
+def _group_state(edges, i, first, shade, p, pn, rho, small_du, small_su, x, N, R, n1, oa, nf, ad):
+    """(p, |p|, rho, diffuse flag, specular flag) of the group that edge ``i`` belongs to:
+    recomputed on the group's first edge (:func:`_group_start`), kept otherwise (detached)."""
+    one = mi.UInt32(1)
+    with dr.suspend_grad():
+        # (see _if: differentiated renders evaluate both branches)
+        new = _if(first, (p, pn, rho, small_du, small_su, i, oa, nf, x, N, R, n1),
+                  lambda p, pn, rho, sd, ss, i, oa, nf, x, N, R, n1: _flags_as_uint(
+                      _group_start(edges, i, x, shade, N, R, n1, oa, nf), one),
+                  lambda p, pn, rho, sd, ss, i, oa, nf, x, N, R, n1: (p, pn, rho, sd, ss),
+                  label="hintegral_group", both=ad)
+    return new
+
+
+def _flags_as_uint(g, one):
+    p, pn, rho, sd, ss = g
+    return p, pn, rho, dr.select(sd, one, 0), dr.select(ss, one, 0)
+
+
 def define():
     """Build the ``hintegral`` class for the active variant."""
 
@@ -315,91 +403,13 @@ def define():
             tol, method = self.tol, self.method
             sb = edges.get("shadow")
             # shadows: a reservoir picks one light by its analytic value as the loop produces it
-            extra = (shadows.reservoir_init(sampler.next_1d(shade)),) if sb is not None else ()
+            res = shadows.reservoir_init(sampler.next_1d(shade)) if sb is not None else None
 
             # --- Sum over the light edges (one symbolic loop over a flat edge buffer) ------------
-            def body(i, Td, Ts, Ps, acc, n1, x, N, R, small_du, small_su, p, pn, rho, *res):
-                # (Bool loop state broke Dr.Jit 1.5's reverse-mode loop recording, whose stored
-                # trajectories hold masks as bytes: the flags travel as UInt32, and whether an
-                # edge starts a group is read from the previous edge's 'last')
-                first = (i == 0) | dr.gather(mi.Bool, edges["last"], dr.select(i > 0, i - 1, 0))
-                small_d, small_s = small_du != 0, small_su != 0
-                oa = dr.gather(mi.Vector3f, edges["oa"], i)
-                ob = dr.gather(mi.Vector3f, edges["ob"], i)
-                ad = dr.grad_enabled(oa, ob, n1, N, R)   # a differentiated render (see _if)
-                nf = dr.gather(mi.Vector3f, edges["normal"], i)
-                last = dr.gather(mi.Bool, edges["last"], i)
-                # per group, on its first edge (the same edge for every lane): the offset p of its
-                # reference point and the fan-rule flags (docs/design.md §10)
-                # (detached: the reference point and the flags only choose the forms; every
-                # derivative flows through the offsets oa, ob, n1, N and R below)
-                with dr.suspend_grad():
-                    if ad:   # (see _if: every edge recomputes it in differentiated renders)
-                        g = _group_start(edges, i, *dr.detach((x,)), shade,
-                                         *dr.detach((N, R, n1, oa)), nf)
-                        p, pn, rho, small_d, small_s = (dr.select(first, a, b) for a, b in
-                                                        zip(g, (p, pn, rho, small_d, small_s)))
-                    else:
-                        p, pn, rho, small_d, small_s = dr.if_stmt(
-                            args=(p, pn, rho, small_d, small_s, i, *dr.detach((oa, nf, x, N, R, n1))),
-                            cond=first,
-                            true_fn=lambda p, pn, rho, sd, ss, i, oa, nf, x, N, R, n1: _group_start(
-                                edges, i, x, shade, N, R, n1, oa, nf),
-                            false_fn=lambda p, pn, rho, sd, ss, i, oa, nf, x, N, R, n1: (p, pn, rho, sd, ss),
-                            label="hintegral_group")
-                pa, pb = p + oa, p + ob
-                front = shade & (dr.dot(-pa, nf) > 0)
-                d = -nf
-                c0 = horizon_center(N, d)
-                # lights with rho < RHO_MAX (decided per group) take the small-light forms;
-                # the others the plain edge form (one branch per edge)
-                small = (rho < small_light.RHO_MAX) & front
-                td, ts, ps = _if(
-                    small, (R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front),
-                    lambda *a: _small_light_edge(*a, has_spec, tol, method),
-                    lambda *a: _plain_edge(*a, has_spec, tol, method),
-                    label="hintegral_edge_form")
-                Td += td
-                Ts += ts
-                Ps += ps
-                rad = mi.Color3f(dr.gather(mi.Vector3f, edges["radiance"], i))
-                Is = dr.select(has_spec, close_polygon(Ts, Ps, R, d), 0)
-                contrib = rad * (kd * dr.abs(Td) + ks * Is) * (0.5 / math.pi)
-                acc += dr.select(last & front, contrib, 0)
-                if res:
-                    # (detached: the light choice is part of the sampling, not differentiated)
-                    res = (shadows.reservoir_step(
-                        res[0], last & front, dr.gather(mi.UInt32, sb["gid"], i),
-                        *dr.detach((contrib, rad * kd * dr.abs(Td), rad * ks * Is,
-                                    Is * (0.5 / math.pi)))),)
-                Td = dr.select(last, 0, Td)
-                Ts = dr.select(last, 0, Ts)
-                Ps = dr.select(last, 0, Ps)
-                return (i + 1, Td, Ts, Ps, acc, n1, x, N, R, dr.select(small_d, one, 0),
-                        dr.select(small_s, one, 0), p, pn, rho) + tuple(res)
-
-            zero = dr.zeros(mi.Float, dr.width(x))
-            one = mi.UInt32(1)
-            nou = dr.zeros(mi.UInt32, dr.width(x))
-            # state: edge index; diffuse, specular and azimuth sums of the current group; the
-            # radiance sum; n1, x, N, R (unchanged: loop state rather than captured, since Dr.Jit
-            # 1.5's reverse-mode replay fails on AD values captured by the loop and passed on to
-            # the nested conditionals, docs/design.md §9); the group's fan-rule flags (as UInt32), its reference point relative to x, that point's distance,
-            # the group's angular radius; the shadow reservoir. max_iterations: the replay's
-            # trip count.
-            state = dr.while_loop(
-                state=(mi.UInt32(0), zero, mi.Float(zero), mi.Float(zero), mi.Color3f(0),
-                       n1, x, N, R, nou, mi.UInt32(nou), mi.Vector3f(zero), mi.Float(zero),
-                       mi.Float(zero)) + extra,
-                cond=lambda i, *rest: i < edges["count"],
-                body=body, labels=("i", "Td", "Ts", "Ps", "acc", "n1", "x", "N", "R",
-                                   "small_d", "small_s", "p", "pn", "rho")
-                + ("reservoir",) * len(extra),
-                label="hintegral_edges", max_iterations=edges["E"])
-            acc = state[4]
+            acc, res = _edge_sums(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method)
             if sb is not None:  # --- Shadows: minus the occluded part of the chosen light --------
                 acc += shadows.shadow_correction(self.shadows, scene, sampler, si, N, R, n, kd, ks,
-                                                 state[14], self.shadow_samples, sb, shade)
+                                                 res, self.shadow_samples, sb, shade)
             result += dr.select(shade, acc, 0)
             return _spectrum(result), valid, []
 
