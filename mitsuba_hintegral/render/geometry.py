@@ -247,16 +247,7 @@ def lobe_integral(axis, n, vertices, tol=1e-5, clip_normal=None, center=None):
     nP = polygon_normal(corners)
     d = dr.select(dr.dot(nP, corners[0]) >= 0, nP, -nP)
     c0 = horizon_center(N, d) if N is not None else V(0)
-    pn = dr.norm(c)
-    ok = pn > 0
-    p_hat = c / dr.select(ok, pn, 1)
-    w = [o / dr.select(ok, pn, 1) for o in offsets]
-    rho = dr.norm(w[0])
-    for wi in w[1:]:
-        rho = dr.maximum(rho, dr.norm(wi))
-    dets = [dr.dot(p_hat, dr.cross(w[i], w[(i + 1) % K])) for i in range(K)]
-    signed = sum(dets[1:], dets[0])
-    fan = sum((dr.abs(x) for x in dets[1:]), dr.abs(dets[0])) / dr.maximum(dr.abs(signed), 1e-30)
+    pn, ok, p_hat, w, rho, fan = _fan_setup(c, offsets)
     Axp = small_light.cross_accurate(A, c) / dr.select(ok, pn, 1)
     # the per-edge terms in one symbolic loop over the corners (an unrolled loop made kernels,
     # and their reverse-mode AD, too large to compile in reasonable time)
@@ -297,6 +288,24 @@ def edge_sum_integral(axis, n, vertices, tol=1e-5, clip_normal=None):
         total += t
         phi += p
     return close_polygon(total, phi, A, d) / n1
+
+
+def _fan_setup(c, offsets):
+    """(|c|, |c| > 0, c/|c|, offsets/|c|, angular radius rho, fan ratio) of a light about its
+    reference point ``c`` (relative to the shading point), for the fan rule of
+    :mod:`mitsuba_hintegral.render.small_light`."""
+    K = len(offsets)
+    pn = dr.norm(c)
+    ok = pn > 0
+    p_hat = c / dr.select(ok, pn, 1)
+    w = [o / dr.select(ok, pn, 1) for o in offsets]
+    rho = dr.norm(w[0])
+    for wi in w[1:]:
+        rho = dr.maximum(rho, dr.norm(wi))
+    dets = [dr.dot(p_hat, dr.cross(w[i], w[(i + 1) % K])) for i in range(K)]
+    signed = sum(dets[1:], dets[0])
+    fan = sum((dr.abs(x) for x in dets[1:]), dr.abs(dets[0])) / dr.maximum(dr.abs(signed), 1e-30)
+    return pn, ok, p_hat, w, rho, fan
 
 
 def _stack(V, vs):
@@ -346,16 +355,7 @@ def _small_light(A, n1, c, offsets, tol, clip, diffuse=False):
     from . import small_light
     T = type(n1)
     K = len(offsets)
-    pn = dr.norm(c)
-    ok = pn > 0
-    p_hat = c / dr.select(ok, pn, 1)
-    w = [o / dr.select(ok, pn, 1) for o in offsets]
-    rho = dr.norm(w[0])
-    for wi in w[1:]:
-        rho = dr.maximum(rho, dr.norm(wi))
-    dets = [dr.dot(p_hat, dr.cross(w[i], w[(i + 1) % K])) for i in range(K)]
-    signed = sum(dets[1:], dets[0])
-    fan = sum((dr.abs(x) for x in dets[1:]), dr.abs(dets[0])) / dr.maximum(dr.abs(signed), 1e-30)
+    pn, ok, p_hat, w, rho, fan = _fan_setup(c, offsets)
     log_budget = dr.opaque(T, math.log(0.1 * tol))
     use, zero = small_light.usable(A, n1, p_hat, rho, fan, log_budget, clip)
     Axp = small_light.cross_accurate(A, c) / dr.select(ok, pn, 1)
