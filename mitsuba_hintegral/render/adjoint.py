@@ -88,29 +88,32 @@ def _sensor(scene, sensor):
     return scene.sensors()[sensor] if isinstance(sensor, int) else sensor
 
 
-def render_forward(integrator, scene, params, sensor=0, seed=0, spp=0):
-    """Tangent image of ``integrator``'s render for the gradients set on the scene parameters."""
+def _camera_samples(scene, sensor, seed, spp):
+    """(film, seeded sampler, spp, rays, weights, film positions) of one pass, drawn as the
+    primal render draws them (detached)."""
     sensor = _sensor(scene, sensor)
-    film = sensor.film()
     with dr.suspend_grad():
         sampler, spp = _prepare(sensor, seed, spp)
         ray, weight, pos = _camera_rays(sensor, sampler, spp)
-        with dr.resume_grad():
-            L, valid, _ = integrator.sample(scene, sampler, ray, None, mi.Bool(True))
-            image = _develop(film, pos, L * weight, valid, spp)
-            dr.forward_to(image)
-            grad = dr.grad(image)
+    return sensor.film(), sampler, spp, ray, weight, pos
+
+
+def render_forward(integrator, scene, params, sensor=0, seed=0, spp=0):
+    """Tangent image of ``integrator``'s render for the gradients set on the scene parameters."""
+    film, sampler, spp, ray, weight, pos = _camera_samples(scene, sensor, seed, spp)
+    with dr.resume_grad():
+        L, valid, _ = integrator.sample(scene, sampler, ray, None, mi.Bool(True))
+        image = _develop(film, pos, L * weight, valid, spp)
+        dr.forward_to(image)
+        grad = dr.grad(image)
     dr.eval(grad)
     return grad
 
 
 def render_backward(integrator, scene, params, grad_in, sensor=0, seed=0, spp=0):
     """Accumulate the image gradient ``grad_in`` into the gradients of the scene parameters."""
-    sensor = _sensor(scene, sensor)
-    film = sensor.film()
+    film, sampler, spp, ray, weight, pos = _camera_samples(scene, sensor, seed, spp)
     with dr.suspend_grad():
-        sampler, spp = _prepare(sensor, seed, spp)
-        ray, weight, pos = _camera_rays(sensor, sampler, spp)
         # adjoint radiance per sample: differentiate the splatting step alone
         with dr.resume_grad():
             ones = dr.full(mi.Color3f, 1.0, dr.width(ray))
