@@ -13,15 +13,13 @@
     lights seen by narrow lobes, where the float32 rounding of the edge terms, times their
     cancellation, dominates (docs/design.md §10, "What is left").
   - Negative control: the old edge sum alone on the old inputs fails the target by >= 10x there.
-* The fan rule against the independent brute force (tests/bruteforce.py) in Float64, convex and
+* The fan rule against the independent brute force (tests/helpers/bruteforce.py) in Float64, convex and
   non-convex lights: within its proven bound (0.1 tol (2/(n+1)) I_1) -- the bound is honest.
 * Small lights straddling a horizon (edge form) against the brute force, with the tolerance of
-  tests/test_geometry.py: as good as before.
+  tests/render/test_geometry.py: as good as before.
 * The edge buffer's reference point: corners = centre + centre_lo + offsets, per group.
 """
 import math
-import os
-import sys
 
 import numpy as np
 import pytest
@@ -31,89 +29,22 @@ import mitsuba as mi
 from drjit.llvm.ad import Array3f64
 
 from helpers import bruteforce as bf
+from helpers import small_lights as sl
+from helpers.small_lights import unit
 from mitsuba_hintegral.render import geometry, polygons, small_light
 
 TARGET = 2e-5
 TOL = 1e-5
 NS = (1.0, 10.0, 100.0, 1e3, 1e4)
-DISTS = (1.0, 1e2, 1e4)
-KINDS = ("normal", "near", "lobe", "random")
 LANES = 60
 
 
-def unit(x):
-    return x / np.linalg.norm(x, axis=-1, keepdims=True)
-
-
-def make_cases(rng, L, s, D, n, kind):
-    """L random lanes (float32 inputs); see the module docstring and benchmarks/small_light_accuracy.py."""
-    N = unit(rng.normal(size=(L, 3)))
-    e1 = unit(np.cross(N, rng.normal(size=(L, 3))))
-    el = np.radians(rng.uniform(1.0, 89.0, L)) + 0.7 * s        # whole light >= 1 deg up
-    u = np.cos(el)[:, None] * e1 + np.sin(el)[:, None] * N
-    r = 10.0 ** rng.uniform(-1, 2, L)
-    nl = unit(-u + 0.4 * unit(rng.normal(size=(L, 3))))         # facing, tilted <= ~24 deg
-    f1 = unit(np.cross(nl, rng.normal(size=(L, 3))))
-    f2 = np.cross(nl, f1)
-    xy = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * np.array([0.5, 0.35])
-    O = (s * r)[:, None, None] * (xy[None, :, 0:1] * f1[:, None, :] + xy[None, :, 1:2] * f2[:, None, :])
-    x = unit(rng.normal(size=(L, 3))) * D
-    C = x + u * r[:, None]
-    C32, x32 = C.astype(np.float32), x.astype(np.float32)
-    Clo32 = (C - C32.astype(np.float64)).astype(np.float32)
-    p = ((C32 - x32).astype(np.float32) + Clo32).astype(np.float32)
-    old = ((C[:, None, :] + O).astype(np.float32) - x32[:, None, :]).astype(np.float32)
-    if kind == "normal":
-        A = N
-    elif kind == "near":
-        A = unit(u + s * rng.uniform(0, 3, L)[:, None] * unit(rng.normal(size=(L, 3))))
-    elif kind == "lobe":
-        A = unit(u + rng.uniform(0.3, 3, L)[:, None] / math.sqrt(n) * unit(rng.normal(size=(L, 3))))
-    else:
-        A = unit(rng.normal(size=(L, 3)))
-    return dict(p=p, off=O.astype(np.float32), old=old, A=A.astype(np.float32),
-                N=N.astype(np.float32), u=unit(p.astype(np.float64)), n=np.full(L, n))
-
-
-def _vec(Vec, a):
-    return Vec(*np.asarray(a, dtype=np.float64).T)
+def cells(sizes, ns, seed):
+    return sl.cells(np.random.default_rng(seed), sizes, ns, LANES)
 
 
 def errors(cases, old=False):
-    """|f32 - f64| / (I + 2/(n+1) I_1) per lane, same float32 inputs (new path, or the old one)."""
-    out = {}
-    for prec, Vec in (("f32", mi.Vector3f), ("f64", Array3f64)):
-        Flt = dr.value_t(Vec)
-        A, N, n = _vec(Vec, cases["A"]), _vec(Vec, cases["N"]), Flt(cases["n"])
-        c = _vec(Vec, cases["p"])
-        offs = [_vec(Vec, cases["off"][:, k]) for k in range(4)]
-        if old:
-            corners = [_vec(Vec, cases["old"][:, k]) for k in range(4)]
-            val = geometry.edge_sum_integral(A, n, corners, tol=TOL, clip_normal=N)
-        else:
-            val = geometry.lobe_integral(A, n, offs, tol=TOL, clip_normal=N, center=c)
-        out[prec] = np.array(val, dtype=np.float64)
-        if prec == "f64":
-            out["I1"] = np.array(geometry.lobe_integral(_vec(Vec, cases["u"]), 1.0, offs, center=c),
-                                 dtype=np.float64)
-    nn = cases["n"]
-    with np.errstate(all="ignore"):
-        e = np.abs(out["f32"] - out["f64"]) / (out["f64"] + 2 / (nn + 1) * out["I1"])
-    return np.where(np.isfinite(e), e, np.inf)
-
-
-def cells(sizes, ns, seed):
-    rng = np.random.default_rng(seed)
-    parts, labels = [], []
-    for s in sizes:
-        for D in DISTS:
-            for n in ns:
-                for kind in KINDS:
-                    if (kind == "normal") != (n == 1.0):
-                        continue
-                    parts.append(make_cases(rng, LANES, s, D, n, kind))
-                    labels += [(s, D, n, kind)] * LANES
-    return {k: np.concatenate([c[k] for c in parts]) for k in parts[0]}, labels
+    return sl.errors(cases, TOL, old)
 
 
 def worst(e, labels):
