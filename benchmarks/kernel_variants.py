@@ -202,19 +202,16 @@ def _L_unit(dr, mh, n, alpha, beta1, beta2, tol):
     """``L``'s arc path with sin/cos of lambda as (sigma sin beta, cos beta) / r (rsqrt instead of
     two sincos; measured no faster, not shipped)."""
     from mitsuba_hintegral.kernel import api
-    from mitsuba_hintegral.kernel.arc import arc_core_sc, atan2
+    from mitsuba_hintegral.kernel.arc import arc_core_sc
     T = type(alpha)
-    horizon = beta2 >= T(math.pi / 2)
-    dbeta = dr.maximum(beta2 - beta1 + dr.select(horizon, api._half_pi_correction(T), 0), 0)
-    sigma, k = dr.sincos(alpha)
+    sigma, k, lam1, dlam, dbeta, horizon = api._arc_args(T, alpha, beta1, beta2)
+    # the same sines and cosines _arc_args forms (Dr.Jit merges the identical operations)
     sb1, cb1 = dr.sincos(beta1)
     cb1 = dr.maximum(cb1, 0)
     sb2, cb2 = dr.sincos(beta2)
     cb2 = dr.select(horizon, 0, dr.maximum(cb2, 0))
     sb2 = dr.select(horizon, 1, sb2)
-    sin_dbeta = dr.select(horizon, cb1, dr.sin(dbeta))
-    lam1 = atan2(sigma * sb1, cb1)
-    dlam = atan2(sigma * sin_dbeta, cb1 * cb2 + sigma * sigma * sb1 * sb2)
+
     def unit(y, x):
         r2 = dr.fma(y, y, x * x)
         ok = r2 > 0
@@ -222,7 +219,7 @@ def _L_unit(dr, mh, n, alpha, beta1, beta2, tol):
         return dr.select(ok, y * inv, 1), dr.select(ok, x * inv, 0)
     sl1, cl1 = unit(sigma * sb1, cb1)
     sl2, cl2 = unit(sigma * sb2, cb2)
-    return arc_core_sc(n + 1, sigma, dr.maximum(k, 0), lam1, dlam, sl1, cl1, sl2, cl2, dbeta, tol,
+    return arc_core_sc(n + 1, sigma, k, lam1, dlam, sl1, cl1, sl2, cl2, dbeta, tol,
                        horizon)
 
 
