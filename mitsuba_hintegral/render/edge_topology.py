@@ -25,9 +25,8 @@ def _indices(P, loop):
 
 
 def light_topology(shape):
-    """[(normal, [index loops], reference)] of a light mesh, oriented to the side it emits to;
-    ``reference`` is :func:`mitsuba_hintegral.render.polygons.reference_point` of the group (its
-    area centroid, radius and fan ratio, from the current vertex positions)."""
+    """[(normal, [index loops], [corner loops])] of a light mesh, oriented to the side it emits
+    to: each group's boundary loops as vertex indices and as the current vertex positions."""
     P, F, Nv = polygons.mesh_arrays(shape)
     flip = shape.has_flipped_normals()
     out = []
@@ -36,7 +35,7 @@ def light_topology(shape):
         idx = [_indices(P, V) for V in loops]
         if flip:
             normal, idx = -normal, [i[::-1] for i in idx]
-        out.append((normal, idx, polygons.reference_point(normal, [P[i] for i in idx])))
+        out.append((normal, idx, [P[i] for i in idx]))
     return out
 
 
@@ -61,24 +60,20 @@ def gather_edges(lights):
     ``last`` flags as a numpy array, for host-side buffers built in the same group order) and
     ``group_radiance`` (Vector3f, one per group, in the same order).
     """
-    ia, ib, light, nrm, last, cen, radius, fan = [], [], [], [], [], [], [], []
+    ia, ib, light, groups = [], [], [], []
     for j, shape in enumerate(lights):
-        for normal, loops, (c, r, fr) in light_topology(shape):
-            start = len(ia)
-            for idx in loops:
+        for normal, idx_loops, loops in light_topology(shape):
+            groups.append((normal, loops, (0.0, 0.0, 0.0)))   # radiance: gathered below
+            for idx in idx_loops:                            # in edge_buffer's edge order
                 ia.extend(idx)
                 ib.extend(np.roll(idx, -1))
                 light.extend([j] * len(idx))
-                nrm.extend([normal] * len(idx))
-                last.extend([False] * len(idx))
-                cen.extend([c] * len(idx))
-                radius.extend([r] * len(idx))
-                fan.extend([fr] * len(idx))
-            if len(ia) > start:
-                last[-1] = True
     E = len(ia)
     if E == 0:
         return None
+    # the host part: group ends, normals, reference points, radii, fan ratios
+    buf = polygons.edge_buffer(groups)
+    last_host = buf["last"]
     UInt = mi.UInt32
     ia, ib, lid = UInt(np.array(ia, np.uint32)), UInt(np.array(ib, np.uint32)), UInt(np.array(light, np.uint32))
     a = dr.zeros(mi.Vector3f, E)
@@ -92,26 +87,22 @@ def gather_edges(lights):
         rad = dr.select(mine, mi.Vector3f(_front_radiance(shape.emitter())), rad)
     # each group's radiance, evaluated apart from the per-edge copy above (for the shadow term;
     # sharing the per-edge array lost part of the shadow term's reverse-mode gradient, Dr.Jit 1.5)
-    group_light = UInt(np.array(light, np.uint32)[np.array(last, dtype=bool)])
-    group_rad = dr.zeros(mi.Vector3f, int(np.sum(last)))
+    group_light = UInt(np.array(light, np.uint32)[last_host])
+    group_rad = dr.zeros(mi.Vector3f, int(np.sum(last_host)))
     for j, shape in enumerate(lights):
         group_rad = dr.select(group_light == j, mi.Vector3f(_front_radiance(shape.emitter())), group_rad)
     from .integrator import _owned  # Dr.Jit-allocated copies: no alignment-dependent kernels
-    N = np.asarray(nrm, dtype=np.float64).reshape(-1, 3)
-    normal = mi.Vector3f(*(_owned(mi.Float, N[:, c]) for c in range(3)))
+    V = lambda A: mi.Vector3f(*(_owned(mi.Float, A[:, k]) for k in range(3)))
+    normal = V(buf["normal"])
     # each group's reference point c as two float32 parts (center + center_lo), and the edge
     # endpoints as offsets from it, formed on the device from the (differentiable) endpoints:
     # a - center is one rounding of a small difference, so the offsets keep float32 precision
     # relative to the light's size, not its position (docs/design.md §10)
-    C = np.asarray(cen, dtype=np.float64).reshape(-1, 3)
-    C_hi = C.astype(np.float32).astype(np.float64)
-    center = mi.Vector3f(*(_owned(mi.Float, C_hi[:, k]) for k in range(3)))
-    center_lo = mi.Vector3f(*(_owned(mi.Float, (C - C_hi)[:, k]) for k in range(3)))
+    center, center_lo = V(buf["center"]), V(buf["center_lo"])
     oa = (a - center) - center_lo
     ob = (b - center) - center_lo
-    radius = _owned(mi.Float, np.asarray(radius, dtype=np.float64))
-    fan = _owned(mi.Float, np.asarray(fan, dtype=np.float64))
-    last_host = np.array(last, dtype=bool)
+    radius = _owned(mi.Float, buf["radius"])
+    fan = _owned(mi.Float, buf["fan"])
     last = _owned(mi.Bool, last_host)
     dr.eval(a, b, oa, ob, rad, normal, last, group_rad)
     return dict(a=a, b=b, center=center, center_lo=center_lo, oa=oa, ob=ob, radius=radius, fan=fan,

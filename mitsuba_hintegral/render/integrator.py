@@ -102,7 +102,7 @@ from ..errors import ParameterError
 from ..kernel.arc import level
 from . import adjoint, edge_topology, shadows, small_light
 from .geometry import clipped_edge_terms, close_polygon, horizon_center
-from .scene_support import check_bsdfs, scene_lights
+from .scene_support import check_bsdfs, light_shapes
 
 METHODS = ("arc", "paper")
 
@@ -354,8 +354,7 @@ def define():
             # validation on the host; the endpoints and radiance are gathered from the shapes'
             # and emitters' (differentiable) parameters, only the topology comes from the host
             check_bsdfs(scene)
-            scene_lights(scene)
-            edges = edge_topology.gather_edges([s for s in scene.shapes() if s.emitter() is not None])
+            edges = edge_topology.gather_edges(light_shapes(scene))
             if edges is not None:  # the fan rule's error budget (docs/design.md §10)
                 edges["log_budget"] = dr.opaque(mi.Float, math.log(0.1 * self.tol))
             if edges is not None and self.shadows != "none":

@@ -1,8 +1,8 @@
 """Which scenes the analytic ``hintegral`` integrator accepts, and the lights it integrates.
 
 Lights: ``ttarea`` and stock ``area`` emitters of constant radiance on ``rectangle`` shapes and
-triangle meshes (:func:`scene_lights`, which merges coplanar faces into boundary loops with
-:mod:`.polygons` and honours ``flip_normals``). BSDFs: ``ttphong``, stock ``diffuse`` and
+triangle meshes (:func:`light_shapes`; their faces become boundary loops and the edge buffer in
+:mod:`.edge_topology`). BSDFs: ``ttphong``, stock ``diffuse`` and
 ``twosided`` wrappers of them (:func:`check_bsdfs`). Anything else is a
 :class:`~mitsuba_hintegral.errors.SceneError` naming the object.
 """
@@ -11,10 +11,9 @@ import re
 import mitsuba as mi
 
 from ..errors import SceneError
-from . import polygons
 from .emitter import emitted_radiance
 
-__all__ = ["scene_lights", "check_bsdfs"]
+__all__ = ["light_shapes", "check_bsdfs"]
 
 
 def _name(obj):
@@ -39,34 +38,30 @@ def _area_radiance(emitter):
     return rgb
 
 
-def scene_lights(scene):
-    """Light groups ``(normal, loops, rgb)`` of every supported emitter; errors for the rest."""
-    groups, seen = [], 0
+def light_shapes(scene):
+    """The shapes of every light, each checked to be one the integrator supports (a ``ttarea``
+    or a constant-radiance stock ``area`` emitter on a triangle mesh); errors for the rest.
+    Their geometry becomes the edge buffer in :func:`mitsuba_hintegral.render.edge_topology.gather_edges`."""
+    shapes = []
     for shape in scene.shapes():
         em = shape.emitter()
         if em is None:
             continue
-        seen += 1
-        if _is_plugin(em, "ttarea"):
-            rgb = em.radiance_rgb()
-        elif em.class_name() == "AreaLight":
-            rgb = _area_radiance(em)
-        else:
+        if em.class_name() == "AreaLight":
+            _area_radiance(em)   # raises for a textured radiance
+        elif not _is_plugin(em, "ttarea"):
             raise SceneError(f"hintegral: emitter {_name(em)} is not supported (use 'ttarea' or 'area')")
         if not shape.is_mesh():
             raise SceneError(f"hintegral: the light on shape {_name(shape)} is not a triangle mesh; "
                              "use a 'rectangle' or a flat-shaded mesh (ply/obj)")
-        P, F, Nv = polygons.mesh_arrays(shape)
-        flip = shape.has_flipped_normals()  # flip_normals=true: Mitsuba emits to the other side
-        for normal, loops in polygons.boundary_polygons_cached(P, F, Nv):
-            groups.append((-normal, [V[::-1] for V in loops], rgb) if flip else (normal, loops, rgb))
+        shapes.append(shape)
     others = [e for e in scene.emitters() if not (e.flags() & mi.EmitterFlags.Surface)]
-    if others or seen != len(scene.emitters()):
+    if others or len(shapes) != len(scene.emitters()):
         bad = others[0] if others else None
         what = _name(bad) if bad is not None else "an emitter not attached to a shape"
         raise SceneError(f"hintegral: emitter {what} cannot be integrated analytically "
                          "(only area lights on rectangles and meshes)")
-    return groups
+    return shapes
 
 
 _ANALYTIC_BSDFS = ("SmoothDiffuse", "TTPhongBSDF")

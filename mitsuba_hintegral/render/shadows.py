@@ -128,8 +128,8 @@ _CACHE_SIZE = 32
 
 
 def light_triangles(scene):
-    """Triangles of every light group, in the order of ``integrator.scene_lights`` (which decides
-    what is supported and raises for the rest). Remembered per mesh geometry, like
+    """Triangles of every light group, in the group order of the integrator's edge buffer
+    (:func:`mitsuba_hintegral.render.edge_topology.gather_edges`; counts are checked). Remembered per mesh geometry, like
     :func:`polygons.boundary_polygons_cached` (the integrator calls this at every render)."""
     out = []
     for shape in scene.shapes():
