@@ -97,8 +97,8 @@ def test_cli_analytic_render_errors_are_one_line(tmp_path, clean):
     constructor (Mitsuba embeds its traceback) still come out as the plugin's one-line message."""
     cases = [
         ("<emitter type='constant'/><shape type='rectangle'/>", "ConstantBackgroundEmitter cannot be integrated"),
-        ("<shape type='rectangle'><bsdf type='conductor'/></shape>"
-         "<shape type='rectangle'><emitter type='area'/></shape>", "cannot be evaluated analytically"),
+        ("<shape type='rectangle'><emitter type='area'><texture name='radiance' type='checkerboard'/>"
+         "</emitter></shape>", "has a textured radiance"),
         ("<shape type='rectangle'><bsdf type='ttphong'><float name='exponent' value='0.5'/></bsdf></shape>",
          "'exponent' must be a finite float >= 1, got 0.5"),
         ("<integrator type='hintegral'><float name='tol' value='0.5'/></integrator>"

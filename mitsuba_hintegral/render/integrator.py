@@ -100,7 +100,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..kernel.arc import level
-from . import adjoint, edge_topology, shadows, small_light
+from . import adjoint, edge_topology, fallback, shadows, small_light
 from .geometry import clipped_edge_terms, close_polygon, horizon_center
 from .scene_support import check_bsdfs, light_shapes
 
@@ -384,10 +384,15 @@ def define():
 
             # --- BSDF parameters per lane ------------------------------------------------------
             bsdf = si.bsdf(ray)
+            # lanes whose BSDF has no analytic form: Monte Carlo direct lighting (fallback.py);
+            # None where the scene has none (then nothing of it is traced)
+            mc = fallback.lanes(scene, bsdf, valid)
             # one-sided BSDFs shade the front only; 'twosided' ones mirror the frame for the back
             cos_o = mi.Frame3f.cos_theta(si.wi)
             back = valid & (cos_o < 0) & mi.has_flag(bsdf.flags(), mi.BSDFFlags.BackSide)
             shade = valid & ((cos_o > 0) | back)
+            if mc is not None:
+                shade &= ~mc
             kd = _rgb(bsdf.eval_diffuse_reflectance(si, shade))
             has_spec = shade & bsdf.has_attribute("exponent", shade)
             n = dr.select(has_spec, bsdf.eval_attribute_1("exponent", si, has_spec), 1)
@@ -410,6 +415,8 @@ def define():
                 acc += shadows.shadow_correction(self.shadows, scene, sampler, si, N, R, n, kd, ks,
                                                  res, self.shadow_samples, sb, shade)
             result += dr.select(shade, acc, 0)
+            if mc is not None:  # (its sampler dimensions come after the analytic path's)
+                result += _rgb(fallback.direct(scene, sampler, si, bsdf, mc))
             return _spectrum(result), valid, []
 
     return HIntegralIntegrator

@@ -2,9 +2,10 @@
 
 Lights: ``ttarea`` and stock ``area`` emitters of constant radiance on ``rectangle`` shapes and
 triangle meshes (:func:`light_shapes`; their faces become boundary loops and the edge buffer in
-:mod:`.edge_topology`). BSDFs: ``ttphong``, stock ``diffuse`` and
-``twosided`` wrappers of them (:func:`check_bsdfs`). Anything else is a
-:class:`~mitsuba_hintegral.errors.SceneError` naming the object.
+:mod:`.edge_topology`); any other emitter is a :class:`~mitsuba_hintegral.errors.SceneError`
+naming the object. BSDFs: ``ttphong``, stock ``diffuse`` and ``twosided`` wrappers of them are
+shaded analytically; any other BSDF is accepted and shaded by Monte Carlo direct lighting
+(:func:`check_bsdfs` lists them, :mod:`.fallback` shades them).
 """
 import re
 
@@ -78,11 +79,16 @@ def _analytic_bsdf(b):
 
 
 def check_bsdfs(scene):
-    """Raise :class:`SceneError` for the first shape whose BSDF the integrator cannot shade."""
+    """The shapes' BSDFs that the integrator cannot shade analytically (each once, in shape order;
+    empty when all are ``ttphong``, ``diffuse`` or ``twosided`` of those). They are shaded by Monte
+    Carlo direct lighting (:mod:`.fallback`); no Mitsuba BSDF is an error any more: whatever
+    ``bsdf.sample``/``eval_pdf`` implement, the fallback can use (docs/design.md §8.6)."""
+    other, seen = [], set()
     for shape in scene.shapes():
         b = shape.bsdf()
-        if b is None:
+        if b is None or id(b) in seen:
             continue
+        seen.add(id(b))
         if not _analytic_bsdf(b):
-            raise SceneError(f"hintegral: BSDF {_name(b)} of shape {_name(shape)} cannot be evaluated "
-                             "analytically (use 'ttphong' or 'diffuse', or 'twosided' of them)")
+            other.append(b)
+    return other

@@ -75,9 +75,6 @@ def test_hide_emitters(clean):
                              "emitter": {"type": "area", "radiance": {"type": "checkerboard"}}}}, "textured"),
     ("sphere light", {"l": {"type": "sphere", "center": [0, 0, 2], "radius": 0.3,
                             "emitter": {"type": "area", "radiance": 1.0}}}, "not a triangle mesh"),
-    ("conductor", {"l": light(T().translate([0, 0, 2]).rotate([1, 0, 0], 180)),
-                   "c": {"type": "sphere", "center": [1, 1, 1], "radius": 0.2, "bsdf": {"type": "conductor"}}},
-     "cannot be evaluated analytically"),
 ])
 def test_unsupported_is_a_clear_error(clean, what, d, match):
     """The SceneError reaches the user as the cause of mi.render's wrapper exception."""
@@ -235,11 +232,13 @@ def test_twosided_matches_path_from_both_sides(clean, inner):
     assert render(one, {"type": "hintegral", "hide_emitters": True}, spp=4).max() == 0
 
 
-def test_twosided_of_unsupported_bsdf_is_an_error(clean):
-    from mitsuba_hintegral.errors import SceneError
+def test_twosided_of_a_non_analytic_bsdf_is_not_analytic(clean):
+    """A twosided wrapper is analytic only if what it wraps is (else: the Monte Carlo fallback,
+    tests/render/test_fallback.py)."""
     from mitsuba_hintegral.render.scene_support import check_bsdfs
-    scene = mi.load_dict({"type": "scene", "s": {"type": "rectangle",
-                          "bsdf": {"type": "twosided", "b": {"type": "conductor"}}}})
-    with pytest.raises(SceneError, match="twosided"):
-        check_bsdfs(scene)
-    del scene
+    scene = mi.load_dict({"type": "scene",
+                          "s": {"type": "rectangle", "bsdf": {"type": "twosided", "b": {"type": "conductor"}}},
+                          "t": {"type": "rectangle", "bsdf": {"type": "twosided", "b": {"type": "diffuse"}}}})
+    other = check_bsdfs(scene)
+    assert [b.class_name() for b in other] == ["TwoSidedBRDF"] and "Conductor" in str(other[0])
+    del scene, other

@@ -28,7 +28,7 @@ REFS = paths.REFERENCES
 # Scenes with occluders: shadow samples per sample() call for their analytic render (its own
 # noise must be small against the reference's for the bias test to mean anything).
 OCCLUDED = {"ball_over_floor": 16, "box_two_lights": 16, "coloured_lights": 16,
-            "light_hides_light": 16, "shelf": 16, "star_slot": 16}
+            "light_hides_light": 16, "shelf": 16, "star_slot": 16, "metal_ball": 16}
 
 
 def names():

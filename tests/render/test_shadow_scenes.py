@@ -29,7 +29,7 @@ def _render(path, shadows, res=32):
 
 
 def test_every_scene_is_classified():
-    assert len(UNOCCLUDED) == 9 and len(OCCLUDED) == 6
+    assert len(UNOCCLUDED) == 9 and len(OCCLUDED) == 7
     assert set(OCCLUDED) <= set(names())
 
 
