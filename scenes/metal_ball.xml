@@ -1,4 +1,4 @@
-<!-- ball_over_floor with BSDFs hintegral has no analytic form for (shaded by its Monte Carlo fallback, docs/design.md §8.6): the ball is a rough gold conductor (GGX, alpha 0.2), a small glass ball (smooth dielectric) and a plastic box stand on the glossy floor; all three shadow it. -->
+<!-- ball_over_floor with BSDFs hintegral has no analytic form for (shaded by its Monte Carlo fallback, docs/design.md §8.5): the ball is a rough gold conductor (GGX, alpha 0.2), a small glass ball (smooth dielectric) and a plastic box stand on the glossy floor; all three shadow it. -->
 <scene version="3.0.0">
     <integrator type="hintegral"/>
     <default name="res" value="128"/>

@@ -4,7 +4,7 @@ The analytic value of docs/design.md §1 exists for ``ttphong``, stock ``diffuse
 wrappers of them only. Any other Mitsuba BSDF (``roughconductor``, ``conductor``, ``dielectric``,
 ``plastic``, ``roughplastic``, ``blendbsdf``, ...) is shaded here, lane by lane, with what Mitsuba's
 ``path`` integrator computes at ``max_depth = 2``: the radiance of the lights reached by exactly one
-bounce (docs/design.md §8.6),
+bounce (docs/design.md §8.5),
 
     L = E[ f(w_e) Le(w_e) V(w_e) / p_e(w_e) * m_e ] + E[ f(w_b) Le(w_b) / p_b(w_b) * m_b ],
 

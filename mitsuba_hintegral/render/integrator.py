@@ -43,10 +43,19 @@ direction of the view). This is exactly what Mitsuba's ``path`` integrator (``ma
 converges to with the ``ttphong`` BSDF, so the two can be compared pixel by pixel.
 
 Supported: lights ``ttarea`` and stock ``area`` (constant radiance) on ``rectangle`` shapes and
-flat-shaded triangle meshes (coplanar faces are merged into boundary loops); BSDFs ``ttphong``
-and stock ``diffuse`` (its reflectance as :math:`k_d`), and ``twosided`` wrappers of them. Anything else (an environment, point or
-spot light, a textured area light, another BSDF) is an error at the first render, naming the
-object. Shading is front side only, like the two BSDFs (both sides under ``twosided``).
+flat-shaded triangle meshes (coplanar faces are merged into boundary loops); any other emitter
+(an environment, point or spot light, a textured area light, an area light on a sphere) is an
+error at the first render, naming the object. BSDFs ``ttphong`` and stock ``diffuse`` (its
+reflectance as :math:`k_d`), and ``twosided`` wrappers of them, are shaded analytically, front
+side only like the two BSDFs (both sides under ``twosided``). Surfaces in view with **any other
+BSDF** (``roughconductor``, ``conductor``, ``dielectric``, ``plastic``, ``roughplastic``,
+``blendbsdf``, ...) are shaded by Monte Carlo direct lighting instead, exactly what ``path`` with
+``max_depth=2`` computes there: one emitter sample and one BSDF sample per ``sample()`` call,
+combined by the power heuristic (delta lobes by BSDF sampling alone; light reached through glass
+is a longer path and not counted; ``shadows`` does not apply: these emitter samples always test
+visibility). Those pixels carry Monte Carlo noise like ``path``'s; the
+analytic pixels are unchanged, and a scene without such BSDFs renders as before
+(``mitsuba_hintegral/render/fallback.py``).
 
 **Shadows.** The analytic value :math:`U = \int g\,d\omega` of the lights ignores occluders.
 With ``shadows="residual"`` (the default) the integrator picks one light per sample by its
@@ -76,6 +85,9 @@ stock ``diffuse`` reflectance, the ``ttarea`` / ``area`` radiance and the light 
 Visibility discontinuities are not differentiated, as in Mitsuba's non-projective integrators:
 a silhouette moving across the image (a light or an object edge in view) contributes nothing to
 the gradient.
+On the Monte Carlo (non-analytic BSDF) lanes the derivatives are whatever Mitsuba's BSDF and
+emitter plugins give through their ``sample``/``eval`` (nothing detached, sampled directions not
+reparameterised); they are not validated against finite differences.
 
 .. tabs::
 

@@ -82,7 +82,7 @@ def check_bsdfs(scene):
     """The shapes' BSDFs that the integrator cannot shade analytically (each once, in shape order;
     empty when all are ``ttphong``, ``diffuse`` or ``twosided`` of those). They are shaded by Monte
     Carlo direct lighting (:mod:`.fallback`); no Mitsuba BSDF is an error any more: whatever
-    ``bsdf.sample``/``eval_pdf`` implement, the fallback can use (docs/design.md §8.6)."""
+    ``bsdf.sample``/``eval_pdf`` implement, the fallback can use (docs/design.md §8.5)."""
     other, seen = [], set()
     for shape in scene.shapes():
         b = shape.bsdf()

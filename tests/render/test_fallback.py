@@ -1,5 +1,5 @@
 """The Monte Carlo fallback for BSDFs without an analytic form (render/fallback.py, docs/design.md
-§8.6).
+§8.5).
 
 Its regression against a ``path`` reference is scenes/metal_ball.xml in tests/render/test_regression.py
 (same rule as every scene). Here: which lanes it takes, that the analytic lanes of a mixed scene
@@ -218,7 +218,7 @@ def test_gold_ball_crop_passes(clean):
 ])
 def test_broken_fallback_fails_on_the_rough_metal_ball(clean, monkeypatch, what, patch):
     """Negative controls: each broken fallback fails the regression rule on the gold-ball crop,
-    where the correct one passes (test_gold_ball_crop_passes; figures in docs/design.md §8.6)."""
+    where the correct one passes (test_gold_ball_crop_passes; figures in docs/design.md §8.5)."""
     monkeypatch.setattr(fallback, *patch)
     stats = _gold_ball_stats()
     assert not stats.ok, what + "\n" + "\n".join(stats.lines())
