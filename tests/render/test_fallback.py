@@ -69,8 +69,9 @@ def _diffuse_copy(tmp_path):
 
 
 def _lanes_of(path, shadows, res=40):
-    """hintegral's sample() on one camera ray per pixel of scene ``path`` (seeded sampler), and the
-    position in ``scene.shapes()`` of the shape each ray hits (-1: none)."""
+    """hintegral's sample() on one camera ray per pixel of scene ``path`` (seeded sampler), the
+    shape each ray hits (its bounding box as a tuple; None for a miss) and each shape's BSDF class
+    by the same key (``scene.shapes()`` is not in the same order for every load)."""
     scene = reference.load_scene(path, resolution=(res, res), params={"sampler": "independent"})
     k = res * res
     idx = dr.arange(mi.UInt32, k)
@@ -81,9 +82,13 @@ def _lanes_of(path, shadows, res=40):
     integ = mi.load_dict({"type": "hintegral", "shadows": shadows, "shadow_samples": 2})
     L, _, _ = integ.sample(scene, sampler, ray, None, mi.Bool(True))
     hit = np.array(dr.reinterpret_array(mi.UInt32, scene.ray_intersect(mi.Ray3f(ray)).shape))
-    ids = [int(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(s))[0]) for s in scene.shapes()]
-    where = np.array([ids.index(h) if h in ids else -1 for h in hit])
-    kinds = [s.bsdf().class_name() for s in scene.shapes()]
+
+    def key(s):
+        b = s.bbox()
+        return tuple(round(float(v), 4) for v in (*b.min, *b.max))
+    by_id = {int(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(s))[0]): key(s) for s in scene.shapes()}
+    where = [by_id.get(int(h)) for h in hit]
+    kinds = {key(s): s.bsdf().class_name() for s in scene.shapes()}
     out = np.array(L).T, where, kinds  # (lanes, channels)
     del scene, integ, sampler, L
     return out
@@ -98,10 +103,10 @@ def test_analytic_lanes_are_unchanged(clean, tmp_path, shadows):
     theirs. The other lanes do change (the test sees them)."""
     mixed, where, kinds = _lanes_of(paths.scene("metal_ball"), shadows)
     plain, where2, kinds2 = _lanes_of(_diffuse_copy(tmp_path), shadows)
-    changed = [i for i, (a, b) in enumerate(zip(kinds, kinds2)) if a != b]
-    assert sorted(kinds[i] for i in changed) == ["RoughConductor", "SmoothDielectric", "SmoothPlastic"]
-    assert np.array_equal(where, where2)
-    other = np.isin(where, changed)
+    assert kinds.keys() == kinds2.keys() and where == where2
+    changed = {k for k in kinds if kinds[k] != kinds2[k]}
+    assert sorted(kinds[k] for k in changed) == ["RoughConductor", "SmoothDielectric", "SmoothPlastic"]
+    other = np.array([w in changed for w in where])
     assert 0.02 < other.mean() < 0.2
     assert np.array_equal(mixed[~other], plain[~other])
     # (measured: 2/3 of them; the rest are black in both, e.g. facing away from the light)
