@@ -43,7 +43,7 @@ def kernel_check(mi, mh):
 
 
 OCCLUDED = ("ball_over_floor", "box_two_lights", "coloured_lights", "light_hides_light", "shelf",
-            "star_slot")  # as tests/test_regression.py OCCLUDED
+            "star_slot", "metal_ball")  # as tests/test_regression.py OCCLUDED
 
 
 def scene_checks(reference, compare, exrio):
