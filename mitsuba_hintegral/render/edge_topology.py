@@ -15,6 +15,12 @@ import numpy as np
 
 from . import polygons
 
+#: Per-lane light culling in the integrator's edge loop (docs/design.md §4.4): a lane jumps over a
+#: light group that cannot reach it. ``False`` restores the loop in which every lane visits every
+#: edge (same images; kept for ``tests/render/test_light_culling.py`` and
+#: ``benchmarks/lights_bench.py``, which time both in one run).
+CULL_LIGHTS = True
+
 
 def _indices(P, loop):
     """Vertex indices of a loop's corners (rows of ``P``, matched exactly)."""
@@ -55,10 +61,13 @@ def gather_edges(lights):
     Returns ``None`` without edges, else a dict of Dr.Jit arrays: ``a``, ``b`` (Vector3f, edge
     endpoints), ``normal`` (Vector3f, detached), ``radiance`` (Vector3f), ``last`` (Bool),
     ``center``, ``center_lo`` (Vector3f, each edge's group reference point as two float32
-    parts), ``oa``, ``ob`` (Vector3f, the endpoints as offsets from it), ``radius``, ``fan``
+    parts), ``oa``, ``ob`` (Vector3f, the endpoints as offsets from it; ``oa_detached``, a copy
+    without derivatives for the culling test), ``radius``, ``fan``
     (Float, the group's radius and fan ratio), ``count`` (opaque UInt32), ``E`` (the edge count as a Python int) and ``last_host`` (the
-    ``last`` flags as a numpy array, for host-side buffers built in the same group order) and
-    ``group_radiance`` (Vector3f, one per group, in the same order).
+    ``last`` flags as a numpy array, for host-side buffers built in the same group order),
+    ``group_radiance`` (Vector3f, one per group, in the same order), ``next`` (UInt32, per edge:
+    the index of the first edge of the next group, i.e. one past its group's last edge: the
+    culling loop's jump table) and ``cull`` (:data:`CULL_LIGHTS` when the buffer was made).
     """
     ia, ib, light, groups = [], [], [], []
     for j, shape in enumerate(lights):
@@ -104,7 +113,11 @@ def gather_edges(lights):
     radius = _owned(mi.Float, buf["radius"])
     fan = _owned(mi.Float, buf["fan"])
     last = _owned(mi.Bool, last_host)
-    dr.eval(a, b, oa, ob, rad, normal, last, group_rad)
+    # jump table: for each edge, one past its group's last edge (host: a reverse cumulative scan)
+    ends = np.flatnonzero(last_host)
+    nxt = _owned(UInt, (ends[np.searchsorted(ends, np.arange(E))] + 1).astype(np.uint32))
+    dr.eval(a, b, oa, ob, rad, normal, last, group_rad, nxt)
     return dict(a=a, b=b, center=center, center_lo=center_lo, oa=oa, ob=ob, radius=radius, fan=fan,
+                oa_detached=dr.detach(oa),
                 normal=normal, radiance=rad, last=last, count=dr.opaque(UInt, E), E=E,
-                last_host=last_host, group_radiance=group_rad)
+                last_host=last_host, group_radiance=group_rad, next=nxt, cull=bool(CULL_LIGHTS))

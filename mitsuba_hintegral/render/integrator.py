@@ -146,10 +146,11 @@ def _if(cond, args, true_fn, false_fn, label, both=None):
     return dr.if_stmt(args=args, cond=cond, true_fn=true_fn, false_fn=false_fn, label=label)
 
 
-def _group_start(edges, i, x, shade, N, R, n1, oa, nf):
+def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False):
     """(p, |p|, rho, fan rule for the diffuse term, for the specular term) of the light group
     starting at edge ``i``: p = c - x from c = center + center_lo (rounded about once, however
-    large |x| is), rho = radius / |p|."""
+    large |x| is), rho = radius / |p|; with ``cull``, also whether the group cannot reach the
+    lane (:func:`_culled`)."""
     p = (dr.gather(mi.Vector3f, edges["center"], i) - x
          + dr.gather(mi.Vector3f, edges["center_lo"], i))
     pn = dr.norm(p)
@@ -163,7 +164,29 @@ def _group_start(edges, i, x, shade, N, R, n1, oa, nf):
             N, R, p / pn, rho, dr.gather(mi.Float, edges["fan"], i), n1, edges["log_budget"]),
         lambda p, pn, rho, n1, i, N, R: (mi.Bool(False), mi.Bool(False)),
         label="hintegral_small_light")
-    return p, pn, rho, small_d, small_s
+    if not cull:
+        return p, pn, rho, small_d, small_s
+    return p, pn, rho, small_d, small_s, _culled(edges, i, shade, N, p, pn, nf)
+
+
+def _culled(edges, i, shade, N, p, pn, nf):
+    """Lanes that the light group starting at edge ``i`` cannot reach, where the edge loop's value
+    of the group is exactly 0 (docs/design.md §4.4):
+
+    * the shading point is not in front of the light's plane (a one-sided light seen from
+      behind): the loop's own test on the group's last edge, ``front`` (the group's value is
+      masked by it there), repeated here bit for bit;
+    * the light lies entirely below the surface's horizon: its bounding sphere (centre p,
+      radius r) below N's plane with a margin, N.p < -(1.001 r + 1e-5 (|p| + r)), that exceeds
+      the float32 rounding of every corner's N.(p + o) (a few ulp of |p| + r), so every corner is
+      below N's horizon in the loop's own arithmetic as well: every diffuse and specular edge term
+      (clipped to N) is then 0, and so are the fan rule's diffuse nodes.
+    """
+    last_oa = dr.gather(mi.Vector3f, edges["oa_detached"], dr.gather(mi.UInt32, edges["next"], i) - 1)
+    facing = shade & (dr.dot(-(p + last_oa), nf) > 0)
+    r = dr.gather(mi.Float, edges["radius"], i)
+    below = dr.dot(N, p) < -(r * 1.001 + 1e-5 * (pn + r))
+    return ~facing | below
 
 
 def _small_flags(N, R, p_hat, rho, fan, n1, log_budget):
@@ -235,6 +258,30 @@ def _specular(R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s, tol, method):
         label="hintegral_specular_form")
 
 
+def _first_edge(edges, shade):
+    """Where a lane's walk over the edge buffer starts: at edge 0, or with culling past the last
+    edge for lanes that shade nothing (their value is 0)."""
+    if edges.get("cull", False):
+        return dr.select(shade, mi.UInt32(0), edges["count"])
+    return mi.UInt32(0)
+
+
+def _edge_form(R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front, has_spec, tol,
+               method):
+    """(diffuse T_e, specular T_e, specular Phi_e) of one edge, by the small-light forms for
+    rho < RHO_MAX, else by the plain edge form (one branch per edge)."""
+    return _if(
+        rho < small_light.RHO_MAX,
+        (R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front),
+        lambda *a: _small_light_edge(*a, has_spec, tol, method),
+        lambda *a: _plain_edge(*a, has_spec, tol, method),
+        label="hintegral_edge_form")
+
+
+def _no_edge(*args):
+    return mi.Float(0), mi.Float(0), mi.Float(0)
+
+
 @dr.syntax
 def _edge_sums(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method):
     """The analytic value of every light group at the shading points, summed (a Color3f), and the
@@ -243,10 +290,18 @@ def _edge_sums(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method
     One symbolic loop over the flat edge buffer (docs/design.md §4.4); a group's value is complete
     at its ``last`` edge. n1, x, N, R are loop state although the loop does not change them: Dr.Jit
     1.5's reverse-mode replay failed on AD values that a loop captures and hands on to nested
-    conditionals (docs/design.md §9); ``max_iterations`` is the replay's trip count.
+    conditionals (docs/design.md §9); ``max_iterations`` is the replay's trip count (an upper
+    bound: with culling, lanes take fewer).
+
+    With culling (``edges["cull"]``), a lane tests each group on its first edge and, where the
+    group cannot reach it (:func:`_culled`: its value there is exactly 0), jumps to the next
+    group's first edge (``edges["next"]``) instead of visiting its edges; lanes that shade nothing
+    visit none. The edge terms are computed only on lanes in front of the light (the others' are
+    0 and masked anyway), so packets behind a light skip them.
     """
+    cull = edges.get("cull", False)
     zero = dr.zeros(mi.Float, dr.width(x))
-    i = mi.UInt32(0)                     # edge index
+    i = _first_edge(edges, shade)        # edge index
     Td = mi.Float(zero)                  # diffuse edge sum of the current group
     Ts = mi.Float(zero)                  # specular edge sum of the current group
     Ps = mi.Float(zero)                  # azimuth sum of the current group (its winding)
@@ -267,23 +322,35 @@ def _edge_sums(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method
         nf = dr.gather(mi.Vector3f, edges["normal"], i)
         last = dr.gather(mi.Bool, edges["last"], i)
         # per group, on its first edge: the offset p of its reference point and the fan-rule
-        # flags (docs/design.md §10); detached, since they only choose the forms (every
-        # derivative flows through oa, ob, n1, N and R)
-        p, pn, rho, small_du, small_su = _group_state(
+        # flags (docs/design.md §10), with culling whether to skip it; detached, since they only
+        # choose the forms (every derivative flows through oa, ob, n1, N and R)
+        p, pn, rho, small_du, small_su, skip = _group_state(
             edges, i, first, shade, p, pn, rho, small_du, small_su,
-            *dr.detach((x, N, R, n1, oa)), nf, dr.grad_enabled(oa, ob, n1, N, R))
+            *dr.detach((x, N, R, n1, oa)), nf, dr.grad_enabled(oa, ob, n1, N, R), cull)
         pa, pb = p + oa, p + ob
         front = shade & (dr.dot(-pa, nf) > 0)
         d = -nf
         c0 = horizon_center(N, d)
-        # lights with rho < RHO_MAX (decided per group) take the small-light forms, the others
-        # the plain edge form (one branch per edge)
-        td, ts, ps = _if(
-            (rho < small_light.RHO_MAX) & front,
-            (R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_du != 0, small_su != 0, front),
-            lambda *a: _small_light_edge(*a, has_spec, tol, method),
-            lambda *a: _plain_edge(*a, has_spec, tol, method),
-            label="hintegral_edge_form")
+        if dr.hint(cull, mode="scalar"):
+            go = skip == 0
+            front &= go
+            # edge terms only on lanes in front of the light and not culled
+            td, ts, ps = _if(
+                front, (R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_du != 0, small_su != 0, front),
+                lambda *a: _edge_form(*a, has_spec, tol, method), _no_edge,
+                label="hintegral_edge_front")
+            # a culled group: on to the next group's first edge
+            i_next = dr.select(go, i + 1, dr.gather(mi.UInt32, edges["next"], i, ~go))
+        else:
+            # lights with rho < RHO_MAX (decided per group) take the small-light forms, the others
+            # the plain edge form (one branch per edge)
+            td, ts, ps = _if(
+                (rho < small_light.RHO_MAX) & front,
+                (R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_du != 0, small_su != 0, front),
+                lambda *a: _small_light_edge(*a, has_spec, tol, method),
+                lambda *a: _plain_edge(*a, has_spec, tol, method),
+                label="hintegral_edge_form")
+            i_next = i + 1
         Td += td
         Ts += ts
         Ps += ps
@@ -299,27 +366,30 @@ def _edge_sums(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method
         Td = dr.select(last, 0, Td)
         Ts = dr.select(last, 0, Ts)
         Ps = dr.select(last, 0, Ps)
-        i += 1
+        i = i_next
     return acc, res
 
 
-def _group_state(edges, i, first, shade, p, pn, rho, small_du, small_su, x, N, R, n1, oa, nf, ad):
-    """(p, |p|, rho, diffuse flag, specular flag) of the group that edge ``i`` belongs to:
-    recomputed on the group's first edge (:func:`_group_start`), kept otherwise (detached)."""
+def _group_state(edges, i, first, shade, p, pn, rho, small_du, small_su, x, N, R, n1, oa, nf, ad,
+                 cull=False):
+    """(p, |p|, rho, diffuse flag, specular flag, culled) of the group that edge ``i`` belongs to:
+    recomputed on the group's first edge (:func:`_group_start`), kept otherwise (detached);
+    ``culled`` (UInt32) is nonzero only on a first edge the lane skips (always 0 without
+    ``cull``)."""
     one = mi.UInt32(1)
     with dr.suspend_grad():
         # (see _if: differentiated renders evaluate both branches)
         new = _if(first, (p, pn, rho, small_du, small_su, i, oa, nf, x, N, R, n1),
                   lambda p, pn, rho, sd, ss, i, oa, nf, x, N, R, n1: _flags_as_uint(
-                      _group_start(edges, i, x, shade, N, R, n1, oa, nf), one),
-                  lambda p, pn, rho, sd, ss, i, oa, nf, x, N, R, n1: (p, pn, rho, sd, ss),
+                      _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull), one),
+                  lambda p, pn, rho, sd, ss, i, oa, nf, x, N, R, n1: (
+                      (p, pn, rho, sd, ss) + ((mi.UInt32(0),) if cull else ())),
                   label="hintegral_group", both=ad)
-    return new
+    return new if cull else new + (mi.UInt32(0),)
 
 
 def _flags_as_uint(g, one):
-    p, pn, rho, sd, ss = g
-    return p, pn, rho, dr.select(sd, one, 0), dr.select(ss, one, 0)
+    return g[:3] + tuple(dr.select(f, one, 0) for f in g[3:])
 
 
 def define():
