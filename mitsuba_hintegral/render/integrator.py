@@ -101,7 +101,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..kernel.arc import level
 from . import adjoint, edge_topology, shadows, small_light
-from .geometry import clipped_edge_terms, close_polygon, horizon_center
+from .geometry import clipped_edge_terms, close_polygon, edge_lambert, edge_term, horizon_center
 from .scene_support import check_bsdfs, light_shapes
 
 METHODS = ("arc", "paper")
@@ -258,50 +258,184 @@ def _specular(R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s, tol, method):
         label="hintegral_specular_form")
 
 
-def _first_edge(edges, shade):
-    """Where a lane's walk over the edge buffer starts: at edge 0, or with culling past the last
-    edge for lanes that shade nothing (their value is 0)."""
-    if edges.get("cull", False):
-        return dr.select(shade, mi.UInt32(0), edges["count"])
-    return mi.UInt32(0)
-
-
-def _edge_form(R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front, has_spec, tol,
+def _edge_form(R, N, d, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front, has_spec, tol,
                method):
     """(diffuse T_e, specular T_e, specular Phi_e) of one edge, by the small-light forms for
-    rho < RHO_MAX, else by the plain edge form (one branch per edge)."""
+    rho < RHO_MAX, else by the plain edge form (one branch per edge); c0, the horizon point of
+    the light's side ``d`` (geometry.horizon_center), is formed only where a form needs it."""
     return _if(
         rho < small_light.RHO_MAX,
-        (R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front),
-        lambda *a: _small_light_edge(*a, has_spec, tol, method),
-        lambda *a: _plain_edge(*a, has_spec, tol, method),
+        (R, N, d, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front),
+        lambda R, N, d, *a: _small_light_edge(R, N, horizon_center(N, d), *a, has_spec, tol, method),
+        lambda *a: _split_edge(*a, has_spec, tol, method),
         label="hintegral_edge_form")
+
+
+def _split_edge(R, N, d, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front, has_spec, tol,
+                method):
+    """The plain edge form, with the common case of an edge wholly above N's horizon (both ends,
+    N.pa >= 0 and N.pb >= 0, the clipped form's own test) apart: nothing to clip there, so the
+    terms are the unclipped ones (the clipped form's body plus a horizon term that is exactly 0),
+    the same numbers without the horizon arc's and the cut point's work."""
+    above = (dr.dot(N, pa) >= 0) & (dr.dot(N, pb) >= 0)
+    return _if(
+        above, (R, N, d, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front),
+        lambda R, N, d, pa, pb, n1, p, pn, rho, oa, ob, sd, ss, front: _above_edge(
+            R, N, pa, pb, n1, front, has_spec, tol, method),
+        lambda R, N, d, *a: _plain_edge(R, N, horizon_center(N, d), *a, has_spec, tol, method),
+        label="hintegral_edge_above")
+
+
+def _above_edge(R, N, pa, pb, n1, front, has_spec, tol, method):
+    """:func:`_plain_edge` for an edge wholly above N's horizon."""
+    td = edge_lambert(N, pa, pb)
+    ts, ps = _if(
+        front & has_spec, (R, pa, pb, n1),
+        lambda R, pa, pb, n1: edge_term(R, pa, pb, n1, tol, True, method),
+        lambda R, pa, pb, n1: (mi.Float(0), mi.Float(0)),
+        label="hintegral_specular_above")
+    return td, ts, ps
 
 
 def _no_edge(*args):
     return mi.Float(0), mi.Float(0), mi.Float(0)
 
 
-@dr.syntax
 def _edge_sums(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method):
     """The analytic value of every light group at the shading points, summed (a Color3f), and the
-    shadow reservoir after offering it every group (``res``; ``None`` without shadows).
+    shadow reservoir after offering it every group (``res``; ``None`` without shadows): by
+    :func:`_edge_sums_culled`, or by :func:`_edge_sums_unculled` where the edge buffer was made
+    with ``edge_topology.CULL_LIGHTS = False``."""
+    fn = _edge_sums_culled if edges.get("cull", False) else _edge_sums_unculled
+    return fn(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method)
+
+
+@dr.syntax
+def _edge_sums_culled(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method):
+    """:func:`_edge_sums` by one symbolic loop over the flat edge buffer (docs/design.md §4.4); a group's value is complete
+    at its ``last`` edge. n1, x, N, R are loop state although the loop does not change them: Dr.Jit
+    1.5's reverse-mode replay failed on AD values that a loop captures and hands on to nested
+    conditionals (docs/design.md §9); ``max_iterations`` is the replay's trip count (an upper
+    bound: lanes that skip groups take fewer).
+
+    Culling: a lane tests each group on its first edge and, where the group cannot reach it
+    (:func:`_culled`: its value there is exactly 0), jumps to the next group's first edge
+    (``edges["next"]``) instead of visiting its edges; lanes that shade nothing visit none. The
+    edge terms are computed only on lanes in front of the light (the others' are 0 and masked),
+    the group's value only on its last edge, so packets with no lane there skip that work.
+    """
+    ad = dr.grad_enabled(edges["oa"], edges["ob"], n1, N, R)
+    zero = dr.zeros(mi.Float, dr.width(x))
+    i = dr.select(shade, mi.UInt32(0), edges["count"])   # edge index (past the end: no edges)
+    Td = mi.Float(zero)                  # diffuse edge sum of the current group
+    Ts = mi.Float(zero)                  # specular edge sum of the current group
+    Ps = mi.Float(zero)                  # azimuth sum of the current group (its winding)
+    acc = mi.Color3f(0)                  # the finished groups' analytic values
+    # flags as UInt32: Bool loop state broke Dr.Jit 1.5's reverse-mode loop recording (its stored
+    # trajectories hold masks as bytes)
+    first_u = dr.full(mi.UInt32, 1, dr.width(x))   # 1 on a group's first edge
+    small_du = dr.zeros(mi.UInt32, dr.width(x))    # the group's fan-rule flag, diffuse term
+    small_su = dr.zeros(mi.UInt32, dr.width(x))    # the same, specular term
+    p = mi.Vector3f(zero)                # the group's reference point relative to x
+    pn = mi.Float(zero)                  # its distance
+    rho = mi.Float(zero)                 # the group's angular radius (radius / distance)
+    nf = mi.Vector3f(zero)               # the group's front normal
+    while dr.hint(i < edges["count"], label="hintegral_edges", max_iterations=edges["E"],
+                  exclude=[edges, sb, tol, method]):
+        oa = dr.gather(mi.Vector3f, edges["oa"], i)
+        ob = dr.gather(mi.Vector3f, edges["ob"], i)
+        last = dr.gather(mi.Bool, edges["last"], i)
+        # per group, on its first edge: its normal, the offset p of its reference point, the
+        # fan-rule flags (docs/design.md §10) and whether to skip it; detached, since they only
+        # choose the forms (every derivative flows through oa, ob, n1, N and R)
+        p, pn, rho, small_du, small_su, nf, skip = _group_entry(
+            edges, i, first_u != 0, shade, (p, pn, rho, small_du, small_su, nf),
+            *dr.detach((x, N, R, n1, oa)), ad)
+        go = skip == 0
+        pa, pb = p + oa, p + ob
+        front = go & shade & (dr.dot(-pa, nf) > 0)
+        d = -nf
+        # edge terms only on lanes in front of the light (not culled)
+        td, ts, ps = _if(
+            front, (R, N, d, pa, pb, n1, p, pn, rho, oa, ob, small_du != 0, small_su != 0, front),
+            lambda *a: _edge_form(*a, has_spec, tol, method), _no_edge,
+            label="hintegral_edge_front")
+        Td += td
+        Ts += ts
+        Ps += ps
+        # (a differentiated render gathers the radiance here: captured by the conditional, its
+        # gradient would be lost, docs/design.md §9)
+        rad = mi.Color3f(dr.gather(mi.Vector3f, edges["radiance"], i)) if ad else None
+        acc, res = _close_group(last & front, acc, res, rad, Td, Ts, Ps, R, d, kd, ks, has_spec,
+                                i, edges, sb, ad)
+        Td = dr.select(last, 0, Td)
+        Ts = dr.select(last, 0, Ts)
+        Ps = dr.select(last, 0, Ps)
+        first_u = dr.select(last | ~go, mi.UInt32(1), mi.UInt32(0))
+        # a culled group: on to the next group's first edge
+        i = dr.select(go, i + 1, dr.gather(mi.UInt32, edges["next"], i, ~go))
+    return acc, res
+
+
+def _close_group(done, acc, res, rad, Td, Ts, Ps, R, d, kd, ks, has_spec, i, edges, sb, ad):
+    """(acc, res) after the group whose last edge is ``i`` on lanes ``done``: its value
+    rad (k_d |Td| + k_s I_s) / (2 pi) added to ``acc`` and offered to the shadow reservoir ``res``
+    (None without shadows). Elsewhere both are kept, which is what adding 0 and offering a weight
+    of 0 would give (shadows.reservoir_step leaves a reservoir as it is for w = 0). ``rad``: the
+    radiance at ``i``, or None to gather it here (primal renders)."""
+    has_res, has_rad = res is not None, rad is not None
+
+    def close(acc, res, rad, Td, Ts, Ps, R, d, kd, ks, has_spec, i):
+        if not has_rad:
+            rad = mi.Color3f(dr.gather(mi.Vector3f, edges["radiance"], i))
+        Is = dr.select(has_spec, close_polygon(Ts, Ps, R, d), 0)
+        contrib = rad * (kd * dr.abs(Td) + ks * Is) * (0.5 / math.pi)
+        if has_res:
+            # (detached: the light choice is part of the sampling, not differentiated)
+            res = shadows.reservoir_step(
+                res, mi.Bool(True), dr.gather(mi.UInt32, sb["gid"], i),
+                *dr.detach((contrib, rad * kd * dr.abs(Td), rad * ks * Is, Is * (0.5 / math.pi))))
+        return acc + contrib, res
+
+    # (no None among a conditional's arguments: an absent res or rad enters as ())
+    both = ad or dr.grad_enabled(acc, Td, Ts, kd, ks)
+    acc, res = _if(done, (acc, res if has_res else (), rad if has_rad else (),
+                          Td, Ts, Ps, R, d, kd, ks, has_spec, i),
+                   close, lambda acc, res, *a: (acc, res), label="hintegral_close", both=both)
+    return acc, res if has_res else None
+
+
+def _group_entry(edges, i, first, shade, state, x, N, R, n1, oa, ad):
+    """(p, |p|, rho, diffuse flag, specular flag, normal, culled) of the group that edge ``i``
+    belongs to: computed on the group's first edge (:func:`_group_start`), else ``state`` kept
+    (detached); ``culled`` (UInt32) is nonzero on a first edge the lane skips."""
+    one = mi.UInt32(1)
+
+    def enter(p, pn, rho, sd, ss, nf, i, oa, x, N, R, n1):
+        nf = dr.gather(mi.Vector3f, edges["normal"], i)
+        p, pn, rho, sd, ss, skip = _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=True)
+        u = lambda f: dr.select(f, one, 0)
+        return p, pn, rho, u(sd), u(ss), nf, u(skip)
+
+    with dr.suspend_grad():
+        # (see _if: differentiated renders evaluate both branches)
+        return _if(first, tuple(state) + (i, oa, x, N, R, n1), enter,
+                   lambda p, pn, rho, sd, ss, nf, *a: (p, pn, rho, sd, ss, nf, mi.UInt32(0)),
+                   label="hintegral_group", both=ad)
+
+
+@dr.syntax
+def _edge_sums_unculled(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method):
+    """:func:`_edge_sums` without culling: every lane visits every edge (the loop as it was before
+    docs/design.md §4.4's culling; ``edge_topology.CULL_LIGHTS = False``). Same values.
 
     One symbolic loop over the flat edge buffer (docs/design.md §4.4); a group's value is complete
     at its ``last`` edge. n1, x, N, R are loop state although the loop does not change them: Dr.Jit
     1.5's reverse-mode replay failed on AD values that a loop captures and hands on to nested
-    conditionals (docs/design.md §9); ``max_iterations`` is the replay's trip count (an upper
-    bound: with culling, lanes take fewer).
-
-    With culling (``edges["cull"]``), a lane tests each group on its first edge and, where the
-    group cannot reach it (:func:`_culled`: its value there is exactly 0), jumps to the next
-    group's first edge (``edges["next"]``) instead of visiting its edges; lanes that shade nothing
-    visit none. The edge terms are computed only on lanes in front of the light (the others' are
-    0 and masked anyway), so packets behind a light skip them.
+    conditionals (docs/design.md §9); ``max_iterations`` is the replay's trip count.
     """
-    cull = edges.get("cull", False)
     zero = dr.zeros(mi.Float, dr.width(x))
-    i = _first_edge(edges, shade)        # edge index
+    i = mi.UInt32(0)                     # edge index
     Td = mi.Float(zero)                  # diffuse edge sum of the current group
     Ts = mi.Float(zero)                  # specular edge sum of the current group
     Ps = mi.Float(zero)                  # azimuth sum of the current group (its winding)
@@ -322,35 +456,23 @@ def _edge_sums(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method
         nf = dr.gather(mi.Vector3f, edges["normal"], i)
         last = dr.gather(mi.Bool, edges["last"], i)
         # per group, on its first edge: the offset p of its reference point and the fan-rule
-        # flags (docs/design.md §10), with culling whether to skip it; detached, since they only
-        # choose the forms (every derivative flows through oa, ob, n1, N and R)
-        p, pn, rho, small_du, small_su, skip = _group_state(
+        # flags (docs/design.md §10); detached, since they only choose the forms (every
+        # derivative flows through oa, ob, n1, N and R)
+        p, pn, rho, small_du, small_su = _group_state(
             edges, i, first, shade, p, pn, rho, small_du, small_su,
-            *dr.detach((x, N, R, n1, oa)), nf, dr.grad_enabled(oa, ob, n1, N, R), cull)
+            *dr.detach((x, N, R, n1, oa)), nf, dr.grad_enabled(oa, ob, n1, N, R))
         pa, pb = p + oa, p + ob
         front = shade & (dr.dot(-pa, nf) > 0)
         d = -nf
         c0 = horizon_center(N, d)
-        if dr.hint(cull, mode="scalar"):
-            go = skip == 0
-            front &= go
-            # edge terms only on lanes in front of the light and not culled
-            td, ts, ps = _if(
-                front, (R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_du != 0, small_su != 0, front),
-                lambda *a: _edge_form(*a, has_spec, tol, method), _no_edge,
-                label="hintegral_edge_front")
-            # a culled group: on to the next group's first edge
-            i_next = dr.select(go, i + 1, dr.gather(mi.UInt32, edges["next"], i, ~go))
-        else:
-            # lights with rho < RHO_MAX (decided per group) take the small-light forms, the others
-            # the plain edge form (one branch per edge)
-            td, ts, ps = _if(
-                (rho < small_light.RHO_MAX) & front,
-                (R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_du != 0, small_su != 0, front),
-                lambda *a: _small_light_edge(*a, has_spec, tol, method),
-                lambda *a: _plain_edge(*a, has_spec, tol, method),
-                label="hintegral_edge_form")
-            i_next = i + 1
+        # lights with rho < RHO_MAX (decided per group) take the small-light forms, the others
+        # the plain edge form (one branch per edge)
+        td, ts, ps = _if(
+            (rho < small_light.RHO_MAX) & front,
+            (R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_du != 0, small_su != 0, front),
+            lambda *a: _small_light_edge(*a, has_spec, tol, method),
+            lambda *a: _plain_edge(*a, has_spec, tol, method),
+            label="hintegral_edge_form")
         Td += td
         Ts += ts
         Ps += ps
@@ -366,30 +488,27 @@ def _edge_sums(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method
         Td = dr.select(last, 0, Td)
         Ts = dr.select(last, 0, Ts)
         Ps = dr.select(last, 0, Ps)
-        i = i_next
+        i += 1
     return acc, res
 
 
-def _group_state(edges, i, first, shade, p, pn, rho, small_du, small_su, x, N, R, n1, oa, nf, ad,
-                 cull=False):
-    """(p, |p|, rho, diffuse flag, specular flag, culled) of the group that edge ``i`` belongs to:
-    recomputed on the group's first edge (:func:`_group_start`), kept otherwise (detached);
-    ``culled`` (UInt32) is nonzero only on a first edge the lane skips (always 0 without
-    ``cull``)."""
+def _group_state(edges, i, first, shade, p, pn, rho, small_du, small_su, x, N, R, n1, oa, nf, ad):
+    """(p, |p|, rho, diffuse flag, specular flag) of the group that edge ``i`` belongs to:
+    recomputed on the group's first edge (:func:`_group_start`), kept otherwise (detached)."""
     one = mi.UInt32(1)
     with dr.suspend_grad():
         # (see _if: differentiated renders evaluate both branches)
         new = _if(first, (p, pn, rho, small_du, small_su, i, oa, nf, x, N, R, n1),
                   lambda p, pn, rho, sd, ss, i, oa, nf, x, N, R, n1: _flags_as_uint(
-                      _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull), one),
-                  lambda p, pn, rho, sd, ss, i, oa, nf, x, N, R, n1: (
-                      (p, pn, rho, sd, ss) + ((mi.UInt32(0),) if cull else ())),
+                      _group_start(edges, i, x, shade, N, R, n1, oa, nf), one),
+                  lambda p, pn, rho, sd, ss, i, oa, nf, x, N, R, n1: (p, pn, rho, sd, ss),
                   label="hintegral_group", both=ad)
-    return new if cull else new + (mi.UInt32(0),)
+    return new
 
 
 def _flags_as_uint(g, one):
-    return g[:3] + tuple(dr.select(f, one, 0) for f in g[3:])
+    p, pn, rho, sd, ss = g
+    return p, pn, rho, dr.select(sd, one, 0), dr.select(ss, one, 0)
 
 
 def define():
