@@ -1,7 +1,9 @@
 """A room lit by many rectangle lights, for the light-culling test and ``benchmarks/lights_bench.py``.
 
 A 4 x 3 x 6 room (y up, the lights over its back 4 x 4): a glossy ``ttphong`` floor, ``diffuse`` walls and ceiling, no front wall
-(the camera stands there, looking at the back wall; every pixel sees a surface). Of ``n`` lights,
+(the camera stands there, looking at the back wall; every pixel sees a surface), a glossy ball
+and a diffuse box on the floor (surfaces of every orientation: many lights lie below their
+horizon, many straddle it). Of ``n`` lights,
 ``n // 4`` are on the side and back walls, alternately facing into the room and facing up
 (uplights: the floor and the lower walls are behind them), the rest hang just below the ceiling
 facing down on a grid (the ceiling is behind them). So every light is behind some surfaces and
@@ -72,6 +74,11 @@ def room(mi, n, res=64, spp=1, shadows="none", sampler="independent"):
                   "bsdf": gray([0.6, 0.4, 0.4])},
          "right": {"type": "rectangle", "to_world": _rect(T, [2, 1.5, 1], [3.05, 1.55], "-x"),
                    "bsdf": gray([0.4, 0.4, 0.6])}}
+    d["ball"] = {"type": "sphere", "center": [0.8, 0.5, -0.6], "radius": 0.5,
+                 "bsdf": {"type": "ttphong", "exponent": 20.0, "specular_reflectance": 0.4,
+                          "diffuse_reflectance": {"type": "rgb", "value": [0.3, 0.4, 0.6]}}}
+    d["box"] = {"type": "cube", "to_world": T().translate([-0.9, 0.35, 0.2]) @ T().rotate([0, 1, 0], 25)
+                @ T().scale(0.35), "bsdf": gray([0.5, 0.6, 0.4])}
     for k, (c, half, facing) in enumerate(light_positions(n)):
         d[f"light{k}"] = {"type": "rectangle", "to_world": _rect(T, c, half, facing),
                           "emitter": {"type": "ttarea", "radiance": {"type": "rgb", "value": [8.0 / math.sqrt(n)] * 3}}}
