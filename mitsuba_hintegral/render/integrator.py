@@ -150,23 +150,24 @@ def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False):
     """(p, |p|, rho, fan rule for the diffuse term, for the specular term) of the light group
     starting at edge ``i``: p = c - x from c = center + center_lo (rounded about once, however
     large |x| is), rho = radius / |p|; with ``cull``, also whether the group cannot reach the
-    lane (:func:`_culled`)."""
+    lane (:func:`_culled`; the fan-rule flags, which it would not use, are then not formed)."""
     p = (dr.gather(mi.Vector3f, edges["center"], i) - x
          + dr.gather(mi.Vector3f, edges["center_lo"], i))
     pn = dr.norm(p)
     rho = dr.gather(mi.Float, edges["radius"], i) / pn
     front = shade & (dr.dot(-(p + oa), nf) > 0)
+    skip = _culled(edges, i, shade, N, p, pn, nf) if cull else mi.Bool(False)
     # (every array the branches read is passed as an argument: Dr.Jit 1.5's reverse-mode AD
     # emitted invalid code for AD values captured by a conditional inside the edge loop)
     small_d, small_s = _if(
-        front & (rho < small_light.RHO_MAX), (p, pn, rho, n1, i, N, R),
+        front & ~skip & (rho < small_light.RHO_MAX), (p, pn, rho, n1, i, N, R),
         lambda p, pn, rho, n1, i, N, R: _small_flags(
             N, R, p / pn, rho, dr.gather(mi.Float, edges["fan"], i), n1, edges["log_budget"]),
         lambda p, pn, rho, n1, i, N, R: (mi.Bool(False), mi.Bool(False)),
         label="hintegral_small_light")
     if not cull:
         return p, pn, rho, small_d, small_s
-    return p, pn, rho, small_d, small_s, _culled(edges, i, shade, N, p, pn, nf)
+    return p, pn, rho, small_d, small_s, skip
 
 
 def _culled(edges, i, shade, N, p, pn, nf):
