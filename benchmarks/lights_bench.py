@@ -10,8 +10,9 @@ sum alone (the shadow rays' cost does not depend on the number of lights). Indep
 For each (lights, resolution): ``edge_topology.CULL_LIGHTS`` False (every lane visits every edge,
 the loop before docs/design.md §4.4's culling) and True, timed interleaved in one run (kernel time
 of one evaluated ``mi.render`` after a warm-up that compiles, the sum of the kernels'
-``execution_time``, minimum over the rounds), and their images compared (``identical``: equal
-bit for bit).
+``execution_time``; minimum over the rounds, each round one frame of each back to back), and
+their images compared (``identical``: equal bit for bit). The speed-up is the median over the
+rounds of each round's after/before ratio (on a shared machine the load moves between rounds).
 
 Run ``python benchmarks/lights_bench.py [--quick]`` or through ``run.py --only lights``.
 """
@@ -24,7 +25,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _util  # noqa: E402
 
-CONFIG = {"full": dict(lights=[1, 4, 16, 64], res=[256, 512], reps=3),
+CONFIG = {"full": dict(lights=[1, 4, 16, 64], res=[256, 512], reps=5),
           "quick": dict(lights=[1, 4, 16, 64], res=[256], reps=2)}
 
 
@@ -49,17 +50,28 @@ def run(quick=False):
                         return mi.render(scene, seed=1)
                     return f
                 load0 = os.getloadavg()[0]
-                stats, outs = _util.time_group({"all_edges": frame(False), "culled": frame(True)},
-                                               cfg["reps"])
+                fns = {"all_edges": frame(False), "culled": frame(True)}
+                for fn in fns.values():          # warm-up: compiles
+                    _util.kernel_seconds(fn)
+                ks = {k: [] for k in fns}
+                outs = {}
+                for _ in range(cfg["reps"]):     # rounds: before, after, back to back
+                    for k, fn in fns.items():
+                        t, _, outs[k] = _util.kernel_seconds(fn)
+                        ks[k].append(t)
+                ratios = [b / a for a, b in zip(ks["all_edges"], ks["culled"])]
                 a, b = np.array(outs["all_edges"]), np.array(outs["culled"])
                 row = {"lights": n, "res": res, "identical": bool(np.array_equal(a, b)),
                        "max_abs_diff": float(np.max(np.abs(a - b))),
                        "load_avg_before": load0, "load_avg_after": os.getloadavg()[0]}
                 for k in ("all_edges", "culled"):
-                    row[k + "_kernel_s"] = stats[k]["kernel_s_min"]
-                    row[k + "_kernel_s_median"] = stats[k]["kernel_s_median"]
-                    row[k + "_ms_per_light"] = stats[k]["kernel_s_min"] * 1e3 / n
-                row["culled_over_all_edges"] = row["culled_kernel_s"] / row["all_edges_kernel_s"]
+                    row[k + "_kernel_s"] = min(ks[k])
+                    row[k + "_kernel_s_median"] = float(np.median(ks[k]))
+                    row[k + "_ms_per_light"] = min(ks[k]) * 1e3 / n
+                # the ratio of each round's two frames (taken seconds apart, under the same load),
+                # median over the rounds: steadier than the ratio of minima on a loaded machine
+                row["culled_over_all_edges"] = float(np.median(ratios))
+                row["round_ratios"] = ratios
                 rows.append(row)
                 print(f"{res}² {n:3d} lights: all edges {row['all_edges_kernel_s'] * 1e3:7.1f} ms, "
                       f"culled {row['culled_kernel_s'] * 1e3:7.1f} ms ({row['culled_over_all_edges']:.2f}×), "
@@ -87,8 +99,8 @@ def markdown(res):
     lines = ["### Frame cost against the number of lights (`benchmarks/lights_bench.py`)", "",
              f"Scene: {res['scene']}. Kernel time of one frame (min of {res['config']['reps']} rounds "
              "after a warm-up), the loop that visits every edge (before) and the culled loop (after) "
-             "timed interleaved in one run; `identical`: the two images equal bit for bit. Load average "
-             "before → after each row.", "",
+             "timed back to back in each round; after/before: the median of the rounds' ratios; "
+             "`identical`: the two images equal bit for bit. Load average before → after each row.", "",
              "| res | lights | before: kernel | per light | after: kernel | per light | after/before | identical | load |",
              "|---:|---:|---:|---:|---:|---:|---:|:---:|---:|"]
     for r in res["rows"]:

@@ -1,8 +1,8 @@
 """Entry point of ``make bench``: the kernel and render benchmarks, and results/SUMMARY.md.
 
-    python benchmarks/run.py [--quick] [--only kernel|render|shadow|sampler]
+    python benchmarks/run.py [--quick] [--only kernel|render|shadow|sampler|lights]
 
-Writes ``benchmarks/results/{kernel,render,shadow,sampler}.json``, ``kernel_error.png``, ``render_rmse.png`` and
+Writes ``benchmarks/results/{kernel,render,shadow,sampler,lights}.json``, ``kernel_error.png``, ``render_rmse.png`` and
 ``SUMMARY.md`` (a Markdown section for the README, built from whichever JSON files exist, so
 ``--only`` refreshes one half and keeps the other). See the docstrings of ``kernel_bench.py`` and
 ``render_bench.py`` / ``shadow_bench.py`` for what is measured and how.
@@ -16,20 +16,22 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _util  # noqa: E402
 
 
-def summary(kernel, render, command, seconds, shadow=None, sampler=None):
+def summary(kernel, render, command, seconds, shadow=None, sampler=None, lights=None):
     """SUMMARY.md from the result dicts (any may be None)."""
     import kernel_bench
+    import lights_bench
     import render_bench
     import sampler_bench
     import shadow_bench
-    m = (kernel or render or shadow or sampler)["machine"]
+    m = (kernel or render or shadow or sampler or lights)["machine"]
     lines = ["## Benchmarks", "",
              f"Machine: {m['cpu']}, {m['cores']} cores (Dr.Jit {m['drjit']} LLVM backend, "
              f"{m['drjit_threads']} threads), Mitsuba {m['mitsuba']}, variant `{m['variant']}`, numpy "
              f"{m['numpy']}. Date: {m['date']}. Command: `{command}` ({seconds:.0f} s). The machine was "
              f"shared with other jobs (load average {m['load_avg_at_start']:.1f} at start): kernel times "
              "are the minimum over repetitions, and comparisons are between rows of one run.", ""]
-    runs = [("kernel", kernel), ("render", render), ("sampler", sampler), ("shadow", shadow)]
+    runs = [("kernel", kernel), ("render", render), ("sampler", sampler), ("shadow", shadow),
+            ("lights", lights)]
     lines += ["| part | date | load average at start | CPU, cores, Dr.Jit threads |", "|---|---|---:|---|"]
     for name, r in runs:
         if r:
@@ -51,16 +53,19 @@ def summary(kernel, render, command, seconds, shadow=None, sampler=None):
         lines += [sampler_bench.markdown(sampler), ""]
     if shadow:
         lines += [shadow_bench.markdown(shadow), ""]
+    if lights:
+        lines += [lights_bench.markdown(lights), ""]
     return "\n".join(lines)
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short run (fewer lanes, spp, repetitions)")
-    ap.add_argument("--only", choices=("kernel", "render", "shadow", "sampler"), help="run one benchmark only")
+    ap.add_argument("--only", choices=("kernel", "render", "shadow", "sampler", "lights"),
+                    help="run one benchmark only")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
-    kernel = render = shadow = sampler = None
+    kernel = render = shadow = sampler = lights = None
     if args.only in (None, "kernel"):
         import kernel_bench
         kernel = kernel_bench.run(quick=args.quick)
@@ -80,13 +85,18 @@ def main(argv=None):
         import shadow_bench
         shadow = shadow_bench.run(quick=args.quick)
         print(f"shadow benchmark: {shadow['seconds']:.0f} s", flush=True)
+    if args.only in (None, "lights"):
+        import lights_bench
+        lights = lights_bench.run(quick=args.quick)
+        print(f"lights benchmark: {lights['seconds']:.0f} s", flush=True)
     kernel = kernel or _util.read_json(os.path.join(_util.RESULTS, "kernel.json"))
     render = render or _util.read_json(os.path.join(_util.RESULTS, "render.json"))
     command = "python benchmarks/run.py" + "".join(
         f" {a}" for a in (["--quick"] if args.quick else []) + (["--only", args.only] if args.only else []))
     shadow = shadow or _util.read_json(os.path.join(_util.RESULTS, "shadow.json"))
     sampler = sampler or _util.read_json(os.path.join(_util.RESULTS, "sampler.json"))
-    text = summary(kernel, render, command, time.perf_counter() - t0, shadow, sampler)
+    lights = lights or _util.read_json(os.path.join(_util.RESULTS, "lights.json"))
+    text = summary(kernel, render, command, time.perf_counter() - t0, shadow, sampler, lights)
     _util.write_text(os.path.join(_util.RESULTS, "SUMMARY.md"), text)
     print(text)
 
