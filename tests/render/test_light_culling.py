@@ -109,3 +109,13 @@ def test_cull_test_against_bruteforce(clean):
         culled += int(c.sum())
     assert checked > 100
     assert 0.1 < culled / (K * len(starts)) < 0.9
+
+
+def test_jump_table_points_past_each_group(clean):
+    """edges["next"][i]: one past the last edge of i's group (the next group's first edge)."""
+    _, edges = _lights_edges(8)
+    last = edges["last_host"]
+    nxt = np.array(edges["next"])
+    assert len(nxt) == len(last) == edges["E"]
+    for i, j in enumerate(nxt):
+        assert i < j <= len(last) and last[j - 1] and not last[i:j - 1].any()
