@@ -299,6 +299,7 @@ def _above_edge(R, N, pa, pb, n1, front, has_spec, tol, method):
 
 
 def _no_edge(*args):
+    """The edge terms of a lane behind the light or culled: 0 (what the masked forms give)."""
     return mi.Float(0), mi.Float(0), mi.Float(0)
 
 
