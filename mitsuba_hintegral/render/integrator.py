@@ -172,7 +172,7 @@ def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False):
 
 def _culled(edges, i, shade, N, p, pn, nf):
     """Lanes that the light group starting at edge ``i`` cannot reach, where the edge loop's value
-    of the group is exactly 0 (docs/design.md §4.4):
+    of the group is exactly 0 (docs/design.md §4.4.1):
 
     * the shading point is not in front of the light's plane (a one-sided light seen from
       behind): the loop's own test on the group's last edge, ``front`` (the group's value is
@@ -314,17 +314,18 @@ def _edge_sums(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method
 
 @dr.syntax
 def _edge_sums_culled(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method):
-    """:func:`_edge_sums` by one symbolic loop over the flat edge buffer (docs/design.md §4.4); a group's value is complete
-    at its ``last`` edge. n1, x, N, R are loop state although the loop does not change them: Dr.Jit
-    1.5's reverse-mode replay failed on AD values that a loop captures and hands on to nested
-    conditionals (docs/design.md §9); ``max_iterations`` is the replay's trip count (an upper
-    bound: lanes that skip groups take fewer).
+    """:func:`_edge_sums` by one symbolic loop over the flat edge buffer (docs/design.md §4.4); a
+    group's value is complete at its ``last`` edge. n1, x, N, R are loop state although the loop
+    does not change them: Dr.Jit 1.5's reverse-mode replay failed on AD values that a loop
+    captures and hands on to nested conditionals (docs/design.md §9); ``max_iterations`` is the
+    replay's trip count (an upper bound: lanes that skip groups take fewer).
 
-    Culling: a lane tests each group on its first edge and, where the group cannot reach it
-    (:func:`_culled`: its value there is exactly 0), jumps to the next group's first edge
-    (``edges["next"]``) instead of visiting its edges; lanes that shade nothing visit none. The
-    edge terms are computed only on lanes in front of the light (the others' are 0 and masked),
-    the group's value only on its last edge, so packets with no lane there skip that work.
+    Culling (docs/design.md §4.4.1): a lane tests each group on its first edge and, where the
+    group cannot reach it (:func:`_culled`: its value there is exactly 0), jumps to the next
+    group's first edge (``edges["next"]``) instead of visiting its edges; lanes that shade nothing
+    visit none. The edge terms are computed only on lanes in front of the light (the others' are
+    0 and masked), the group's value only on its last edge, so packets with no lane there skip
+    that work.
     """
     ad = dr.grad_enabled(edges["oa"], edges["ob"], n1, N, R)
     zero = dr.zeros(mi.Float, dr.width(x))

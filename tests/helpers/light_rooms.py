@@ -1,13 +1,12 @@
 """A room lit by many rectangle lights, for the light-culling test and ``benchmarks/lights_bench.py``.
 
-A 4 x 3 x 6 room (y up, the lights over its back 4 x 4): a glossy ``ttphong`` floor, ``diffuse`` walls and ceiling, no front wall
-(the camera stands there, looking at the back wall; every pixel sees a surface), a glossy ball
-and a diffuse box on the floor (surfaces of every orientation: many lights lie below their
-horizon, many straddle it). Of ``n`` lights,
-``n // 4`` are on the side and back walls, alternately facing into the room and facing up
-(uplights: the floor and the lower walls are behind them), the rest hang just below the ceiling
-facing down on a grid (the ceiling is behind them). So every light is behind some surfaces and
-behind the tangent plane of others: a wall sees nothing of the lights on it.
+A 4 x 3 x 6 room (y up, the lights over its back 4 x 4): a glossy ``ttphong`` floor, ``diffuse``
+walls and ceiling, no front wall (the camera stands there, looking at the back wall; every pixel
+sees a surface), a glossy ball and a diffuse box on the floor (surfaces of every orientation:
+many lights lie below their horizon, many straddle it). Of ``n`` lights, ``n // 4`` are on the
+side and back walls, alternately facing into the room (the wall they hang on is behind them) and
+facing up (uplights: the floor and the walls below them are behind them); the rest hang just
+below the ceiling facing down on a grid (the ceiling is behind them).
 """
 import math
 
@@ -68,8 +67,10 @@ def room(mi, n, res=64, spp=1, shadows="none", sampler="independent"):
          "floor": {"type": "rectangle", "to_world": _rect(T, [0, 0, 1], [2.05, 3.05], "+y"),
                    "bsdf": {"type": "ttphong", "exponent": 30.0, "specular_reflectance": 0.3,
                             "diffuse_reflectance": {"type": "rgb", "value": [0.5, 0.45, 0.4]}}},
-         "ceiling": {"type": "rectangle", "to_world": _rect(T, [0, 3, 1], [2.05, 3.05], "-y"), "bsdf": gray([0.7] * 3)},
-         "back": {"type": "rectangle", "to_world": _rect(T, [0, 1.5, -2], [2.05, 1.55], "+z"), "bsdf": gray([0.6, 0.6, 0.5])},
+         "ceiling": {"type": "rectangle", "to_world": _rect(T, [0, 3, 1], [2.05, 3.05], "-y"),
+                     "bsdf": gray([0.7] * 3)},
+         "back": {"type": "rectangle", "to_world": _rect(T, [0, 1.5, -2], [2.05, 1.55], "+z"),
+                  "bsdf": gray([0.6, 0.6, 0.5])},
          "left": {"type": "rectangle", "to_world": _rect(T, [-2, 1.5, 1], [3.05, 1.55], "+x"),
                   "bsdf": gray([0.6, 0.4, 0.4])},
          "right": {"type": "rectangle", "to_world": _rect(T, [2, 1.5, 1], [3.05, 1.55], "-x"),
@@ -81,5 +82,6 @@ def room(mi, n, res=64, spp=1, shadows="none", sampler="independent"):
                 @ T().scale(0.35), "bsdf": gray([0.5, 0.6, 0.4])}
     for k, (c, half, facing) in enumerate(light_positions(n)):
         d[f"light{k}"] = {"type": "rectangle", "to_world": _rect(T, c, half, facing),
-                          "emitter": {"type": "ttarea", "radiance": {"type": "rgb", "value": [8.0 / math.sqrt(n)] * 3}}}
+                          "emitter": {"type": "ttarea",
+                                      "radiance": {"type": "rgb", "value": [8.0 / math.sqrt(n)] * 3}}}
     return d
