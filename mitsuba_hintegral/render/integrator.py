@@ -113,7 +113,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..kernel.arc import level
 from . import adjoint, edge_topology, fallback, shadows, small_light
-from .geometry import clipped_edge_terms, close_polygon, horizon_center
+from .geometry import clipped_edge_terms, close_polygon, edge_lambert, edge_term, horizon_center
 from .scene_support import check_bsdfs, light_shapes
 
 METHODS = ("arc", "paper")
@@ -158,24 +158,48 @@ def _if(cond, args, true_fn, false_fn, label, both=None):
     return dr.if_stmt(args=args, cond=cond, true_fn=true_fn, false_fn=false_fn, label=label)
 
 
-def _group_start(edges, i, x, shade, N, R, n1, oa, nf):
+def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False):
     """(p, |p|, rho, fan rule for the diffuse term, for the specular term) of the light group
     starting at edge ``i``: p = c - x from c = center + center_lo (rounded about once, however
-    large |x| is), rho = radius / |p|."""
+    large |x| is), rho = radius / |p|; with ``cull``, also whether the group cannot reach the
+    lane (:func:`_culled`; the fan-rule flags, which it would not use, are then not formed)."""
     p = (dr.gather(mi.Vector3f, edges["center"], i) - x
          + dr.gather(mi.Vector3f, edges["center_lo"], i))
     pn = dr.norm(p)
     rho = dr.gather(mi.Float, edges["radius"], i) / pn
     front = shade & (dr.dot(-(p + oa), nf) > 0)
+    skip = _culled(edges, i, shade, N, p, pn, nf) if cull else mi.Bool(False)
     # (every array the branches read is passed as an argument: Dr.Jit 1.5's reverse-mode AD
     # emitted invalid code for AD values captured by a conditional inside the edge loop)
     small_d, small_s = _if(
-        front & (rho < small_light.RHO_MAX), (p, pn, rho, n1, i, N, R),
+        front & ~skip & (rho < small_light.RHO_MAX), (p, pn, rho, n1, i, N, R),
         lambda p, pn, rho, n1, i, N, R: _small_flags(
             N, R, p / pn, rho, dr.gather(mi.Float, edges["fan"], i), n1, edges["log_budget"]),
         lambda p, pn, rho, n1, i, N, R: (mi.Bool(False), mi.Bool(False)),
         label="hintegral_small_light")
-    return p, pn, rho, small_d, small_s
+    if not cull:
+        return p, pn, rho, small_d, small_s
+    return p, pn, rho, small_d, small_s, skip
+
+
+def _culled(edges, i, shade, N, p, pn, nf):
+    """Lanes that the light group starting at edge ``i`` cannot reach, where the edge loop's value
+    of the group is exactly 0 (docs/design.md §4.4.1):
+
+    * the shading point is not in front of the light's plane (a one-sided light seen from
+      behind): the loop's own test on the group's last edge, ``front`` (the group's value is
+      masked by it there), repeated here bit for bit;
+    * the light lies entirely below the surface's horizon: its bounding sphere (centre p,
+      radius r) below N's plane with a margin, N.p < -(1.001 r + 1e-5 (|p| + r)), that exceeds
+      the float32 rounding of every corner's N.(p + o) (a few ulp of |p| + r), so every corner is
+      below N's horizon in the loop's own arithmetic as well: every diffuse and specular edge term
+      (clipped to N) is then 0, and so are the fan rule's diffuse nodes.
+    """
+    last_oa = dr.gather(mi.Vector3f, edges["oa_detached"], dr.gather(mi.UInt32, edges["next"], i) - 1)
+    facing = shade & (dr.dot(-(p + last_oa), nf) > 0)
+    r = dr.gather(mi.Float, edges["radius"], i)
+    below = dr.dot(N, p) < -(r * 1.001 + 1e-5 * (pn + r))
+    return ~facing | below
 
 
 def _small_flags(N, R, p_hat, rho, fan, n1, log_budget):
@@ -247,10 +271,178 @@ def _specular(R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s, tol, method):
         label="hintegral_specular_form")
 
 
-@dr.syntax
+def _edge_form(R, N, d, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front, has_spec, tol,
+               method):
+    """(diffuse T_e, specular T_e, specular Phi_e) of one edge, by the small-light forms for
+    rho < RHO_MAX, else by the plain edge form (one branch per edge); c0, the horizon point of
+    the light's side ``d`` (geometry.horizon_center), is formed only where a form needs it."""
+    return _if(
+        rho < small_light.RHO_MAX,
+        (R, N, d, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front),
+        lambda R, N, d, *a: _small_light_edge(R, N, horizon_center(N, d), *a, has_spec, tol, method),
+        lambda *a: _split_edge(*a, has_spec, tol, method),
+        label="hintegral_edge_form")
+
+
+def _split_edge(R, N, d, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front, has_spec, tol,
+                method):
+    """The plain edge form, with the common case of an edge wholly above N's horizon (both ends,
+    N.pa >= 0 and N.pb >= 0, the clipped form's own test) apart: nothing to clip there, so the
+    terms are the unclipped ones (the clipped form's body plus a horizon term that is exactly 0),
+    the same numbers without the horizon arc's and the cut point's work."""
+    above = (dr.dot(N, pa) >= 0) & (dr.dot(N, pb) >= 0)
+    return _if(
+        above, (R, N, d, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front),
+        lambda R, N, d, pa, pb, n1, p, pn, rho, oa, ob, sd, ss, front: _above_edge(
+            R, N, pa, pb, n1, front, has_spec, tol, method),
+        lambda R, N, d, *a: _plain_edge(R, N, horizon_center(N, d), *a, has_spec, tol, method),
+        label="hintegral_edge_above")
+
+
+def _above_edge(R, N, pa, pb, n1, front, has_spec, tol, method):
+    """:func:`_plain_edge` for an edge wholly above N's horizon."""
+    td = edge_lambert(N, pa, pb)
+    ts, ps = _if(
+        front & has_spec, (R, pa, pb, n1),
+        lambda R, pa, pb, n1: edge_term(R, pa, pb, n1, tol, True, method),
+        lambda R, pa, pb, n1: (mi.Float(0), mi.Float(0)),
+        label="hintegral_specular_above")
+    return td, ts, ps
+
+
+def _no_edge(*args):
+    """The edge terms of a lane behind the light or culled: 0 (what the masked forms give)."""
+    return mi.Float(0), mi.Float(0), mi.Float(0)
+
+
 def _edge_sums(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method):
     """The analytic value of every light group at the shading points, summed (a Color3f), and the
-    shadow reservoir after offering it every group (``res``; ``None`` without shadows).
+    shadow reservoir after offering it every group (``res``; ``None`` without shadows): by
+    :func:`_edge_sums_culled`, or by :func:`_edge_sums_unculled` where the edge buffer was made
+    with ``edge_topology.CULL_LIGHTS = False``."""
+    fn = _edge_sums_culled if edges.get("cull", False) else _edge_sums_unculled
+    return fn(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method)
+
+
+@dr.syntax
+def _edge_sums_culled(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method):
+    """:func:`_edge_sums` by one symbolic loop over the flat edge buffer (docs/design.md §4.4); a
+    group's value is complete at its ``last`` edge. n1, x, N, R are loop state although the loop
+    does not change them: Dr.Jit 1.5's reverse-mode replay failed on AD values that a loop
+    captures and hands on to nested conditionals (docs/design.md §9); ``max_iterations`` is the
+    replay's trip count (an upper bound: lanes that skip groups take fewer).
+
+    Culling (docs/design.md §4.4.1): a lane tests each group on its first edge and, where the
+    group cannot reach it (:func:`_culled`: its value there is exactly 0), jumps to the next
+    group's first edge (``edges["next"]``) instead of visiting its edges; lanes that shade nothing
+    visit none. The edge terms are computed only on lanes in front of the light (the others' are
+    0 and masked), the group's value only on its last edge, so packets with no lane there skip
+    that work.
+    """
+    ad = dr.grad_enabled(edges["oa"], edges["ob"], n1, N, R)
+    zero = dr.zeros(mi.Float, dr.width(x))
+    i = dr.select(shade, mi.UInt32(0), edges["count"])   # edge index (past the end: no edges)
+    Td = mi.Float(zero)                  # diffuse edge sum of the current group
+    Ts = mi.Float(zero)                  # specular edge sum of the current group
+    Ps = mi.Float(zero)                  # azimuth sum of the current group (its winding)
+    acc = mi.Color3f(0)                  # the finished groups' analytic values
+    # flags as UInt32: Bool loop state broke Dr.Jit 1.5's reverse-mode loop recording (its stored
+    # trajectories hold masks as bytes)
+    first_u = dr.full(mi.UInt32, 1, dr.width(x))   # 1 on a group's first edge
+    small_du = dr.zeros(mi.UInt32, dr.width(x))    # the group's fan-rule flag, diffuse term
+    small_su = dr.zeros(mi.UInt32, dr.width(x))    # the same, specular term
+    p = mi.Vector3f(zero)                # the group's reference point relative to x
+    pn = mi.Float(zero)                  # its distance
+    rho = mi.Float(zero)                 # the group's angular radius (radius / distance)
+    nf = mi.Vector3f(zero)               # the group's front normal
+    while dr.hint(i < edges["count"], label="hintegral_edges", max_iterations=edges["E"],
+                  exclude=[edges, sb, tol, method]):
+        oa = dr.gather(mi.Vector3f, edges["oa"], i)
+        ob = dr.gather(mi.Vector3f, edges["ob"], i)
+        last = dr.gather(mi.Bool, edges["last"], i)
+        # per group, on its first edge: its normal, the offset p of its reference point, the
+        # fan-rule flags (docs/design.md §10) and whether to skip it; detached, since they only
+        # choose the forms (every derivative flows through oa, ob, n1, N and R)
+        p, pn, rho, small_du, small_su, nf, skip = _group_entry(
+            edges, i, first_u != 0, shade, (p, pn, rho, small_du, small_su, nf),
+            *dr.detach((x, N, R, n1, oa)), ad)
+        go = skip == 0
+        pa, pb = p + oa, p + ob
+        front = go & shade & (dr.dot(-pa, nf) > 0)
+        d = -nf
+        # edge terms only on lanes in front of the light (not culled)
+        td, ts, ps = _if(
+            front, (R, N, d, pa, pb, n1, p, pn, rho, oa, ob, small_du != 0, small_su != 0, front),
+            lambda *a: _edge_form(*a, has_spec, tol, method), _no_edge,
+            label="hintegral_edge_front")
+        Td += td
+        Ts += ts
+        Ps += ps
+        # (a differentiated render gathers the radiance here: captured by the conditional, its
+        # gradient would be lost, docs/design.md §9)
+        rad = mi.Color3f(dr.gather(mi.Vector3f, edges["radiance"], i)) if ad else None
+        acc, res = _close_group(last & front, acc, res, rad, Td, Ts, Ps, R, d, kd, ks, has_spec,
+                                i, edges, sb, ad)
+        Td = dr.select(last, 0, Td)
+        Ts = dr.select(last, 0, Ts)
+        Ps = dr.select(last, 0, Ps)
+        first_u = dr.select(last | ~go, mi.UInt32(1), mi.UInt32(0))
+        # a culled group: on to the next group's first edge
+        i = dr.select(go, i + 1, dr.gather(mi.UInt32, edges["next"], i, ~go))
+    return acc, res
+
+
+def _close_group(done, acc, res, rad, Td, Ts, Ps, R, d, kd, ks, has_spec, i, edges, sb, ad):
+    """(acc, res) after the group whose last edge is ``i`` on lanes ``done``: its value
+    rad (k_d |Td| + k_s I_s) / (2 pi) added to ``acc`` and offered to the shadow reservoir ``res``
+    (None without shadows). Elsewhere both are kept, which is what adding 0 and offering a weight
+    of 0 would give (shadows.reservoir_step leaves a reservoir as it is for w = 0). ``rad``: the
+    radiance at ``i``, or None to gather it here (primal renders)."""
+    has_res, has_rad = res is not None, rad is not None
+
+    def close(acc, res, rad, Td, Ts, Ps, R, d, kd, ks, has_spec, i):
+        if not has_rad:
+            rad = mi.Color3f(dr.gather(mi.Vector3f, edges["radiance"], i))
+        Is = dr.select(has_spec, close_polygon(Ts, Ps, R, d), 0)
+        contrib = rad * (kd * dr.abs(Td) + ks * Is) * (0.5 / math.pi)
+        if has_res:
+            # (detached: the light choice is part of the sampling, not differentiated)
+            res = shadows.reservoir_step(
+                res, mi.Bool(True), dr.gather(mi.UInt32, sb["gid"], i),
+                *dr.detach((contrib, rad * kd * dr.abs(Td), rad * ks * Is, Is * (0.5 / math.pi))))
+        return acc + contrib, res
+
+    # (no None among a conditional's arguments: an absent res or rad enters as ())
+    both = ad or dr.grad_enabled(acc, Td, Ts, kd, ks)
+    acc, res = _if(done, (acc, res if has_res else (), rad if has_rad else (),
+                          Td, Ts, Ps, R, d, kd, ks, has_spec, i),
+                   close, lambda acc, res, *a: (acc, res), label="hintegral_close", both=both)
+    return acc, res if has_res else None
+
+
+def _group_entry(edges, i, first, shade, state, x, N, R, n1, oa, ad):
+    """(p, |p|, rho, diffuse flag, specular flag, normal, culled) of the group that edge ``i``
+    belongs to: computed on the group's first edge (:func:`_group_start`), else ``state`` kept
+    (detached); ``culled`` (UInt32) is nonzero on a first edge the lane skips."""
+    one = mi.UInt32(1)
+
+    def enter(p, pn, rho, sd, ss, nf, i, oa, x, N, R, n1):
+        nf = dr.gather(mi.Vector3f, edges["normal"], i)
+        p, pn, rho, sd, ss, skip = _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=True)
+        u = lambda f: dr.select(f, one, 0)
+        return p, pn, rho, u(sd), u(ss), nf, u(skip)
+
+    with dr.suspend_grad():
+        # (see _if: differentiated renders evaluate both branches)
+        return _if(first, tuple(state) + (i, oa, x, N, R, n1), enter,
+                   lambda p, pn, rho, sd, ss, nf, *a: (p, pn, rho, sd, ss, nf, mi.UInt32(0)),
+                   label="hintegral_group", both=ad)
+
+
+@dr.syntax
+def _edge_sums_unculled(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method):
+    """:func:`_edge_sums` without culling: every lane visits every edge (the loop as it was before
+    docs/design.md §4.4's culling; ``edge_topology.CULL_LIGHTS = False``). Same values.
 
     One symbolic loop over the flat edge buffer (docs/design.md §4.4); a group's value is complete
     at its ``last`` edge. n1, x, N, R are loop state although the loop does not change them: Dr.Jit
