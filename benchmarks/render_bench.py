@@ -11,15 +11,20 @@ rectangle). Run ``python benchmarks/render_bench.py [--quick]`` or through ``run
   the pixel antialiasing (box filter) noise, which also decays as 1/sqrt(spp); its size is
   estimated from the two halves, mean((A1 - A2)^2) / 4, and subtracted (in quadrature) from every
   measured mean squared error (``rel_rmse`` is the corrected value, ``rel_rmse_raw`` the measured).
-* Samplers: the analytic image uses ``multijitter`` (the README's advice, see
+* Samplers: the analytic image uses ``multijitter`` (the shipped scenes' sampler, chosen in
   ``sampler_bench.py``), so its error falls faster than 1/sqrt(spp): the spp it needs for a target
-  is interpolated between measured points (``spp_for``). ``path`` uses ``independent``.
-* Cost: kernel time per spp of both integrators from 16-spp frames timed interleaved in one run.
+  is interpolated log-log between measured points (``spp_for``), rounded up to a count the
+  sampler keeps, and then *rendered and measured* there (stepping up until the target is met), so
+  the analytic side of every ratio is a measured frame. ``path`` uses ``independent``.
+* Timing: every frame of the tables (each analytic spp, each ``path`` spp) is timed in one
+  interleaved group (``_util.time_group``: warm-up, then ``reps`` round-robin rounds, min), so one
+  change of machine load hits all rows alike; the load average (as ``uptime`` prints it) is
+  recorded before and after.
 * ``path`` (max_depth 2: direct light with MIS, the same expectation as the analytic image) at a
   few spp; its relative RMSE is fitted by c / sqrt(spp) (the fitted free slope is reported as a
-  check), and the spp -- hence the time, at the measured time per spp -- it needs for a target
-  error is extrapolated from that fit where it exceeds the largest measured spp (flagged).
-  The same is done for the analytic image (its AA noise), so that both reach the target.
+  check), and the spp it needs for a target error is extrapolated from that fit where it exceeds
+  the largest measured spp (flagged); its time there is that spp times the kernel time per spp of
+  its largest measured frame.
 """
 import os
 import sys
@@ -32,10 +37,16 @@ import _util  # noqa: E402
 
 SCENE = os.path.join(_util.ROOT, "scenes", "plane_rect.xml")
 
-CONFIG = {"full": dict(res=512, ref_spp=256, analytic_spp=[1, 4, 16, 64], path_spp=[1, 4, 16, 64],
+SAMPLER = "multijitter"
+CONFIG = {"full": dict(res=512, ref_spp=256, analytic_spp=[1, 2, 4, 8, 16, 64], path_spp=[1, 4, 16, 64],
                        seeds=2, reps=3),
-          "quick": dict(res=256, ref_spp=128, analytic_spp=[1, 4, 16], path_spp=[1, 4, 16],
+          "quick": dict(res=256, ref_spp=128, analytic_spp=[1, 2, 4, 16], path_spp=[1, 4, 16],
                         seeds=1, reps=2)}
+
+
+def uptime():
+    """The 1 / 5 / 15 minute load averages, as ``uptime`` prints them."""
+    return "load average: " + ", ".join(f"{v:.2f}" for v in os.getloadavg())
 
 
 def render(mi, scene, integrator, spp, seed):
@@ -62,28 +73,27 @@ def reference(mi, scene, spp):
                           "rel_rmse_estimate": np.sqrt(ref_mse) / float(np.mean(ref))}
 
 
-def measure(mi, scene, integrator, spps, seeds, ref, ref_mse, reps=1):
-    """Error and kernel time at each spp (error averaged in mean square over ``seeds`` renders)."""
-    rows = []
-    for spp in spps:
-        if reps > 1:  # repeated timing of the same frame (warm-up included)
-            stats, _ = _util.time_kernel(lambda: mi.render(scene, integrator=integrator, spp=spp,
-                                                           seed=7), reps)
-        else:
-            stats = None
-        mses, raws, ks = [], [], []
-        for s in range(seeds):
-            img, k, _ = render(mi, scene, integrator, spp, seed=11 + 17 * s + spp)
-            c, r = rel_rmse(img, ref, ref_mse)
-            mses.append(c ** 2)
-            raws.append(r ** 2)
-            ks.append(k)
-        k_min = stats["kernel_s_min"] if stats else min(ks)
-        rows.append({"spp": spp, "rel_rmse": float(np.sqrt(np.mean(mses))),
-                     "rel_rmse_raw": float(np.sqrt(np.mean(raws))), "kernel_s": k_min,
-                     "kernel_s_per_spp": k_min / spp,
-                     "mean_bias": float(np.mean(img) / np.mean(ref) - 1)})
-    return rows
+def measure(mi, scene, integrator, spp, seeds, ref, ref_mse):
+    """Error of frames at ``spp`` (mean square over ``seeds`` renders) and their mean bias."""
+    mses, raws, biases = [], [], []
+    for s in range(seeds):
+        img, _, _ = render(mi, scene, integrator, spp, seed=11 + 17 * s + spp)
+        c, r = rel_rmse(img, ref, ref_mse)
+        mses.append(c ** 2)
+        raws.append(r ** 2)
+        biases.append(float(np.mean(img) / np.mean(ref) - 1))
+    return {"spp": int(spp), "rel_rmse": float(np.sqrt(np.mean(mses))),
+            "rel_rmse_raw": float(np.sqrt(np.mean(raws))), "mean_bias": float(np.mean(biases))}
+
+
+def kept_count(mi, n):
+    """The smallest sample count >= n that the analytic image's sampler keeps as asked."""
+    n = max(1, int(np.ceil(n - 1e-9)))
+    while True:
+        s = mi.load_dict({"type": SAMPLER, "sample_count": n})
+        if int(s.sample_count()) == n:
+            return n
+        n += 1
 
 
 def fit_inv_sqrt(rows):
@@ -123,72 +133,94 @@ def spp_for(rows, target):
 def run(quick=False):
     """Run the render benchmark; writes results/render.json (and render_rmse.png), returns it."""
     dr, mi, mh = _util.setup()
+    mi.set_log_level(mi.LogLevel.Error)
     cfg = CONFIG["quick" if quick else "full"]
     t0 = time.perf_counter()
-    scene = mi.load_file(SCENE, res=cfg["res"], spp=1, sampler="multijitter")
-    sampler = str(scene.sensors()[0].sampler()).split("[")[0].strip()
+    up0 = uptime()
+    machine = _util.machine()
+    scene = mi.load_file(SCENE, res=cfg["res"], spp=1, sampler=SAMPLER)
     scene_p = mi.load_file(SCENE, res=cfg["res"], spp=1, sampler="independent")
     analytic = scene.integrator()
     path = mi.load_dict({"type": "path", "max_depth": 2})
     ref, ref_mse, ref_info = reference(mi, scene, cfg["ref_spp"])
-    ana = measure(mi, scene, analytic, cfg["analytic_spp"], cfg["seeds"], ref, ref_mse, cfg["reps"])
-    pth = measure(mi, scene_p, path, cfg["path_spp"], cfg["seeds"], ref, ref_mse,
-                  reps=cfg["reps"] if quick else 1)
-    c_a, slope_a = fit_inv_sqrt(ana)
+    ana = {spp: measure(mi, scene, analytic, spp, cfg["seeds"], ref, ref_mse) for spp in cfg["analytic_spp"]}
+    pth = [measure(mi, scene_p, path, spp, cfg["seeds"], ref, ref_mse) for spp in cfg["path_spp"]]
+    c_a, slope_a = fit_inv_sqrt(list(ana.values()))
     c_p, slope_p = fit_inv_sqrt(pth)
-    # per-spp costs of both integrators from 16-spp frames timed interleaved (one run, same load)
-    T_SPP = 16
-    load0 = os.getloadavg()[0]
-    tstats, _ = _util.time_group({"analytic": lambda: mi.render(scene, integrator=analytic, spp=T_SPP, seed=5),
-                                  "path": lambda: mi.render(scene_p, integrator=path, spp=T_SPP, seed=5)},
-                                 cfg["reps"])
-    t_a = tstats["analytic"]["kernel_s_min"] / T_SPP
-    t_p = tstats["path"]["kernel_s_min"] / T_SPP
-    timing = {"spp": T_SPP, "reps": cfg["reps"], "load_avg_before": load0,
-              "load_avg_after": os.getloadavg()[0],
-              "analytic_kernel_s_median": tstats["analytic"]["kernel_s_median"],
-              "path_kernel_s_median": tstats["path"]["kernel_s_median"]}
-    targets = [("analytic 1 spp frame's own error", ana[0]["rel_rmse"]), ("1e-2", 1e-2), ("1e-3", 1e-3)]
+    targets = [("analytic 1 spp frame's own error", ana[1]["rel_rmse"]), ("1e-2", 1e-2), ("1e-3", 1e-3)]
+    needed = {}
+    for name, tgt in targets:
+        est = spp_for(list(ana.values()), tgt)
+        spp = 1 if name.startswith("analytic") else kept_count(mi, est["spp"])
+        while True:  # render at the sampler's count and step up until the target is met
+            if spp not in ana:
+                ana[spp] = measure(mi, scene, analytic, spp, cfg["seeds"], ref, ref_mse)
+            if ana[spp]["rel_rmse"] <= tgt * (1 + 1e-9) or spp >= 16 * max(cfg["analytic_spp"]):
+                break
+            spp = kept_count(mi, 1.25 * spp + 1)
+        needed[name] = {"spp_interpolated": est["spp"], "extrapolated": est["extrapolated"], "spp": spp,
+                        "rel_rmse_measured": ana[spp]["rel_rmse"],
+                        "target_met": bool(ana[spp]["rel_rmse"] <= tgt * (1 + 1e-9))}
+    # every frame of the tables timed in one interleaved group (one run, the same load)
+    fns = {("analytic", s): (lambda s=s: mi.render(scene, integrator=analytic, spp=s, seed=5)) for s in sorted(ana)}
+    fns.update({("path", r["spp"]): (lambda s=r["spp"]: mi.render(scene_p, integrator=path, spp=s, seed=5))
+                for r in pth})
+    load0 = uptime()
+    tstats, _ = _util.time_group(fns, cfg["reps"])
+    load1 = uptime()
+    ana_rows = []
+    for s in sorted(ana):
+        st = tstats[("analytic", s)]
+        ana_rows.append(dict(ana[s], kernel_s=st["kernel_s_min"], kernel_s_median=st["kernel_s_median"],
+                             kernel_s_per_spp=st["kernel_s_min"] / s))
+    for r in pth:
+        st = tstats[("path", r["spp"])]
+        r.update(kernel_s=st["kernel_s_min"], kernel_s_median=st["kernel_s_median"],
+                 kernel_s_per_spp=st["kernel_s_min"] / r["spp"])
+    t_p = pth[-1]["kernel_s_per_spp"]  # the largest path frame: per-spp cost with the least overhead
+    t_a = ana_rows[0]["kernel_s_per_spp"]
     compare = []
     for name, tgt in targets:
         p = cost_to(c_p, t_p, max(cfg["path_spp"]), tgt)
-        a = spp_for(ana, tgt)
-        a["kernel_s"] = a["spp"] * t_a
-        if name.startswith("analytic"):
-            a = {"spp": 1.0, "kernel_s": t_a, "extrapolated": False}
+        n = needed[name]
+        a = dict(n, kernel_s=tstats[("analytic", n["spp"])]["kernel_s_min"])
         compare.append({"target": name, "rel_rmse": tgt, "path": p, "analytic": a,
                         "ratio_path_over_analytic": p["kernel_s"] / a["kernel_s"]})
-    res = {"machine": _util.machine(), "quick": quick, "config": cfg, "scene": "scenes/plane_rect.xml",
-           "analytic_sampler": sampler, "path_sampler": "independent",
+    timing = {"reps": cfg["reps"], "interleaved_rows": len(fns), "uptime_before": load0, "uptime_after": load1,
+              "load_avg_before": float(load0.split(": ")[1].split(",")[0]),
+              "load_avg_after": float(load1.split(": ")[1].split(",")[0])}
+    res = {"machine": machine, "uptime_at_start": up0, "quick": quick, "config": cfg,
+           "scene": "scenes/plane_rect.xml", "analytic_sampler": SAMPLER, "path_sampler": "independent",
            "metric": "sqrt(mean((I-R)^2) - ref_mse) / mean(R), R = analytic reference",
-           "reference": ref_info, "analytic": ana, "path": pth,
+           "reference": ref_info, "analytic": ana_rows, "path": pth,
            "fit": {"analytic_c": c_a, "analytic_slope": slope_a, "path_c": c_p, "path_slope": slope_p,
                    "analytic_kernel_s_per_spp": t_a, "path_kernel_s_per_spp": t_p},
            "compare": compare, "timing": timing}
     plot(res, os.path.join(_util.RESULTS, "render_rmse.png"))
+    res["uptime_at_end"] = uptime()
     res["seconds"] = time.perf_counter() - t0
     _util.write_json(os.path.join(_util.RESULTS, "render.json"), res)
     return res
 
 
 def plot(res, path):
-    """Relative RMSE vs kernel time for both integrators, with the 1/sqrt(spp) fits."""
+    """Relative RMSE vs kernel time for both integrators, with path's c/sqrt(spp) fit."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(5.5, 4))
     f = res["fit"]
-    for key, c, t, mark in (("path", f["path_c"], f["path_kernel_s_per_spp"], "o"),
-                            ("analytic", f["analytic_c"], f["analytic_kernel_s_per_spp"], "s")):
+    for key, mark in (("path", "o-"), ("analytic", "s-")):
         rows = res[key]
         ax.loglog([r["kernel_s"] for r in rows], [r["rel_rmse"] for r in rows], mark, label=key)
-        spp = np.geomspace(1, 1e6, 50)
-        ax.loglog(spp * t, c / np.sqrt(spp), "--", lw=0.8)
+    spp = np.geomspace(1, 1e7, 50)
+    ax.loglog(spp * f["path_kernel_s_per_spp"], f["path_c"] / np.sqrt(spp), "--", lw=0.8,
+              label="path: c/√spp")
     for tgt in (1e-2, 1e-3):
         ax.axhline(tgt, color="grey", lw=0.5)
     ax.set_xlabel("kernel time [s]")
     ax.set_ylabel("relative RMSE vs analytic reference")
-    ax.set_title(f"plane_rect.xml, {res['config']['res']}², dashed: c/√spp")
+    ax.set_title(f"plane_rect.xml, {res['config']['res']}², analytic: {res.get('analytic_sampler', '?')}")
     ax.legend()
     _util.save_figure(fig, path)
     plt.close(fig)
@@ -198,36 +230,49 @@ def _t(s):
     return f"{s * 1e3:.0f} ms" if s < 10 else f"{s:.0f} s" if s < 3600 else f"{s / 3600:.1f} h"
 
 
+def _ratio(x):
+    e = int(np.floor(np.log10(x)))
+    sup = str(e).translate(str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻"))
+    return f"{x:.0f}" if e < 3 else f"{x / 10 ** e:.1f}×10{sup}"
+
+
 def markdown(res):
     """The render section of SUMMARY.md."""
     cfg, f = res["config"], res["fit"]
     ri = res["reference"]
     tm = res.get("timing", {})
+    m = res["machine"]
     lines = [f"### Render: `{res['scene']}` at {cfg['res']}², analytic (`hintegral`, tol 1e-5, "
              f"`{res.get('analytic_sampler', '?')}`) vs `path` (max_depth 2, `{res.get('path_sampler', '?')}`)",
              "",
+             f"Machine: {m['cpu']}, {m['cores']} cores, Dr.Jit {m['drjit']} ({m['drjit_threads']} threads), "
+             f"`{m['variant']}`, {m['date']}; {res.get('uptime_at_start', '')} at start, "
+             f"{tm.get('uptime_before', '?')} → {tm.get('uptime_after', '?')} around the timing, "
+             f"{res.get('uptime_at_end', '')} at end.", "",
              f"Reference: analytic at {ri['spp']} spp (two seeds averaged); its own AA error, estimated from "
              f"the two halves, {ri['rel_rmse_estimate']:.1e} relative RMSE, is subtracted in quadrature. "
-             "Relative RMSE = RMSE / mean pixel value.", "",
+             f"Relative RMSE = RMSE / mean pixel value. Kernel times: all {tm.get('interleaved_rows', '?')} "
+             f"frames below timed interleaved in one group ({tm.get('reps', '?')} rounds, min).", "",
              "| integrator | spp | kernel time | rel. RMSE (corrected) | rel. RMSE (raw) | mean bias |",
              "|---|---:|---:|---:|---:|---:|"]
     for key in ("analytic", "path"):
         for r in res[key]:
             lines.append(f"| {key} | {r['spp']} | {_t(r['kernel_s'])} | {r['rel_rmse']:.2e} | "
                          f"{r['rel_rmse_raw']:.2e} | {r['mean_bias']:+.1e} |")
-    lines += ["", f"path: rel. RMSE = c/√spp, c = {f['path_c']:.3g} (free slope {f['path_slope']:.2f}); "
-                  f"analytic: spp for a target interpolated log-log between the measured points (free slope "
-                  f"{f['analytic_slope']:.2f}). Kernel time per spp, from {tm.get('spp', '?')}-spp frames of both "
-                  f"timed interleaved ({tm.get('reps', '?')} rounds, min; load average "
-                  f"{tm.get('load_avg_before', float('nan')):.1f} → {tm.get('load_avg_after', float('nan')):.1f}): "
-                  f"analytic {_t(f['analytic_kernel_s_per_spp'])}, path {_t(f['path_kernel_s_per_spp'])}.", "",
-              "| target rel. RMSE | path spp | path time | analytic spp | analytic time | path / analytic |",
+    lines += ["", f"path: rel. RMSE = c/√spp, c = {f['path_c']:.3g} (free slope {f['path_slope']:.2f}), "
+                  f"{_t(f['path_kernel_s_per_spp'])} per spp (its {res['path'][-1]['spp']}-spp frame). "
+                  "analytic: the spp for a target interpolated log-log between the measured points, "
+                  f"rounded up to a count `{res.get('analytic_sampler', '?')}` keeps, rendered there and "
+                  "checked (the time is that frame's).", "",
+              "| target rel. RMSE | path spp | path time | analytic spp (measured error) | analytic time | path / analytic |",
               "|---|---:|---:|---:|---:|---:|"]
     for c in res["compare"]:
         p, a = c["path"], c["analytic"]
-        star = lambda d: " (extrap.)" if d["extrapolated"] else ""
-        lines.append(f"| {c['target']} ({c['rel_rmse']:.1e}) | {p['spp']:.0f}{star(p)} | {_t(p['kernel_s'])} | "
-                     f"{a['spp']:.3g}{star(a)} | {_t(a['kernel_s'])} | **{c['ratio_path_over_analytic']:.0f}×** |")
+        star = " (extrap.)" if p["extrapolated"] else ""
+        lines.append(f"| {c['target']} ({c['rel_rmse']:.1e}) | {p['spp']:.3g}{star} | {_t(p['kernel_s'])} | "
+                     f"{a['spp']} ({a.get('rel_rmse_measured', float('nan')):.1e}"
+                     f"{'' if a.get('target_met', True) else ', target NOT met'}) | {_t(a['kernel_s'])} | "
+                     f"**{_ratio(c['ratio_path_over_analytic'])}×** |")
     lines.append("")
     return "\n".join(lines)
 
