@@ -264,7 +264,7 @@ def markdown(res):
                   "analytic: the spp for a target interpolated log-log between the measured points, "
                   f"rounded up to a count `{res.get('analytic_sampler', '?')}` keeps, rendered there and "
                   "checked (the time is that frame's).", "",
-              "| target rel. RMSE | path spp | path time | analytic spp (measured error) | analytic time | path / analytic |",
+              "| target rel. RMSE | path spp | path time | analytic spp (measured error) | analytic time | path time / analytic time |",
               "|---|---:|---:|---:|---:|---:|"]
     for c in res["compare"]:
         p, a = c["path"], c["analytic"]
@@ -272,7 +272,7 @@ def markdown(res):
         lines.append(f"| {c['target']} ({c['rel_rmse']:.1e}) | {p['spp']:.3g}{star} | {_t(p['kernel_s'])} | "
                      f"{a['spp']} ({a.get('rel_rmse_measured', float('nan')):.1e}"
                      f"{'' if a.get('target_met', True) else ', target NOT met'}) | {_t(a['kernel_s'])} | "
-                     f"**{_ratio(c['ratio_path_over_analytic'])}×** |")
+                     f"**{_ratio(c['ratio_path_over_analytic'])}** |")
     lines.append("")
     return "\n".join(lines)
 
