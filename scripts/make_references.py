@@ -3,8 +3,14 @@
 Each reference is Mitsuba's ``path`` integrator (max_depth = 2, i.e. direct lighting, nothing
 of this package but the BSDF/emitter plugins the scene uses), rendered in passes with distinct
 seeds, with the per-pixel variance of the mean; stored as half-float mean + float32 variance +
-metadata (spp, seeds, versions, scene hash). The regression tests (tests/test_regression.py)
+metadata (spp, seeds, versions, scene hash). The regression tests (tests/render/test_regression.py)
 compare fresh analytic renders against them.
+
+The shipped scenes declare their pixel sampler as ``$sampler`` with default ``multijitter``
+(for analytic renders, docs/design.md §2.11); the references are rendered with
+``sampler=independent`` instead (recorded as the metadata's ``sampler``): their per-pixel
+variance is the sample variance / N, exact only for independent samples (docs/design.md §7.1),
+and ``multijitter`` would round most pass sizes (455 spp per pass at 96²) to another count.
 
 Run: ``make references`` (or ``python scripts/make_references.py [--spp N] [--res N] [SCENE ...]``).
 """
@@ -17,6 +23,14 @@ import time
 ROOT = os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 RES = 96
 SPP = {"default": 16384, "grazing_n2000": 65536, "strip_n200": 32768}
+#: ``$name`` substitutions for the references (see the module docstring).
+PARAMS = {"sampler": "independent"}
+
+
+def _params(path):
+    """:data:`PARAMS` for a scene file that declares ``$sampler``, else ``{}``."""
+    with open(path, encoding="utf-8") as f:
+        return dict(PARAMS) if '<default name="sampler"' in f.read() else {}
 
 
 def main(argv=None):
@@ -39,8 +53,10 @@ def main(argv=None):
         name = os.path.splitext(os.path.basename(path))[0]
         spp = args.spp or SPP.get(name, SPP["default"])
         t = time.time()
-        img = reference.render_reference(path, spp=spp, seed=args.seed, resolution=(args.res, args.res))
+        img = reference.render_reference(path, spp=spp, seed=args.seed, resolution=(args.res, args.res),
+                                         params=_params(path))
         img.metadata["regenerate"] = "make references"
+        img.metadata["sampler"] = _params(path).get("sampler", "the scene's")
         out = os.path.join(out_dir, name + ".exr")
         exrio.write_exr(out, img.channels(), img.metadata)
         print(f"{name:20s} {spp:6d} spp  {time.time() - t:6.1f} s  -> {os.path.relpath(out, ROOT)}", flush=True)

@@ -175,7 +175,7 @@ def test_monochrome_variant_matches_path(clean):
     scene = paths.scene("plane_rect")
     try:
         traced = reference.render_reference(scene, spp=2048, seed=5, resolution=(32, 32),
-                                            variant="llvm_ad_mono")
+                                            variant="llvm_ad_mono", params={"sampler": "independent"})
         analytic = reference.render(scene, integrator="hintegral", spp=64, variance=True,
                                     resolution=(32, 32), variant="llvm_ad_mono",
                                     params={"sampler": "stratified"})

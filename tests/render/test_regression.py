@@ -72,7 +72,8 @@ def test_live_path_render_agrees(clean):
     """A short path-traced render now (not a stored file) against the analytic image."""
     scene = paths.scene("plane_rect")
     res = (32, 32)
-    traced = reference.render_reference(scene, spp=1024, seed=7, resolution=res)
+    traced = reference.render_reference(scene, spp=1024, seed=7, resolution=res,
+                                        params={"sampler": "independent"})
     img = analytic(scene, res)
     # 32 x 32 pixels at 1024 spp: the bias check is allowed 4 standard errors here.
     stats = compare.compare(img.mean, traced.mean, var_a=img.variance, var_b=traced.variance,
