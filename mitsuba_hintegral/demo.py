@@ -40,18 +40,21 @@ def shipped_scene(name):
     return os.fspath(scenes_dir() / (name if name.endswith(".xml") else name + ".xml"))
 
 
-def analytic_params(scene_path):
-    """``{'sampler': 'multijitter'}`` for a scene file with a ``$sampler`` default, else ``{}``.
+def path_params(scene_path):
+    """``{'sampler': 'independent'}`` for a scene file with a ``$sampler`` default, else ``{}``:
+    the path-traced image's substitutions.
 
-    The analytic image's only error is pixel antialiasing, which a low-discrepancy sampler makes
-    fall much faster than 1/sqrt(spp) (``benchmarks/sampler_bench.py``). The shipped files keep
-    ``independent`` as their default: their path-traced references were made with it and are tied
-    to the file's hash. Its variance estimate (from the samples as if independent) then
-    over-estimates the error, which keeps the comparison conservative.
+    The shipped scenes default to ``multijitter``: the analytic image's only error is pixel
+    antialiasing, which a stratified sampler cuts much faster than 1/sqrt(spp)
+    (``benchmarks/sampler_bench.py``, docs/design.md §2.11), so the analytic render uses the
+    scene's own sampler. The path-traced image is rendered with independent samples, for which
+    its per-pixel variance (sample variance / N) is exact (docs/design.md §7.1); the analytic
+    image's variance, computed the same way from stratified samples, over-estimates its error,
+    which keeps the comparison conservative.
     """
     with open(scene_path, encoding="utf-8") as f:
         text = f.read()
-    return {"sampler": "multijitter"} if re.search(r'<default\s+name="sampler"', text) else {}
+    return {"sampler": "independent"} if re.search(r'<default\s+name="sampler"', text) else {}
 
 
 def run(outdir="demo-out", scene=DEFAULT_SCENE, res=256, spp=256, variant="llvm_ad_rgb"):
@@ -70,10 +73,11 @@ def run(outdir="demo-out", scene=DEFAULT_SCENE, res=256, spp=256, variant="llvm_
 
     t = time.time()
     analytic = reference.render(scene_path, integrator="hintegral", spp=16, variance=True,
-                                resolution=resolution, params=analytic_params(scene_path))
+                                resolution=resolution)
     ta = time.time() - t
     t = time.time()
-    traced = reference.render_reference(scene_path, spp=spp, seed=1, resolution=resolution)
+    traced = reference.render_reference(scene_path, spp=spp, seed=1, resolution=resolution,
+                                        params=path_params(scene_path))
     tp = time.time() - t
 
     files = {"analytic": os.path.join(outdir, "analytic.exr"),

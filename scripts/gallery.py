@@ -3,7 +3,8 @@
 For every ``scenes/*.xml`` (at ``--res`` x ``--res``, default 96):
 
 * **analytic**: this package's ``hintegral`` integrator (its defaults: ``shadows="residual"``)
-  with a ``multijitter`` sampler at ``--analytic-spp`` (default 16) samples per pixel -- in scenes
+  with the scene's own pixel sampler (``multijitter`` in the shipped scenes, docs/design.md §2.11;
+  recorded in the table) at ``--analytic-spp`` (default 16) samples per pixel -- in scenes
   without occluders the only noise left is the pixel footprint (anti-aliasing) integral; in the
   scenes with occluders (ball_over_floor, box_two_lights, coloured_lights, light_hides_light,
   shelf, star_slot) the shadow term's Monte Carlo noise is added, in penumbra and umbra only;
@@ -61,7 +62,8 @@ def run_scene(path, res, analytic_spp, max_path_spp):
 
     from mitsuba_hintegral import reference
 
-    scene_a = reference.load_scene(path, resolution=(res, res), params={"sampler": "multijitter"})
+    scene_a = reference.load_scene(path, resolution=(res, res))
+    sampler = scene_a.sensors()[0].sampler().class_name()
     hint = reference.make_integrator("hintegral")
     analytic, t_analytic = _timed_render(mi, scene_a, hint, analytic_spp, seed=1, repeats=3)
     target, t_target = _timed_render(mi, scene_a, hint, 16 * analytic_spp, seed=2)
@@ -94,6 +96,7 @@ def run_scene(path, res, analytic_spp, max_path_spp):
     return {
         "name": os.path.splitext(os.path.basename(path))[0],
         "resolution": res, "analytic_spp": analytic_spp, "target_spp": 16 * analytic_spp,
+        "analytic_sampler": sampler,
         "analytic_seconds": t_analytic, "analytic_rel_rmse": e_analytic,
         "spp": spps, "rel_rmse": errors, "path_seconds": times, "c": c,
         "path_seconds_per_spp": per_spp, "spp_equal": spp_eq, "ratio": ratio,
@@ -126,7 +129,8 @@ def write_outputs(results, out_dir, analytic_spp, max_path_spp):
     lines = [
         "<!-- made by scripts/gallery.py (make gallery); do not edit by hand -->",
         "",
-        f"Resolution {results[0]['resolution']}², analytic: `hintegral`, multijitter, "
+        f"Resolution {results[0]['resolution']}², analytic: `hintegral`, "
+        f"{', '.join(sorted({r['analytic_sampler'] for r in results}))}, "
         f"{analytic_spp} spp; target: the same at {16 * analytic_spp} spp; path: Mitsuba "
         "`path`, max_depth 2, independent sampler. Equal error: the spp at which the fit "
         "c/√spp meets the analytic image's own relative RMSE; time ratio = path time at that "
