@@ -86,7 +86,9 @@ def bench_scene(dr, mi, name, cfg):
                             resolution=(w, h), params={"sampler": "stratified"}).mean
     pen = penumbra_mask(ref, var_ref, unsh)
     full = np.ones_like(pen)
-    scene = mi.load_file(path, res=w, spp=1)
+    scene = mi.load_file(path, res=w, spp=1)  # the scene's own sampler (multijitter)
+    scene_p = mi.load_file(path, res=w, spp=1, sampler="independent")  # path: c/sqrt(spp) holds
+    scenes = {"residual": scene, "residual_k4": scene, "ratio": scene, "path": scene_p}
     integ = {"residual": mi.load_dict({"type": "hintegral"}),
              "residual_k4": mi.load_dict({"type": "hintegral", "shadow_samples": 4}),
              "ratio": mi.load_dict({"type": "hintegral", "shadows": "ratio"}),
@@ -95,12 +97,14 @@ def bench_scene(dr, mi, name, cfg):
     for kind, spps in (("residual", cfg["residual_spp"]), ("residual_k4", cfg["residual_spp"]),
                        ("ratio", cfg["ratio_spp"]), ("path", cfg["path_spp"])):
         for spp in spps:
-            fns[(kind, spp)] = (lambda i=integ[kind], s=spp: mi.render(scene, integrator=i, spp=s, seed=5))
+            fns[(kind, spp)] = (lambda i=integ[kind], s=spp, sc=scenes[kind]:
+                                mi.render(sc, integrator=i, spp=s, seed=5))
             keys.append((kind, spp))
     stats, _ = _util.time_group(fns, cfg["reps"])
     rows = {"residual": [], "residual_k4": [], "ratio": [], "path": []}
     for kind, spp in keys:
-        img = np.array(mi.render(scene, integrator=integ[kind], spp=spp, seed=101 + spp), dtype=np.float64)
+        img = np.array(mi.render(scenes[kind], integrator=integ[kind], spp=spp, seed=101 + spp),
+                       dtype=np.float64)
         img = img[..., :3]
         e_all = _errors(img, ref, var_ref, full)
         e_pen = _errors(img, ref, var_ref, pen) if pen.any() else (float("nan"),) * 3
@@ -133,7 +137,7 @@ def bench_scene(dr, mi, name, cfg):
             se = float(np.sqrt(np.sum(var_ref[m]) + np.sum(img.variance[m]))) / n / mean
             row[region] = {"rel_bias": float(np.mean(img.mean[m]) / mean - 1), "se": se}
         bias.append(row)
-    del scene, integ, fns
+    del scene, scene_p, scenes, integ, fns
     return {"scene": f"scenes/{name}.xml", "res": [w, h], "penumbra_pixels": int(pen.sum()),
             "pixels": int(pen.size), "rows": rows, "equal_error": equal, "ratio_bias": bias}
 
