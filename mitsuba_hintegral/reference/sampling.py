@@ -128,11 +128,12 @@ def trace_samples(scene, integrator, spp, seed, sensor=0):
     width, height = (int(v) for v in film.crop_size())
     sampler = sensor.sampler().fork()
     sampler.set_sample_count(spp)
-    sampler.set_samples_per_wavefront(spp)
-    if int(sampler.sample_count()) != spp:
-        raise SceneError(f"the scene's {type(sampler).__name__} sampler turns {spp} samples per "
+    if int(sampler.sample_count()) != spp:  # checked first: set_samples_per_wavefront would throw
+        raise SceneError(f"the scene's {sampler.class_name()} turns {spp} samples per "
                          f"pass into {sampler.sample_count()}; use an 'independent' sampler "
-                         f"(or a pass size it accepts) for references")
+                         f"(-D sampler=independent for the shipped scenes), or a sample count "
+                         f"and pass size it keeps")
+    sampler.set_samples_per_wavefront(spp)
     lanes = width * height * spp
     sampler.seed(int(seed), lanes)
     pixel = dr.arange(mi.UInt32, lanes) // spp

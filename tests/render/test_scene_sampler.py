@@ -56,3 +56,14 @@ def test_residual_shadows_with_the_scene_sampler_match_path(clean, name):
 def test_ignoring_occluders_fails_with_the_scene_sampler(clean):
     stats = _with_scene_sampler("ball_over_floor", "none")
     assert not stats.ok, "\n".join(stats.lines())
+
+
+def test_a_count_the_sampler_rounds_is_a_clear_error(clean):
+    """multijitter turns 5 spp into 6: the reference tooling says so (a SceneError naming the
+    sampler and the fix), instead of Mitsuba's samples-per-wavefront RuntimeError."""
+    from mitsuba_hintegral.errors import SceneError
+    with pytest.raises(SceneError, match="MultijitterSampler turns 5 samples per pass into 6"):
+        reference.render_reference(paths.scene("plane_rect"), spp=5, resolution=(4, 4))
+    ref = reference.render_reference(paths.scene("plane_rect"), spp=5, resolution=(4, 4),
+                                     params={"sampler": "independent"})
+    assert ref.metadata["spp"] == 5
