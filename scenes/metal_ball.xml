@@ -3,7 +3,7 @@
     <integrator type="hintegral"/>
     <default name="res" value="128"/>
     <default name="spp" value="64"/>
-    <default name="sampler" value="independent"/>
+    <default name="sampler" value="multijitter"/>
     <sensor type="perspective">
         <float name="fov" value="40"/>
         <transform name="to_world">
