@@ -14,7 +14,7 @@ import mitsuba as mi
 from ..errors import SceneError
 from .emitter import emitted_radiance
 
-__all__ = ["light_shapes", "check_bsdfs"]
+__all__ = ["light_shapes", "emitting_shapes", "check_bsdfs"]
 
 
 def _name(obj):
@@ -39,15 +39,27 @@ def _area_radiance(emitter):
     return rgb
 
 
+def _order_key(shape):
+    b = shape.bbox()
+    return (tuple(b.min), tuple(b.max), shape.vertex_count() if shape.is_mesh() else 0,
+            shape.face_count() if shape.is_mesh() else 0, shape.id())
+
+
+def emitting_shapes(scene):
+    """The shapes that carry an emitter, in an order fixed by their geometry (bounding box, vertex
+    and face counts, id). Mitsuba 3.9.1 returns ``scene.shapes()`` in a load-dependent order (two
+    lights of one XML file swapped in 3 of 8 loads), which made the shadow term's light choice, and
+    so a render with a fixed seed, differ from one process to the next (docs/design.md §5)."""
+    return sorted((s for s in scene.shapes() if s.emitter() is not None), key=_order_key)
+
+
 def light_shapes(scene):
     """The shapes of every light, each checked to be one the integrator supports (a ``ttarea``
     or a constant-radiance stock ``area`` emitter on a triangle mesh); errors for the rest.
     Their geometry becomes the edge buffer in :func:`mitsuba_hintegral.render.edge_topology.gather_edges`."""
     shapes = []
-    for shape in scene.shapes():
+    for shape in emitting_shapes(scene):
         em = shape.emitter()
-        if em is None:
-            continue
         if em.class_name() == "AreaLight":
             _area_radiance(em)   # raises for a textured radiance
         elif not _is_plugin(em, "ttarea"):

@@ -50,7 +50,7 @@ import mitsuba as mi
 import numpy as np
 
 from ..errors import ParameterError
-from . import polygons
+from . import polygons, scene_support
 from .spherical_sampling import (cosine_power_pdf, ray_triangle, sample_cosine_power,
                                  sample_spherical_triangle, solid_angle)
 
@@ -132,9 +132,7 @@ def light_triangles(scene):
     (:func:`mitsuba_hintegral.render.edge_topology.gather_edges`; counts are checked). Remembered per mesh geometry, like
     :func:`polygons.boundary_polygons_cached` (the integrator calls this at every render)."""
     out = []
-    for shape in scene.shapes():
-        if shape.emitter() is None:
-            continue
+    for shape in scene_support.emitting_shapes(scene):
         P, F, Nv = polygons.mesh_arrays(shape)
         P = np.ascontiguousarray(P, dtype=np.float64)
         F = np.ascontiguousarray(F, dtype=np.int64)
