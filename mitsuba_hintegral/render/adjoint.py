@@ -18,8 +18,31 @@ The rays are generated exactly as Mitsuba's ``SamplingIntegrator::render`` gener
 sampler seeding and sample order), so with ``seed_grad == seed`` the derivative belongs to the very
 image the primal pass rendered.
 """
+import contextlib
+import threading
+
 import drjit as dr
 import mitsuba as mi
+
+_state = threading.local()
+
+
+def symbolic_branches():
+    """Whether the integrator's conditionals stay symbolic although their arguments carry
+    derivatives: true inside the reverse-mode adjoint pass (:func:`render_backward`), where
+    Dr.Jit 1.5 differentiates them correctly; elsewhere (forward mode, AD outside ``mi.render``)
+    the integrator evaluates both branches (``integrator._if``, docs/design.md §9.2)."""
+    return getattr(_state, "symbolic", False)
+
+
+@contextlib.contextmanager
+def _symbolic_branches():
+    old = symbolic_branches()
+    _state.symbolic = True
+    try:
+        yield
+    finally:
+        _state.symbolic = old
 
 
 def _prepare(sensor, seed, spp):
@@ -126,7 +149,7 @@ def render_backward(integrator, scene, params, grad_in, sensor=0, seed=0, spp=0)
         film.clear()
         dr.eval(dL)
         # the radiance once more, with AD, and dL pushed into the parameters
-        with dr.resume_grad():
+        with dr.resume_grad(), _symbolic_branches():
             L, _, _ = integrator.sample(scene, sampler, ray, None, mi.Bool(True))
             dr.backward_from(mi.Spectrum(dL) * L)
         del L, dL, ray, weight, pos, sampler

@@ -135,10 +135,13 @@ def _if(cond, args, true_fn, false_fn, label, both=None):
 
     Dr.Jit 1.5's forward-mode AD failed on these conditionals inside the edge loop ("evaluate a
     symbolic variable ... not permitted" for light-vertex derivatives), so differentiated renders
-    evaluate both branches; primal renders keep the conditional (packets skip what no lane needs).
-    ``both`` overrides the test (for detached arguments in a differentiated render).
+    evaluate both branches; primal renders and the reverse-mode adjoint pass
+    (:func:`.adjoint.render_backward`, where the symbolic conditional differentiates correctly)
+    keep the conditional: packets skip what no lane needs, and evaluating every branch cost the
+    adjoint pass 3.6x its time (docs/design.md §9.4). ``both`` overrides the test (for detached
+    arguments in a differentiated render).
     """
-    if dr.grad_enabled(args) if both is None else both:
+    if (dr.grad_enabled(args) if both is None else both) and not adjoint.symbolic_branches():
         t, f = true_fn(*args), false_fn(*args)
         if isinstance(t, tuple):
             return tuple(dr.select(cond, a, b) for a, b in zip(t, f))
