@@ -255,7 +255,11 @@ def arc_core_ad(n1, sigma, k, lam1, dlam, tol):
         T = type(sigma)
         horizon = lam1 + dlam >= T(math.pi / 2)
         value = arc_core(n1, sigma, k, lam1, dlam, None, tol, horizon=horizon)
-        d_n, d_s, d_l1, d_l2 = arc_partials(n1, sigma, k, lam1, dlam, horizon, tol)
+        # an empty interval (dlam = 0) has no end at the horizon: pinning its end to pi/2 would
+        # give it a lambda1-derivative sigma (S_m(D(pi/2)) - S_m(D(lambda1))) although L = 0 for
+        # every lambda1 (edge_term hands such pieces, with lambda1 > pi/2, to edges wholly below
+        # the lobe's horizon: the wrong vertex gradients of docs/design.md §9.4)
+        d_n, d_s, d_l1, d_l2 = arc_partials(n1, sigma, k, lam1, dlam, horizon & (dlam > 0), tol)
         return value, (d_n, d_s, d_l1 + d_l2, d_l2)
 
     T = type(sigma)

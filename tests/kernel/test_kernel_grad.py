@@ -314,6 +314,49 @@ def test_fuzz_lobe_integral_gradients_finite():
                     assert np.all(np.isfinite(np.asarray(dr.grad(y)))), (A, P, C, n)
 
 
+# A light wholly below the lobe's horizon (a glossy sphere's grazing point under a ceiling light,
+# the geometry of the former image-gradient defect, docs/design.md §9.4): the integral is 0 (to
+# rounding) whatever the light's position, so its derivative is 0; edges with lambda > pi/2 hand
+# the kernel empty pieces starting beyond the horizon.
+_BELOW_X = np.array([0.0541243, -0.364441, 0.390069])
+_BELOW = dict(axis=(-0.136235, 0.428062, -0.893422), clip=(-0.988216, 0.101598, 0.114483),
+              corners=[np.array(v) - _BELOW_X for v in
+                       ([-0.2, 0.8, 2.2], [0.6, 0.8, 2.2], [0.6, 1.6, 2.2], [-0.2, 1.6, 2.2])])
+
+
+def _below_horizon_gradient():
+    """(AD, central difference) of the lobe integral for the light moved along (0.3, -0.2, 0.4)."""
+    def f(t, grad=False):
+        th = F64(t)
+        if grad:
+            dr.enable_grad(th)
+        vs = [V64(*map(float, c)) + V64(0.3, -0.2, 0.4) * th for c in _BELOW["corners"]]
+        y = mh.lobe_integral(V64(*_BELOW["axis"]), 20.0, vs, tol=1e-8, clip_normal=V64(*_BELOW["clip"]))
+        if grad:
+            dr.backward(y)
+            return float(dr.grad(th)[0])
+        return float(y[0])
+    h = 1e-5
+    return f(0.0, True), (f(h) - f(-h)) / (2 * h)
+
+
+def test_lobe_integral_gradient_light_below_the_axis_horizon():
+    ad, fd = _below_horizon_gradient()
+    assert abs(fd) < 1e-9 and abs(ad - fd) < 1e-9, (ad, fd)
+
+
+def test_negative_control_empty_piece_pinned_to_the_horizon(monkeypatch):
+    """The former defect put back: an empty piece's end pinned to pi/2 gives it a derivative."""
+    true_fn = kgrad.arc_partials
+
+    def pinned(n1, sigma, k, lam1, dlam, horizon, tol=1e-8):
+        return true_fn(n1, sigma, k, lam1, dlam, horizon | (lam1 + dlam >= math.pi / 2), tol)
+
+    monkeypatch.setattr(kgrad, "arc_partials", pinned)
+    ad, fd = _below_horizon_gradient()
+    assert abs(ad - fd) > 1e-4, (ad, fd)
+
+
 # ---------------------------------------------------------------------------------------------
 # No warnings, no max_iterations error
 # ---------------------------------------------------------------------------------------------

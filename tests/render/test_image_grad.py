@@ -30,8 +30,8 @@ ROOT = pathlib.Path(paths.ROOT)
 RES, SPP, SEED, SEED_GRAD = 32, 1, 3, 7
 
 
-def _integrator():
-    return mi.load_dict({"type": "hintegral", "hide_emitters": True})
+def _integrator(shadows="residual"):
+    return mi.load_dict({"type": "hintegral", "hide_emitters": True, "shadows": shadows})
 
 
 # Cameras that keep the lights out of view (a light's silhouette is not differentiated)
@@ -127,13 +127,13 @@ PARAMS = [
     Param("mesh_floor", "light.vertex_positions", kind="vertices", h=2e-2),
     Param("mesh_floor", "light.vertex_positions", kind="vertex", h=2e-2),
 ]
-# Known defect (not yet diagnosed): with the ttphong sphere in view, a handful of dim pixels at
-# or near the sphere get wrong vertex derivatives (AD -0.027 where central differences give
-# -2e-5 for one of them; the loss is off by 2 % / 5 %), although the primal image of the
-# derivative pass is bit-identical to mi.render's; the same light over the bare floor is right
-# to 1e-5.
-KNOWN_BAD = [Param("mesh", "light.vertex_positions", kind="vertices", h=2e-2),
-             Param("mesh", "light.vertex_positions", kind="vertex", h=2e-2)]
+# Light-vertex derivatives with the ttphong sphere in view (formerly a known defect: an empty arc
+# piece beyond the lobe's horizon got a lambda1-derivative, fixed in kernel/grad.py arc_core_ad).
+# The ball shadows the floor, and the shadow term's light-geometry derivative is not
+# differentiated (docs/design.md §9.5): they are checked on the analytic image (shadows="none",
+# every pixel) and on the shadowed image with the pixels excluded where the shadow term is not 0.
+SPHERE_VERTEX = [Param("mesh", "light.vertex_positions", kind="vertices", h=2e-2),
+                 Param("mesh", "light.vertex_positions", kind="vertex", h=2e-2)]
 
 
 def _weights(img):
@@ -169,12 +169,33 @@ def _fd(scene, params, p, W, integ, h):
     return (vals[0] - vals[1]) / (2 * h)
 
 
-def image_gradient_check(p, mode):
-    """(AD value, FD at h, FD at h/2) of d(loss)/d(theta)."""
+def _unshadowed(scene, params, p, integ):
+    """1 on the pixels whose shadow term is exactly 0 in every image the central differences
+    render (theta in {0, +-h, +-h/2}), else 0: the residual image equals the analytic one there.
+    Computed from primal renders alone, independently of the AD result."""
+    analytic = _integrator("none")
+    keep = None
+    for theta in (0.0, p.h, -p.h, p.h / 2, -p.h / 2):
+        p.apply(params, theta)
+        a = np.asarray(mi.render(scene, params, integrator=integ, seed=SEED_GRAD))
+        b = np.asarray(mi.render(scene, params, integrator=analytic, seed=SEED_GRAD))
+        k = np.all(a == b, axis=2, keepdims=True)
+        keep = k if keep is None else keep & k
+    p.apply(params, 0.0)
+    return np.broadcast_to(keep, a.shape).astype(np.float32)
+
+
+def image_gradient_check(p, mode, shadows="residual", exclude_shadowed=False):
+    """(AD value, FD at h, FD at h/2) of d(loss)/d(theta). ``exclude_shadowed``: the loss weights
+    are 0 on the pixels where the shadow term is not 0 (:func:`_unshadowed`)."""
     scene, params = _setup(p)
-    integ = _integrator()
+    integ = _integrator(shadows)
     img0 = mi.render(scene, params, integrator=integ, seed=SEED_GRAD)
     W = _weights(img0)
+    if exclude_shadowed:
+        keep = _unshadowed(scene, params, p, integ)
+        assert 0.2 < keep.mean() < 0.99, keep.mean()   # some pixels shadowed, most not
+        W = mi.TensorXf(np.asarray(W) * keep)
     theta = mi.Float(0.0)
     dr.enable_grad(theta)
     p.apply(params, theta)
@@ -208,12 +229,36 @@ def test_image_gradient_vs_central_differences(clean, p, mode):
     _assert_close(p, ad, fd1, fd2)
 
 
-@pytest.mark.xfail(strict=True, reason="vertex derivatives wrong on a few pixels at the sphere "
-                                       "(known defect, see KNOWN_BAD)")
-@pytest.mark.parametrize("p", KNOWN_BAD, ids=repr)
-def test_known_bad_vertex_gradient_with_sphere(clean, p):
-    ad, fd1, fd2 = image_gradient_check(p, "reverse")
+@pytest.mark.parametrize("mode", ["reverse", "forward"])
+@pytest.mark.parametrize("p", SPHERE_VERTEX, ids=repr)
+def test_vertex_gradient_with_sphere_analytic(clean, p, mode):
+    """Light vertices, the glossy sphere in view, the analytic image (every pixel)."""
+    ad, fd1, fd2 = image_gradient_check(p, mode, shadows="none")
+    print(f"\n{p} {mode} (shadows none): AD {ad:.6g}, FD {fd2:.6g} (h) / {fd1:.6g} (2h)")
     _assert_close(p, ad, fd1, fd2)
+
+
+@pytest.mark.parametrize("p", SPHERE_VERTEX[:1], ids=repr)
+def test_vertex_gradient_with_sphere_unshadowed_pixels(clean, p):
+    """The same with shadows="residual", on the pixels whose shadow term is 0 (the shadow term's
+    light-geometry derivative is not differentiated, docs/design.md §9.5)."""
+    ad, fd1, fd2 = image_gradient_check(p, "reverse", exclude_shadowed=True)
+    print(f"\n{p} reverse (unshadowed pixels): AD {ad:.6g}, FD {fd2:.6g} (h) / {fd1:.6g} (2h)")
+    _assert_close(p, ad, fd1, fd2)
+
+
+def test_negative_control_empty_piece_at_horizon(clean, monkeypatch):
+    """The former defect put back (an empty arc piece's end pinned to the horizon, so it gets a
+    lambda1-derivative): the sphere's vertex gradient no longer matches central differences."""
+    true_fn = kgrad.arc_partials
+
+    def pinned(n1, sigma, k, lam1, dlam, horizon, tol=1e-8):
+        return true_fn(n1, sigma, k, lam1, dlam, horizon | (lam1 + dlam >= np.pi / 2), tol)
+
+    monkeypatch.setattr(kgrad, "arc_partials", pinned)
+    ad, fd1, fd2 = image_gradient_check(SPHERE_VERTEX[0], "reverse", shadows="none")
+    with pytest.raises(AssertionError):
+        _assert_close(SPHERE_VERTEX[0], ad, fd1, fd2)
 
 
 def test_negative_control_wrong_n_partial(clean, monkeypatch):
