@@ -9,6 +9,7 @@ import numbers
 
 import drjit as dr
 
+from ..errors import ParameterError
 from ._jit import float_type, opaque
 from . import grad as _grad
 from .arc import arc_core, atan2, level
@@ -122,6 +123,11 @@ def L(n, alpha, beta1, beta2, method="auto", tol=1e-5, order=8, check=False,
     dbeta = dr.maximum(beta2 - beta1 + dr.select(horizon, corr, 0), 0)
 
     if method in ("paper", "gauss", "chebyshev"):
+        if _grad.any_grad(n, alpha, beta1, beta2):
+            # AD would trace these programs' loops (no partials, no max_iterations hint)
+            raise ParameterError(
+                f"method={method!r} is not differentiable, but gradients are enabled on its "
+                "inputs; use method='arc' or 'auto' (exact partials, docs/design.md §9)")
         from . import baselines, paper
         nn = T(n) if not _is_scalar(n) else opaque(T, float(n))
         if method == "paper":

@@ -167,13 +167,23 @@ def _over_k(n1, K, k, power):
     return dr.select(ok, n1 * K / (kk if power == 1 else kk * kk), 0)
 
 
-def arc_partials(n1, sigma, k, lam1, dlam, horizon, tol=1e-8):
+def arc_partials(n1, sigma, k, lam1, dlam, horizon, tol=1e-8, need=(True, True, True)):
     """(dL/dn, dL/dsigma, dL/dlambda1, dL/dlambda2) of L_arc, lambda2 = lam1 + dlam (pinned to
-    pi/2 where ``horizon``), k = sqrt(1 - sigma^2) following sigma."""
+    pi/2 where ``horizon``), k = sqrt(1 - sigma^2) following sigma.
+
+    ``need``: which of (n, sigma, the lambdas) the caller differentiates; the partials of the
+    others are returned as 0 and their quadratures skipped (the moments serve n and sigma, the
+    direct dL/dsigma rule sigma alone; the lambda partials are closed form)."""
     m = n1 * 0.5
-    K, J = moments(n1, sigma, k, lam1, dlam, *rule(tol))
+    need_n, need_sigma, _ = need
+    zero = dr.zeros(type(sigma), dr.width(sigma))
     S1, sc1, _ = _S_end(m, sigma, k, lam1)
     S2, sc2, _ = _S_end(m, sigma, k, lam1 + dlam, horizon)
+    if not (need_n or need_sigma):
+        return zero, zero, -sigma * S1, sigma * S2
+    K, J = moments(n1, sigma, k, lam1, dlam, *rule(tol))
+    if not need_sigma:
+        return J, zero, -sigma * S1, sigma * S2
     d_sigma = _over_k(n1, K, k, 2) + S1 * sc1 - S2 * sc2
     # k = 0 (sigma = 1): K / k^2 -> int cos^2 for n = 1 only, where L = sigma (lambda2 - lambda1)
     d_sigma = dr.select((k <= 0) & (n1 == 2), dlam, d_sigma)
@@ -259,8 +269,13 @@ def arc_core_ad(n1, sigma, k, lam1, dlam, tol):
         # give it a lambda1-derivative sigma (S_m(D(pi/2)) - S_m(D(lambda1))) although L = 0 for
         # every lambda1 (edge_term hands such pieces, with lambda1 > pi/2, to edges wholly below
         # the lobe's horizon: the wrong vertex gradients of docs/design.md §9.4)
-        d_n, d_s, d_l1, d_l2 = arc_partials(n1, sigma, k, lam1, dlam, horizon & (dlam > 0), tol)
+        d_n, d_s, d_l1, d_l2 = arc_partials(n1, sigma, k, lam1, dlam, horizon & (dlam > 0), tol,
+                                            need)
         return value, (d_n, d_s, d_l1 + d_l2, d_l2)
+
+    # only the partials of the inputs that carry derivatives (a material-only pass skips the
+    # sigma quadrature, a geometry-only pass needs no dL/dn)
+    need = (any_grad(n1), any_grad(sigma), any_grad(lam1, dlam))
 
     T = type(sigma)
     return linear_attach(fn, T(n1), sigma, T(lam1), T(dlam), (dr.detach(T(k)),))

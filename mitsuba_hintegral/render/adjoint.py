@@ -24,6 +24,8 @@ import threading
 import drjit as dr
 import mitsuba as mi
 
+from ..errors import ParameterError
+
 _state = threading.local()
 
 
@@ -121,8 +123,17 @@ def _camera_samples(scene, sensor, seed, spp):
     return sensor.film(), sampler, spp, ray, weight, pos
 
 
+def _check_differentiable(integrator):
+    """Only the arc kernel has exact partials (Tsumagari's program would be traced by AD)."""
+    if integrator.method != "arc":
+        raise ParameterError(
+            f"hintegral: method={integrator.method!r} is not differentiable; use method='arc' "
+            "(the default) for renders whose parameters carry gradients (docs/design.md §9)")
+
+
 def render_forward(integrator, scene, params, sensor=0, seed=0, spp=0):
     """Tangent image of ``integrator``'s render for the gradients set on the scene parameters."""
+    _check_differentiable(integrator)
     film, sampler, spp, ray, weight, pos = _camera_samples(scene, sensor, seed, spp)
     with dr.resume_grad():
         L, valid, _ = integrator.sample(scene, sampler, ray, None, mi.Bool(True))
@@ -135,6 +146,7 @@ def render_forward(integrator, scene, params, sensor=0, seed=0, spp=0):
 
 def render_backward(integrator, scene, params, grad_in, sensor=0, seed=0, spp=0):
     """Accumulate the image gradient ``grad_in`` into the gradients of the scene parameters."""
+    _check_differentiable(integrator)
     film, sampler, spp, ray, weight, pos = _camera_samples(scene, sensor, seed, spp)
     with dr.suspend_grad():
         # adjoint radiance per sample: differentiate the splatting step alone

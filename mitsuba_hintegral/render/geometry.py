@@ -28,7 +28,8 @@ import math
 import drjit as dr
 
 from ..kernel.arc import atan2, phi_span
-from ..kernel.grad import arc_core_ad
+from ..errors import ParameterError
+from ..kernel.grad import any_grad, arc_core_ad
 
 HALF_PI = math.pi / 2
 
@@ -52,6 +53,9 @@ def _piece(method, n1, sigma, k, lam1, dlam, tol):
     program is not (AD would trace its loops)."""
     if method == "arc":
         return arc_core_ad(n1, sigma, k, lam1, dlam, tol)
+    if any_grad(n1, sigma, lam1, dlam):
+        raise ParameterError(f"method={method!r} is not differentiable, but gradients are "
+                             "enabled on its inputs; use method='arc'")
     from ..kernel.paper import L_paper
     lam2 = lam1 + dlam
     ok = sigma > 0

@@ -349,8 +349,8 @@ def test_negative_control_empty_piece_pinned_to_the_horizon(monkeypatch):
     """The former defect put back: an empty piece's end pinned to pi/2 gives it a derivative."""
     true_fn = kgrad.arc_partials
 
-    def pinned(n1, sigma, k, lam1, dlam, horizon, tol=1e-8):
-        return true_fn(n1, sigma, k, lam1, dlam, horizon | (lam1 + dlam >= math.pi / 2), tol)
+    def pinned(n1, sigma, k, lam1, dlam, horizon, *rest):
+        return true_fn(n1, sigma, k, lam1, dlam, horizon | (lam1 + dlam >= math.pi / 2), *rest)
 
     monkeypatch.setattr(kgrad, "arc_partials", pinned)
     ad, fd = _below_horizon_gradient()

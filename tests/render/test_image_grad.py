@@ -252,8 +252,8 @@ def test_negative_control_empty_piece_at_horizon(clean, monkeypatch):
     lambda1-derivative): the sphere's vertex gradient no longer matches central differences."""
     true_fn = kgrad.arc_partials
 
-    def pinned(n1, sigma, k, lam1, dlam, horizon, tol=1e-8):
-        return true_fn(n1, sigma, k, lam1, dlam, horizon | (lam1 + dlam >= np.pi / 2), tol)
+    def pinned(n1, sigma, k, lam1, dlam, horizon, *rest):
+        return true_fn(n1, sigma, k, lam1, dlam, horizon | (lam1 + dlam >= np.pi / 2), *rest)
 
     monkeypatch.setattr(kgrad, "arc_partials", pinned)
     ad, fd1, fd2 = image_gradient_check(SPHERE_VERTEX[0], "reverse", shadows="none")
@@ -275,43 +275,85 @@ def test_negative_control_wrong_n_partial(clean, monkeypatch):
         _assert_close(PARAMS[0], ad, fd1, fd2)
 
 
+@pytest.mark.parametrize("mode", ["reverse", "forward"])
+def test_paper_method_refuses_derivatives(clean, mode):
+    """hintegral with method='paper' under AD: one clear error naming the method (not a Dr.Jit
+    loop error or silently wrong gradients); the primal render itself still works."""
+    from mitsuba_hintegral.errors import ParameterError, root_cause
+    scene = _plane_rect()
+    params = mi.traverse(scene)
+    integ = mi.load_dict({"type": "hintegral", "method": "paper", "shadows": "none"})
+    key = _key(params, "bsdf.exponent")
+    theta = mi.Float(0.0)
+    dr.enable_grad(theta)
+    params[key] = params[key] + theta
+    params.update()
+    img = mi.render(scene, params, integrator=integ, seed=1)
+    assert np.all(np.isfinite(np.asarray(dr.detach(img))))
+    with pytest.raises(Exception) as e:
+        if mode == "reverse":
+            dr.backward(dr.sum(img.array))
+        else:
+            dr.forward(theta)
+    err = root_cause(e.value)
+    assert isinstance(err, ParameterError), repr(err)
+    assert "method='paper'" in str(err) and "'arc'" in str(err)
+
+
 _SCRIPT = r"""
+import sys
 import drjit as dr, mitsuba as mi
 mi.set_variant("llvm_ad_rgb")
 dr.set_log_level(dr.LogLevel.Warn)
 import mitsuba_hintegral
-scene = mi.load_file(%r, res=16, spp=1)
-params = mi.traverse(scene)
-keys = [k for k in params.keys() if k.endswith(("exponent", "emitter.radiance"))]
-for k in keys:
-    dr.enable_grad(params[k])
-params.update()
-img = mi.render(scene, params, seed=1, seed_grad=2)
-dr.backward(dr.sum(img.array))
-print("grads", [dr.grad(params[k]) for k in keys])
-for k in keys:
-    dr.disable_grad(params[k])
-theta = mi.Float(0.0)   # forward mode as in Mitsuba's tutorials: a scalar driving the parameter
-dr.enable_grad(theta)
-params[keys[0]] = params[keys[0]] + theta
-params.update()
-img = mi.render(scene, params, seed=1, seed_grad=2)
-dr.forward(theta)
-print("tangent", dr.sum(dr.grad(img).array))
+for path in sys.argv[1:]:
+    scene = mi.load_file(path, res=16, spp=1)
+    params = mi.traverse(scene)
+    keys = [k for k in params.keys() if k.endswith(("exponent", "emitter.radiance", "reflectance.value"))]
+    light = [k[: -len("emitter.radiance")] + "to_world" for k in keys if k.endswith("emitter.radiance")][0]
+    T0 = mi.Transform4f(params[light])
+    theta = mi.Float(0.0)
+    dr.enable_grad(theta)
+    for k in keys:
+        dr.enable_grad(params[k])
+    params[light] = mi.Transform4f().translate(mi.Vector3f(0.01, 0.02, 0.0) * theta) @ T0
+    params.update()
+    img = mi.render(scene, params, seed=1, seed_grad=2)
+    dr.backward(dr.sum(img.array))
+    print("grads", path, dr.grad(theta), [dr.grad(params[k]) for k in keys])
+    for k in keys:
+        dr.disable_grad(params[k])
+    dr.disable_grad(theta)
+    params[light] = T0
+    params.update()
+    theta = mi.Float(0.0)   # forward mode as in Mitsuba's tutorials: a scalar driving a parameter
+    dr.enable_grad(theta)
+    params[keys[0]] = params[keys[0]] + theta
+    params.update()
+    img = mi.render(scene, params, seed=1, seed_grad=2)
+    dr.forward(theta)
+    print("tangent", path, dr.sum(dr.grad(img).array))
 """
+
+# shadows on without occluders, with an occluding ball (non-zero shadow term), and the
+# small-light forms (fan rule, telescoped n = 1 sum)
+_WARN_SCENES = ["plane_rect.xml", "ball_over_floor.xml", "small_light.xml"]
 
 
 def test_backward_and_forward_print_no_warnings():
-    """A reverse and a forward pass through mi.render print nothing on stderr (Dr.Jit logs its
-    warnings, e.g. 'forcing conditional statement to symbolic mode', there), in a subprocess."""
+    """Reverse passes (material, radiance and light-geometry parameters at once) and forward
+    passes through mi.render print nothing on stderr (Dr.Jit logs its warnings, e.g. 'forcing
+    conditional statement to symbolic mode', there), in a subprocess, on scenes with shadows on
+    (with and without an occluder) and with the small-light forms."""
     import os
     import subprocess
     import sys
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
-    r = subprocess.run([sys.executable, "-c", _SCRIPT % str(ROOT / "scenes" / "plane_rect.xml")],
-                       capture_output=True, text=True, env=env, timeout=600)
+    scenes = [str(ROOT / "scenes" / s) for s in _WARN_SCENES]
+    r = subprocess.run([sys.executable, "-c", _SCRIPT, *scenes],
+                       capture_output=True, text=True, env=env, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
-    assert "grads" in r.stdout and "tangent" in r.stdout
+    assert r.stdout.count("grads") == len(scenes) and r.stdout.count("tangent") == len(scenes)
     assert "forcing conditional" not in r.stderr
     assert r.stderr.strip() == "", r.stderr[:3000]
