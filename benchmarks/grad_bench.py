@@ -1,23 +1,27 @@
 """Gradient benchmark: reverse- and forward-mode ``hintegral`` derivatives vs the primal frame.
 
-Scene ``scenes/plane_rect.xml`` at 512^2, 1 spp (llvm_ad_rgb), every differentiable kind enabled at
-once: the ttphong floor's ``exponent``, ``diffuse_reflectance``, ``specular_reflectance``, the
-ttarea ``radiance`` and a translation of the light rectangle (its ``to_world``). Rows:
+Scene ``scenes/plane_rect.xml`` at 512^2, 1 spp (llvm_ad_rgb, default ``shadows="residual"``).
+Rows:
 
 * ``primal``: ``mi.render`` evaluated, no gradients;
-* ``backward``: ``mi.render`` with the parameters grad-enabled, then ``dr.backward`` of a weighted
-  image sum (the primal frame is part of it, as in an optimisation step); the derivative part is
-  the ``dr.backward`` kernels alone;
+* ``backward:<set>``: ``mi.render`` with the parameters of ``<set>`` grad-enabled, then
+  ``dr.backward`` of a weighted image sum (the primal frame is part of it, as in an optimisation
+  step); sets: ``exponent`` (the ttphong floor's), ``diffuse`` (its diffuse_reflectance),
+  ``geometry`` (a translation of the light rectangle's ``to_world``, which Mitsuba applies to its
+  vertex buffer: the integrator's light-vertex path), ``all`` (those three, the
+  specular_reflectance and the ttarea radiance at once);
 * ``forward``: the same render, then ``dr.forward`` of the translation.
 
 Times are Dr.Jit kernel execution times (``dr.kernel_history()``, compilation excluded, after a
 warm-up), minimum over ``reps``. Each row runs in its own process, the rows interleaved
 round-robin (so machine load hits all alike); peak memory is that process' peak resident set size
 minus its size after loading the scene (``resource.getrusage``), i.e. what the frame and its
-derivative allocate. Ratios are against the primal row of the same run.
+derivative allocate. Ratios are against the primal row of the same run and the same code.
+``--baseline DIR``: also time the package found in DIR (e.g. an export of an older commit,
+``git archive <commit> | tar -x -C DIR``), interleaved with this one, as before/after rows.
 
-Run: ``python benchmarks/grad_bench.py [--res 512] [--reps 3]``; writes
-``benchmarks/results/grad.json``.
+Run: ``python benchmarks/grad_bench.py [--res 512] [--reps 3] [--rounds 2] [--baseline DIR]``;
+writes ``benchmarks/results/grad.json``.
 """
 import argparse
 import json
@@ -36,15 +40,27 @@ def _rss_mb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def row(mode, res, reps):
+SETS = {"exponent": ("bsdf.exponent",), "diffuse": ("diffuse_reflectance.value",),
+        "geometry": (),
+        "all": ("bsdf.exponent", "diffuse_reflectance.value", "specular_reflectance.value",
+                "emitter.radiance")}
+MODES = ["primal"] + [f"backward:{k}" for k in SETS] + ["forward"]
+
+
+def row(mode, res, reps, package_root=None):
     """One row in this process: {kernel_s_min, wall_s_min, adjoint_s_min, peak_mb}."""
+    if package_root:
+        sys.path.insert(0, package_root)
     dr, mi, mh = _util.setup()
     import numpy as np
     scene = mi.load_file(SCENE, res=res, spp=1)
     params = mi.traverse(scene)
-    keys = [k for k in params.keys() if k.endswith(("bsdf.exponent", "diffuse_reflectance.value",
-                                                    "specular_reflectance.value", "emitter.radiance"))]
-    light = [k[: -len("emitter.radiance")] for k in keys if k.endswith("emitter.radiance")][0] + "to_world"
+    mode, _, which = mode.partition(":")
+    suffixes = SETS[which] if which else ()
+    keys = [k for k in params.keys() if k.endswith(suffixes)] if suffixes else []
+    moves = mode == "forward" or which in ("geometry", "all")
+    light = [k[: -len("emitter.radiance")] for k in params.keys()
+             if k.endswith("emitter.radiance")][0] + "to_world"
     T0 = mi.Transform4f(params[light])
     W = mi.TensorXf(np.random.default_rng(0).uniform(0.5, 1.5, (res, res, 3)).astype(np.float32))
     dr.eval(W)
@@ -57,7 +73,8 @@ def row(mode, res, reps):
         dr.enable_grad(theta)
         for k in keys if mode == "backward" else []:   # forward: one direction, the translation
             dr.enable_grad(params[k])
-        params[light] = mi.Transform4f().translate(mi.Vector3f(0.3, 0.5, 0.2) * theta) @ T0
+        if moves:
+            params[light] = mi.Transform4f().translate(mi.Vector3f(0.3, 0.5, 0.2) * theta) @ T0
         params.update()
         img = mi.render(scene, params, spp=1, seed=1, seed_grad=2)
         loss = dr.sum((img * W).array)
@@ -100,36 +117,43 @@ def main():
     ap.add_argument("--res", type=int, default=512)
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--baseline", help="a directory holding an older mitsuba_hintegral package")
     ap.add_argument("--row", help=argparse.SUPPRESS)
+    ap.add_argument("--package-root", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.row:
-        print(json.dumps(row(args.row, args.res, args.reps)))
+        print(json.dumps(row(args.row, args.res, args.reps, args.package_root)))
         return
-    modes = ["primal", "backward", "forward"]
-    results = {m: [] for m in modes}
+    codes = {"this": None}
+    if args.baseline:
+        codes["baseline"] = os.path.abspath(args.baseline)
+    results = {c: {m: [] for m in MODES} for c in codes}
     for _ in range(args.rounds):
-        for m in modes:
-            r = subprocess.run([sys.executable, __file__, "--row", m, "--res", str(args.res),
-                                "--reps", str(args.reps)], capture_output=True, text=True, check=True)
-            results[m].append(json.loads(r.stdout.strip().splitlines()[-1]))
-    best = {m: {k: min(x[k] for x in v) for k in v[0]} for m, v in results.items()}
-    p = best["primal"]
-    out = {"machine": _util.machine(), "res": args.res,
-           "rows": best, "ratio_backward_over_primal_kernel": best["backward"]["kernel_s_min"] / p["kernel_s_min"],
-           "ratio_forward_over_primal_kernel": best["forward"]["kernel_s_min"] / p["kernel_s_min"],
-           "ratio_adjoint_over_primal_kernel": best["backward"]["derivative_kernel_s_min"] / p["kernel_s_min"],
-           "ratio_backward_over_primal_wall": best["backward"]["wall_s_min"] / p["wall_s_min"],
-           "peak_mb": {m: best[m]["peak_mb"] for m in modes},
-           "command": " ".join(["python", "benchmarks/grad_bench.py"] + sys.argv[1:])}
+        for m in MODES:
+            for c, root in codes.items():
+                cmd = [sys.executable, __file__, "--row", m, "--res", str(args.res), "--reps", str(args.reps)]
+                r = subprocess.run(cmd + (["--package-root", root] if root else []),
+                                   capture_output=True, text=True, check=True)
+                results[c][m].append(json.loads(r.stdout.strip().splitlines()[-1]))
+    out = {"machine": _util.machine(), "res": args.res, "baseline": args.baseline,
+           "command": " ".join(["python", "benchmarks/grad_bench.py"] + sys.argv[1:]), "codes": {}}
+    for c in codes:
+        best = {m: {k: min(x[k] for x in v) for k in v[0]} for m, v in results[c].items()}
+        p = best["primal"]
+        out["codes"][c] = {"rows": best,
+                           "ratio_over_primal_kernel": {m: best[m]["kernel_s_min"] / p["kernel_s_min"] for m in MODES},
+                           "ratio_derivative_over_primal_kernel": {
+                               m: best[m]["derivative_kernel_s_min"] / p["kernel_s_min"] for m in MODES},
+                           "peak_mb": {m: best[m]["peak_mb"] for m in MODES}}
     _util.write_json(os.path.join(_util.RESULTS, "grad.json"), out)
-    for m in modes:
-        print(f"{m:9s} kernel {best[m]['kernel_s_min'] * 1e3:8.1f} ms (derivative part "
-              f"{best[m]['derivative_kernel_s_min'] * 1e3:8.1f} ms)  wall {best[m]['wall_s_min']:6.2f} s  "
-              f"peak +{best[m]['peak_mb']:7.1f} MB")
-    print(f"backward / primal: kernel {out['ratio_backward_over_primal_kernel']:.2f}x "
-          f"(adjoint alone {out['ratio_adjoint_over_primal_kernel']:.2f}x), "
-          f"wall {out['ratio_backward_over_primal_wall']:.2f}x; forward / primal: kernel "
-          f"{out['ratio_forward_over_primal_kernel']:.2f}x")
+    for c in codes:
+        print(f"[{c}]")
+        d = out["codes"][c]
+        for m in MODES:
+            b = d["rows"][m]
+            print(f"  {m:18s} kernel {b['kernel_s_min'] * 1e3:8.1f} ms (derivative part "
+                  f"{b['derivative_kernel_s_min'] * 1e3:8.1f} ms)  {d['ratio_over_primal_kernel'][m]:5.2f}x primal  "
+                  f"wall {b['wall_s_min']:6.2f} s  peak +{b['peak_mb']:7.1f} MB")
 
 
 if __name__ == "__main__":
