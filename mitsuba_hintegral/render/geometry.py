@@ -27,8 +27,8 @@ import math
 
 import drjit as dr
 
-from ..kernel.arc import atan2, phi_span
 from ..errors import ParameterError
+from ..kernel.arc import atan2, phi_span
 from ..kernel.grad import any_grad, arc_core_ad
 
 HALF_PI = math.pi / 2
