@@ -18,8 +18,33 @@ The rays are generated exactly as Mitsuba's ``SamplingIntegrator::render`` gener
 sampler seeding and sample order), so with ``seed_grad == seed`` the derivative belongs to the very
 image the primal pass rendered.
 """
+import contextlib
+import threading
+
 import drjit as dr
 import mitsuba as mi
+
+from ..errors import ParameterError
+
+_state = threading.local()
+
+
+def symbolic_branches():
+    """Whether the integrator's conditionals stay symbolic although their arguments carry
+    derivatives: true inside the reverse-mode adjoint pass (:func:`render_backward`), where
+    Dr.Jit 1.5 differentiates them correctly; elsewhere (forward mode, AD outside ``mi.render``)
+    the integrator evaluates both branches (``integrator._if``, docs/design.md §9.2)."""
+    return getattr(_state, "symbolic", False)
+
+
+@contextlib.contextmanager
+def _symbolic_branches():
+    old = symbolic_branches()
+    _state.symbolic = True
+    try:
+        yield
+    finally:
+        _state.symbolic = old
 
 
 def _prepare(sensor, seed, spp):
@@ -98,8 +123,17 @@ def _camera_samples(scene, sensor, seed, spp):
     return sensor.film(), sampler, spp, ray, weight, pos
 
 
+def _check_differentiable(integrator):
+    """Only the arc kernel has exact partials (Tsumagari's program would be traced by AD)."""
+    if integrator.method != "arc":
+        raise ParameterError(
+            f"hintegral: method={integrator.method!r} is not differentiable; use method='arc' "
+            "(the default) for renders whose parameters carry gradients (docs/design.md §9)")
+
+
 def render_forward(integrator, scene, params, sensor=0, seed=0, spp=0):
     """Tangent image of ``integrator``'s render for the gradients set on the scene parameters."""
+    _check_differentiable(integrator)
     film, sampler, spp, ray, weight, pos = _camera_samples(scene, sensor, seed, spp)
     with dr.resume_grad():
         L, valid, _ = integrator.sample(scene, sampler, ray, None, mi.Bool(True))
@@ -112,6 +146,7 @@ def render_forward(integrator, scene, params, sensor=0, seed=0, spp=0):
 
 def render_backward(integrator, scene, params, grad_in, sensor=0, seed=0, spp=0):
     """Accumulate the image gradient ``grad_in`` into the gradients of the scene parameters."""
+    _check_differentiable(integrator)
     film, sampler, spp, ray, weight, pos = _camera_samples(scene, sensor, seed, spp)
     with dr.suspend_grad():
         # adjoint radiance per sample: differentiate the splatting step alone
@@ -126,7 +161,7 @@ def render_backward(integrator, scene, params, grad_in, sensor=0, seed=0, spp=0)
         film.clear()
         dr.eval(dL)
         # the radiance once more, with AD, and dL pushed into the parameters
-        with dr.resume_grad():
+        with dr.resume_grad(), _symbolic_branches():
             L, _, _ = integrator.sample(scene, sampler, ray, None, mi.Bool(True))
             dr.backward_from(mi.Spectrum(dL) * L)
         del L, dL, ray, weight, pos, sampler
