@@ -329,13 +329,20 @@ def arc_jit(mi, mh, mix):
     return args, ref
 
 
-def bare_g8(dr, T, n1, sigma, lam1, lam2):
+def bare_g8(dr, T, n1, sigma, lam1, lam2, fast=False):
     """8-point Gauss-Legendre on [lambda1, lambda2] of sigma S_m(sigma^2 + k^2 sin^2 lambda).
 
     Nodes and weights as literals, no trivial test, no cut, no tail, no loop: 8 integrand
     evaluations and the least setup (m, k^2, sigma^2, h). Not accurate (the yardstick of issue 10).
+    ``fast=False``: the integrand as the yardstick was first timed (``kernel.arc.S``, ``dr.sin``);
+    ``fast=True``: with the Float32 polynomial versions the shipped node loop uses
+    (``kernel.arc.S_fast``, ``kernel._jit.sin_arc``), the stricter yardstick.
     """
-    from mitsuba_hintegral.kernel.arc import S
+    from mitsuba_hintegral.kernel.arc import S, S_fast
+    from mitsuba_hintegral.kernel._jit import sin_arc
+    sin = sin_arc if fast else dr.sin
+    if fast:
+        S = S_fast
     x, w = np.polynomial.legendre.leggauss(8)
     m = n1 * 0.5
     k2 = (1 - sigma) * (1 + sigma)
@@ -343,7 +350,7 @@ def bare_g8(dr, T, n1, sigma, lam1, lam2):
     h = lam2 - lam1
     acc = T(0)
     for xi, wi in zip(x, w):
-        sl = dr.sin(dr.fma(h, float((xi + 1) / 2), lam1))
+        sl = sin(dr.fma(h, float((xi + 1) / 2), lam1))
         acc = dr.fma(float(wi / 2), S(m, dr.fma(k2, sl * sl, sig2)), acc)
     return sigma * h * acc
 

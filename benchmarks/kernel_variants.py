@@ -42,7 +42,7 @@ import kernel_bench as kb  # noqa: E402
 from kernel_bench import arc_inputs, bare_g8  # noqa: E402,F401
 
 
-OPTIONS = ("onelog", "cc", "order", "onetail", "packed")
+OPTIONS = ("onelog", "cc", "order", "onetail", "packed", "fastS", "sinpoly")
 PROBES = ("nogauss", "notail")
 
 
@@ -50,8 +50,11 @@ def _variant(dr, T, n1, sigma, k, lam1, dlam, horizon, tol, opts):
     """The arc kernel body with the options ``opts`` (a set of OPTIONS) switched on."""
     from mitsuba_hintegral.kernel import arc_rule, gauss
     from mitsuba_hintegral.kernel.arc import _order, _thresholds, atan2, level, phi_span
-    from mitsuba_hintegral.kernel._jit import expm1, opaque
-    from mitsuba_hintegral.kernel.arc import S
+    from mitsuba_hintegral.kernel._jit import expm1, expm1_fast, opaque, sin_arc
+    from mitsuba_hintegral.kernel.arc import S, S_fast
+    if "fastS" in opts:
+        S, expm1 = S_fast, expm1_fast
+    sin = sin_arc if "sinpoly" in opts else dr.sin
     UInt = dr.uint32_array_t(T)
     lvl = level(tol)
     log_delta = opaque(T, math.log(arc_rule.DELTA[lvl]))
@@ -105,8 +108,7 @@ def _variant(dr, T, n1, sigma, k, lam1, dlam, horizon, tol, opts):
     if "pair" in opts:
         acc = _loop_variant(dr, T, M, symmetric, m, sig2, k2, lam1, h, True, True)
     elif "packed" in opts:
-        from mitsuba_hintegral.kernel.arc import _gauss_sum
-        acc = _gauss_sum(T, M, base, m, sig2, k2, lam1, h)
+        acc = _packed_loop(dr, T, M, base, m, sig2, k2, lam1, h, S, sin)
     else:
         acc = None
 
@@ -146,6 +148,23 @@ def _variant(dr, T, n1, sigma, k, lam1, dlam, horizon, tol, opts):
     L = dr.select(exact1, sigma * dlam, L)
     L = dr.select(trivial, dphi, L)
     return dr.clip(L, 0, dphi)
+
+
+def _packed_loop(dr, T, M, base, m, sig2, k2, lam1, h, S, sin):
+    """The node loop of ``kernel.arc._gauss_sum`` (one packet gather per node) with the integrand's
+    S and sin passed in (the round-1 S / dr.sin, or the Float32 polynomial versions)."""
+    from mitsuba_hintegral.kernel import gauss
+    from mitsuba_hintegral.kernel._jit import array2_t
+    table, pair = gauss.pairs(T), array2_t(T)
+
+    def body(i, acc):
+        t, w = dr.gather(pair, table, base + i)
+        sl = sin(dr.fma(h, t, lam1))
+        return i + 1, dr.fma(w, S(m, dr.fma(k2, sl * sl, sig2)), acc)
+    _, acc = dr.while_loop(state=(dr.zeros(dr.uint32_array_t(T), dr.width(M)), dr.zeros(T, dr.width(M))),
+                           cond=lambda i, acc: i < M, body=body, labels=("i", "acc"),
+                           label="variant_packed")
+    return acc
 
 
 _PAD = {}
@@ -269,7 +288,8 @@ def run(lanes, reps, tol=1e-5):
     dlam = dr.maximum(l2 - l1 + dr.select(hor, _half_pi_correction(T), 0), 0)
     dr.eval(n1, k, hor, dlam)
     fns = {"shipped L_arc": lambda: mh.L_arc(nn, ss, l1, l2, tol=tol),
-           "bare G8": lambda: bare_g8(dr, T, n1, ss, l1, l1 + dlam)}
+           "bare G8": lambda: bare_g8(dr, T, n1, ss, l1, l1 + dlam),
+           "bare G8, fast integrand": lambda: bare_g8(dr, T, n1, ss, l1, l1 + dlam, fast=True)}
     opts = set()
     fns["v0"] = lambda o=frozenset(opts): _variant(dr, T, n1, ss, k, l1, dlam, hor, tol, o)
     for o in OPTIONS:

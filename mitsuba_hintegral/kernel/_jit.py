@@ -61,3 +61,84 @@ def expm1(x):
     for k in range(degree - 2, 0, -1):
         p = dr.fma(p, x, inv_fact[k])
     return dr.select(dr.abs(x) <= 0.5, p * x, dr.exp(x) - 1)
+
+
+# --- Float32 versions for the node loop of the arc kernel (docs/design.md §2.10) -----------------
+# Each is a polynomial with coefficients fitted (least squares on 4000-6000 Chebyshev points of
+# the interval, weighted by the reciprocal of the function, i.e. for relative error) in float64;
+# their accuracy against numpy is asserted by tests/kernel/test_kernel_fastmath.py. Float64 arrays
+# get the general functions above (and dr.sin) unchanged.
+
+#: log1p(g) = g P(g) on [sqrt(1/2) - 1, sqrt(2) - 1], degree 8: 3.0e-8 relative (in float64).
+_LOG1P_P = (0.9999999741132152, -0.4999999731936105, 0.3333419439265782, -0.25001272133887387,
+            0.19955824883338, -0.16579714771396653, 0.1498026548334562, -0.14258541545080758,
+            0.08512283554578255)
+#: expm1(r) = r P(r) on |r| <= log(2)/2, degree 5: 1.1e-8 relative.
+_EXPM1_P = (1.000000010591136, 0.49999997792021517, 0.1666650645719661, 0.041667247690236955,
+            0.00836904949687803, 0.0013881428990317511)
+#: sin(x) = x P(x^2) on [0, pi/2], degree 4 in x^2: 5.3e-9 relative.
+_SIN_P = (0.9999999946699271, -0.16666656661011925, 0.00833302468020312, -0.00019807389465585108,
+          2.601844494825562e-06)
+#: log(2) split so that k * _LN2_HI is exact for |k| < 2^11 (Cody and Waite).
+_LN2_HI, _LN2_LO = 0.693145751953125, 1.428606765330187e-06
+
+
+def _is_f32(x):
+    return dr.type_v(type(x)) == dr.VarType.Float32
+
+
+def _horner(p, x):
+    acc = x * p[-1] + p[-2]
+    for c in p[-3::-1]:
+        acc = dr.fma(acc, x, c)
+    return acc
+
+
+def log1p_fast(x):
+    """log(1 + x) for x in [-1, 1], without a division (Float32; :func:`log1p` otherwise).
+
+    u = 1 + x is split as 2^e f with f in [sqrt(1/2), sqrt(2)) by integer operations on its bits,
+    log f = g P(g) with g = f - 1 (exact), and the rounding error c = x - (u - 1) of u (exact, Fast2Sum)
+    is added as c (2 - u) ~ c / u: c is non-zero only for u in (1/2, 1 + 2^-24], where
+    |1/u - (2 - u)| = (1 - u)^2 / u and the term's error stays below 2e-8 of the result. x = -1
+    gives log(1e-30) instead of -inf. Not differentiable (bit operations): values only.
+    """
+    if not _is_f32(x):
+        return log1p(x)
+    T = type(x)
+    Int = dr.int32_array_t(T)
+    u = 1 + x
+    c = x - (u - 1)
+    u = dr.maximum(u, 1e-30)
+    bits = dr.reinterpret_array(Int, u)
+    e = (bits - 0x3F3504F3) >> 23          # arithmetic shift: f = u / 2^e in [sqrt(1/2), sqrt(2))
+    g = dr.reinterpret_array(T, bits - (e << 23)) - 1
+    ef = T(e)
+    return dr.fma(ef, _LN2_HI, dr.fma(_horner(_LOG1P_P, g), g, dr.fma(ef, _LN2_LO, c * (2 - u))))
+
+
+def expm1_fast(x):
+    """exp(x) - 1 (Float32; :func:`expm1` otherwise), for x clamped to [-30, 88].
+
+    x = k log 2 + r with |r| <= log(2)/2 (Cody-Waite), expm1(r) = r P(r), and
+    exp(x) - 1 = 2^k expm1(r) + (2^k - 1), 2^k formed from its bits: for k = 0 this is the
+    polynomial itself (no cancellation near 0); for k != 0, |x| > log(2)/2 and both terms are
+    exact or carry one rounding. Not differentiable (bit operations): values only.
+    """
+    if not _is_f32(x):
+        return expm1(x)
+    T = type(x)
+    x = dr.clip(x, -30.0, 88.0)
+    kf = dr.round(x * (1 / 0.6931471805599453))
+    r = dr.fma(kf, -_LN2_LO, dr.fma(kf, -_LN2_HI, x))
+    p = _horner(_EXPM1_P, r) * r
+    s = dr.reinterpret_array(T, dr.uint32_array_t(T)(dr.int32_array_t(T)(kf) + 127) << 23)
+    return dr.fma(s, p, s - 1)
+
+
+def sin_arc(x):
+    """sin(x) for x in [-pi/2, pi/2] (the arc positions lambda of the kernel): one odd polynomial,
+    no range reduction (Float32; dr.sin otherwise). Outside that range it is wrong."""
+    if not _is_f32(x):
+        return dr.sin(x)
+    return _horner(_SIN_P, x * x) * x

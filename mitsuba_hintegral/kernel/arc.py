@@ -31,7 +31,7 @@ import math
 import drjit as dr
 
 from . import arc_rule, gauss
-from ._jit import array2_t, expm1, log1p, opaque
+from ._jit import array2_t, expm1, expm1_fast, log1p, log1p_fast, opaque, sin_arc
 
 TOL_MIN, TOL_MAX = arc_rule.LEVELS[-1], arc_rule.LEVELS[0]
 _NX = max(len(r) for r in arc_rule.GENERAL + arc_rule.SYMMETRIC
@@ -55,6 +55,15 @@ def S(m, D):
     tiny = D > 1e-30
     Dsafe = dr.select(tiny, D, 1)
     return dr.select(tiny, -expm1(m * log1p(-Dsafe)) / Dsafe, m)
+
+
+def S_fast(m, D):
+    """:func:`S` for the node loop: in Float32 with :func:`._jit.log1p_fast` (no division) and
+    :func:`._jit.expm1_fast` (one polynomial, no exp); values only (not differentiable)."""
+    D = dr.minimum(D, 1)
+    tiny = D > 1e-30
+    Dsafe = dr.select(tiny, D, 1)
+    return dr.select(tiny, -expm1_fast(m * log1p_fast(-Dsafe)) / Dsafe, m)
 
 
 def atan2(y, x):
@@ -140,7 +149,7 @@ def arc_core_sc(n1, sigma, k, lam1, dlam, s1, c1, s2, c2, dphi, tol, horizon):
     # --- Cut point lambda_c: (k cos lambda_c)^(n+1) = delta, cos lambda_c = exp(ell) -----------
     ell = log_delta / n1 - dr.log(k)
     below = ell < 0
-    em = expm1(dr.minimum(ell, 0))                       # cos(lambda_c) - 1, without cancellation
+    em = expm1_fast(dr.minimum(ell, 0))                     # cos(lambda_c) - 1, without cancellation
     lamc = dr.select(below, 2 * dr.asin(dr.sqrt(dr.maximum(-em * 0.5, 0))), 0)
     cc = dr.select(below, 1 + em, 1)
     sc = dr.select(below, dr.sqrt(dr.maximum(-em * (2 + em), 0)), 0)
@@ -184,7 +193,7 @@ def _gauss_sum(T, M, base, m, sig2, k2, lam1, h):
     acc = dr.zeros(T, dr.width(M))                         # weighted sum of S_m over the nodes so far
     while dr.hint(i < M, label="hintegral_arc_gauss"):
         t, w = dr.gather(pair, table, base + i)            # one packet gather: node and weight
-        sl = dr.sin(dr.fma(h, t, lam1))
-        acc = dr.fma(w, S(m, dr.fma(k2, sl * sl, sig2)), acc)
+        sl = sin_arc(dr.fma(h, t, lam1))                  # lambda in [0, pi/2]
+        acc = dr.fma(w, S_fast(m, dr.fma(k2, sl * sl, sig2)), acc)
         i += 1
     return acc

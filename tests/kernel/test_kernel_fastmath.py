@@ -1,0 +1,92 @@
+"""The Float32 polynomial functions of the arc kernel's node loop (``kernel/_jit.py``,
+docs/design.md §2.10) against numpy in float64, on their whole domains, and ``arc.S_fast``
+against the general ``arc.S`` and a float64 numpy value.
+
+Bounds: a few float32 ulp (u = 6e-8) of the result; the general functions they replace are
+measured on the same points, and the new ones must be no worse than 1.5x those (plus 2 ulp).
+Negative control: ``sin_arc`` outside [-pi/2, pi/2] (where it is documented to be wrong) fails
+the bound, so the test can see a wrong polynomial.
+"""
+import math
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+import pytest
+
+from mitsuba_hintegral.kernel import _jit
+from mitsuba_hintegral.kernel.arc import S, S_fast
+
+U = 2.0 ** -24
+
+
+def _rel(y, ref):
+    y = np.asarray(y, dtype=np.float64)
+    return np.max(np.abs(y / ref - 1))
+
+
+def _f32(x):
+    return np.ascontiguousarray(x, dtype=np.float32)
+
+
+@pytest.fixture(scope="module")
+def rng():
+    return np.random.default_rng(11)
+
+
+def test_log1p_fast(rng):
+    mag = np.exp(rng.uniform(math.log(1e-12), 0, 400_000))
+    x = _f32(np.concatenate([-mag, mag, [-1 + 2 ** -24, -0.5, -0.25, 2 ** -24, -2 ** -25, 1.0]]))
+    x = x[x != 0]
+    ref = np.log1p(x.astype(np.float64))
+    X = mi.Float(x)
+    new, old = _rel(_jit.log1p_fast(X), ref), _rel(_jit.log1p(X), ref)
+    assert new <= max(1.5 * old, 4 * U), (new, old)
+
+
+def test_expm1_fast(rng):
+    mag = np.exp(rng.uniform(math.log(1e-12), math.log(30), 400_000))
+    x = _f32(np.concatenate([-mag, mag[mag < 80], [-0.34657, 0.34657, -0.5, 0.5, -1e-30]]))
+    ref = np.expm1(x.astype(np.float64))
+    X = mi.Float(x)
+    new, old = _rel(_jit.expm1_fast(X), ref), _rel(_jit.expm1(X), ref)
+    assert new <= max(1.5 * old, 4 * U), (new, old)
+    # clamped below: exp(-30) - 1 = -1 in float32, and so for any more negative argument
+    assert np.all(np.asarray(_jit.expm1_fast(mi.Float([-30.0, -1e3, -np.inf]))) == -1)
+
+
+def test_sin_arc(rng):
+    x = _f32(np.concatenate([rng.uniform(0, math.pi / 2, 400_000),
+                             np.exp(rng.uniform(math.log(1e-30), 0, 100_000)),
+                             [float(np.float32(math.pi / 2)), 2e-38]]))
+    ref = np.sin(x.astype(np.float64))
+    X = mi.Float(x)
+    new, old = _rel(_jit.sin_arc(X), ref), _rel(dr.sin(X), ref)
+    assert new <= max(1.5 * old, 4 * U), (new, old)
+    assert _rel(_jit.sin_arc(-X), -ref) == new          # odd
+    # negative control: outside the documented range the polynomial is wrong, and the bound sees it
+    out = _f32(rng.uniform(2.5, 3.0, 1000))
+    assert _rel(_jit.sin_arc(mi.Float(out)), np.sin(out.astype(np.float64))) > 100 * U
+
+
+def test_float64_unchanged(rng):
+    """Float64 arrays go to the general functions (bit for bit)."""
+    x = rng.uniform(-1, 1, 1000)
+    X = mi.Float64(x)
+    assert np.array_equal(np.asarray(_jit.log1p_fast(X)), np.asarray(_jit.log1p(X)))
+    assert np.array_equal(np.asarray(_jit.expm1_fast(X)), np.asarray(_jit.expm1(X)))
+    assert np.array_equal(np.asarray(_jit.sin_arc(X)), np.asarray(dr.sin(X)))
+
+
+def test_S_fast(rng):
+    N = 300_000
+    D = _f32(np.concatenate([np.exp(rng.uniform(math.log(1e-35), 0, N)), [0.0, 1.0, 1e-30, 2e-30]]))
+    m = _f32(np.concatenate([rng.choice([1.0, 1.5, 2.0, 3.5, 10.0, 100.5, 1e3, 1e4, 5e5], N),
+                             [3.0, 3.0, 3.0, 3.0]]))
+    d64, m64 = D.astype(np.float64), m.astype(np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ref = np.where(d64 > 1e-30, -np.expm1(m64 * np.log1p(-d64)) / np.where(d64 > 0, d64, 1), m64)
+    M, DD = mi.Float(m), mi.Float(D)
+    new, old = _rel(S_fast(M, DD), ref), _rel(S(M, DD), ref)
+    # m log1p(-D) amplifies the relative error of log1p by |m log1p(-D)|, for both versions alike
+    assert new <= max(1.5 * old, 8 * U), (new, old)
