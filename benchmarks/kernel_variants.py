@@ -12,17 +12,29 @@ Variants (cumulative; each is ``_variant`` with one more option switched on):
 
 * ``shipped L_arc``: ``kernel.arc.arc_core`` as it is in the package (through ``L_arc``).
 * ``bare G8``: ``kernel_bench.bare_g8``: 8-point Gauss-Legendre on [lambda1, lambda2] of
-  sigma S_m(D), nodes as literals, no trivial test, no cut, no tail (not accurate).
+  sigma S_m(D), nodes as literals, no trivial test, no cut, no tail (not accurate), with the
+  integrand as the yardstick was first timed (``arc.S``, ``dr.sin``).
+* ``bare G8, fast integrand``: the same with the Float32 polynomial integrand of the shipped node
+  loop (``arc.S_fast``, ``_jit.sin_arc``): the stricter yardstick.
 * ``v0``: the kernel body before issue 10, copied here (the reference point of the steps).
 * ``+onelog``: trivial test as lambda1 >= lambda_c (one log, of k, instead of two).
 * ``+cc``: cos/sin of lambda_c from ell (expm1 already computed), no sincos(lambda_c).
 * ``+order``: Gauss order from per-lane selected thresholds (one compare per threshold).
 * ``+onetail``: one exact phi-span serves the tail (from lambda_c) and the trivial lanes' value
   (from lambda1); no separate phi_span for dphi (clip to [0, pi/2] when dphi is not given).
-* ``+packed``: node and weight interleaved, one 2-vector gather per node (= ``shipped``).
+* ``+packed``: node and weight interleaved, one 2-vector gather per node (the kernel of the
+  previous round).
+* ``+fastS``: S_m(D) by ``_jit.log1p_fast`` (no division) and ``_jit.expm1_fast`` (one
+  polynomial, no exp), also for the cut point's expm1.
+* ``+sinpoly``: sin(lambda) at the nodes by one odd polynomial on [0, pi/2] (``_jit.sin_arc``).
+* ``+span2``: the exact span from sincos(lambda_s) and sincos(lambda2 - lambda_s) (all terms
+  positive, ``arc.span_from``): no sincos(lambda2), no sin of the difference.
+* ``+atanq``: first-quadrant atan2 by one polynomial (``_jit.atan2_q1``) instead of Dr.Jit's
+  atan2 and its Newton step (a sincos and a division).
+* ``+logfast``: log k by ``_jit.log_fast`` (= ``shipped``).
 * ``rejected: ...`` / ``not shipped: ...``: tried; slower, or within the noise (kept as rows).
-* ``L shipped`` / ``not shipped: L with sin/cos(lambda) from beta``: the beta entry point, with
-  sincos(lambda) inside arc_core against sin/cos of lambda as (sigma sin beta, cos beta) / r.
+* ``L shipped``: the beta entry point. (The earlier ``not shipped: L with sin/cos(lambda) from
+  beta`` row is gone: the kernel no longer takes sin/cos of lambda1 and lambda2.)
 * ``probe nogauss`` / ``probe notail``: the shipped steps without the node loop / without the tail
   (wrong values; they show where the time goes).
 
@@ -42,7 +54,7 @@ import kernel_bench as kb  # noqa: E402
 from kernel_bench import arc_inputs, bare_g8  # noqa: E402,F401
 
 
-OPTIONS = ("onelog", "cc", "order", "onetail", "packed", "fastS", "sinpoly")
+OPTIONS = ("onelog", "cc", "order", "onetail", "packed", "fastS", "sinpoly", "span2", "atanq", "logfast")
 PROBES = ("nogauss", "notail")
 
 
@@ -62,17 +74,21 @@ def _variant(dr, T, n1, sigma, k, lam1, dlam, horizon, tol, opts):
     Xs = _thresholds(T, arc_rule.SYMMETRIC, lvl)
     Xgf = _thresholds(T, arc_rule.GENERAL_FRACTIONAL, lvl)
     Xsf = _thresholds(T, arc_rule.SYMMETRIC_FRACTIONAL, lvl)
+    from mitsuba_hintegral.kernel._jit import atan2_q1, log_fast
+    if "atanq" in opts:
+        atan2 = atan2_q1
     m = n1 * 0.5
     lam2 = lam1 + dlam
-    s1, c1 = dr.sincos(lam1)
-    s2, c2 = dr.sincos(lam2)
-    c2 = dr.select(horizon, 0, c2)
-    s2 = dr.select(horizon, 1, s2)
-    c1 = dr.maximum(c1, 0)
+    if "span2" not in opts:
+        s1, c1 = dr.sincos(lam1)
+        s2, c2 = dr.sincos(lam2)
+        c2 = dr.select(horizon, 0, c2)
+        s2 = dr.select(horizon, 1, s2)
+        c1 = dr.maximum(c1, 0)
     if "onetail" not in opts:
         dphi = phi_span(sigma, c1, s1, c2, s2, dr.sin(dlam))
     exact1 = n1 == 2
-    logk = dr.log(k)
+    logk = log_fast(k) if "logfast" in opts else dr.log(k)
     ell = log_delta / n1 - logk
     em = expm1(dr.minimum(ell, 0))
     lamc = dr.select(ell < 0, 2 * dr.asin(dr.sqrt(dr.maximum(-em * 0.5, 0))), 0)
@@ -128,7 +144,18 @@ def _variant(dr, T, n1, sigma, k, lam1, dlam, horizon, tol, opts):
         sc = dr.select(ell < 0, sc, 0)
     else:
         sc, cc = dr.sincos(lamc)
-    if "onetail" in opts:
+    if "span2" in opts:
+        # the span from lambda_s and d = lambda2 - lambda_s: cos/sin of lambda2 expanded, all
+        # terms >= 0: x = cos d (sigma^2 cos^2 ls + sin^2 ls) + k^2 cos ls sin ls sin d
+        ls = dr.select(trivial, lam1, lamc)
+        ss, cs = dr.sincos(ls)
+        cs = dr.maximum(cs, 0)
+        sd, cd = dr.sincos(dr.maximum(dr.select(trivial, dlam, dlam - (lamc - lam1)), 0))
+        cd = dr.maximum(cd, 0)
+        tl = atan2(sigma * sd, dr.fma(cd, dr.fma(sigma * sigma, cs * cs, ss * ss), k * k * cs * ss * sd))
+        dphi = dr.select(trivial, tl, math.pi / 2)
+        tail = dr.select(cut, tl, 0)
+    elif "onetail" in opts:
         # one exact phi-span from lambda_s = lambda_c (cut) or lambda1 (trivial) to lambda2
         cs = dr.select(trivial, c1, cc)
         ss = dr.select(trivial, s1, sc)
@@ -217,31 +244,6 @@ def _loop_variant(dr, T, M, symmetric, m, sig2, k2, lam1, h, pair, packed):
     return acc
 
 
-def _L_unit(dr, mh, n, alpha, beta1, beta2, tol):
-    """``L``'s arc path with sin/cos of lambda as (sigma sin beta, cos beta) / r (rsqrt instead of
-    two sincos; measured no faster, not shipped)."""
-    from mitsuba_hintegral.kernel import api
-    from mitsuba_hintegral.kernel.arc import arc_core_sc
-    T = type(alpha)
-    sigma, k, lam1, dlam, dbeta, horizon = api._arc_args(T, alpha, beta1, beta2)
-    # the same sines and cosines _arc_args forms (Dr.Jit merges the identical operations)
-    sb1, cb1 = dr.sincos(beta1)
-    cb1 = dr.maximum(cb1, 0)
-    sb2, cb2 = dr.sincos(beta2)
-    cb2 = dr.select(horizon, 0, dr.maximum(cb2, 0))
-    sb2 = dr.select(horizon, 1, sb2)
-
-    def unit(y, x):
-        r2 = dr.fma(y, y, x * x)
-        ok = r2 > 0
-        inv = dr.rsqrt(dr.select(ok, r2, 1))
-        return dr.select(ok, y * inv, 1), dr.select(ok, x * inv, 0)
-    sl1, cl1 = unit(sigma * sb1, cb1)
-    sl2, cl2 = unit(sigma * sb2, cb2)
-    return arc_core_sc(n + 1, sigma, k, lam1, dlam, sl1, cl1, sl2, cl2, dbeta, tol,
-                       horizon)
-
-
 def _sq_thresholds(T, rows, lvl):
     from mitsuba_hintegral.kernel.arc import _NX
     from mitsuba_hintegral.kernel._jit import opaque
@@ -297,10 +299,9 @@ def run(lanes, reps, tol=1e-5):
         fns["+" + o] = lambda o=frozenset(opts): _variant(dr, T, n1, ss, k, l1, dlam, hor, tol, o)
     fns["rejected: 2 nodes per trip (padded table)"] = lambda o=frozenset(opts | {"pair"}): _variant(dr, T, n1, ss, k, l1, dlam, hor, tol, o)
     fns["not shipped: x^2 vs X^2 (no sqrt)"] = lambda o=frozenset(opts | {"xsq"}): _variant(dr, T, n1, ss, k, l1, dlam, hor, tol, o)
-    # the beta entry point L(n, alpha, beta1, beta2): shipped (sin/cos of lambda from beta) vs sincos
+    # the beta entry point L(n, alpha, beta1, beta2)
     na, a, b1, b2 = kb.to_jit(mi, mix)
     fns["L shipped"] = lambda: mh.L(na, a, b1, b2, method="arc", tol=tol)
-    fns["not shipped: L with sin/cos(lambda) from beta"] = lambda: _L_unit(dr, mh, na, a, b1, b2, tol)
     for o in PROBES:
         fns["probe " + o] = lambda o=frozenset(opts | {o}): _variant(dr, T, n1, ss, k, l1, dlam, hor, tol, o)
     stats, outs = _util.time_group(fns, reps)
@@ -310,7 +311,7 @@ def run(lanes, reps, tol=1e-5):
     ref_beta = kb.fine_reference(mi, mh, mix)
     for name, st in stats.items():
         y = np.array(outs[name], dtype=np.float64)
-        rf = ref_beta if name.startswith(("L ", "not shipped: L ")) else ref
+        rf = ref_beta if name.startswith("L ") else ref
         rows.append({"label": name, **st, "L_per_s": lanes / st["kernel_s_median"], "L_per_s_min_time": lanes / st["kernel_s_min"],
                      "ratio_to_bare_median": st["kernel_s_median"] / stats["bare G8"]["kernel_s_median"],
                      **kb.err_stats(y, rf)})

@@ -142,3 +142,40 @@ def sin_arc(x):
     if not _is_f32(x):
         return dr.sin(x)
     return _horner(_SIN_P, x * x) * x
+
+
+#: atan(t) = t P(t^2) on [0, 1], degree 9 in t^2: 2.7e-9 relative.
+_ATAN_P = (0.999999997262452, -0.3333327781016174, 0.19998113816710564, -0.14260397268123992,
+           0.10934244482929471, -0.08355089535148227, 0.057178735769592606, -0.030438526008674194,
+           0.010533169635151666, -0.0017111516900221425)
+#: pi/2 as float32(pi/2) plus the (negative) remainder.
+_HALF_PI_HI, _HALF_PI_LO = 1.5707963705062866, -4.371139006309477e-08
+
+
+def atan2_q1(y, x):
+    """atan2(y, x) for y, x >= 0 (the first quadrant; Float32, dr.atan2 otherwise); 0 for (0, 0).
+
+    t = min/max of the two (one division), atan t = t P(t^2), and pi/2 - atan t, with pi/2 in two
+    parts, where y > x. About 1.5e-7 relative (the division, the polynomial's float32 rounding
+    and, for y > x, two roundings of a result >= pi/4); Dr.Jit's float32 atan2 errs by 8e-7.
+    """
+    if not _is_f32(x):
+        return dr.atan2(y, x)
+    lo, hi = dr.minimum(y, x), dr.maximum(y, x)
+    t = lo / dr.select(hi > 0, hi, 1)
+    r = _horner(_ATAN_P, t * t) * t
+    return dr.select(y > x, (_HALF_PI_HI - r) + _HALF_PI_LO, r)
+
+
+def log_fast(x):
+    """log(x) for x > 0 (Float32; dr.log otherwise): :func:`log1p_fast`'s split of x into 2^e f and
+    its polynomial, without the rounding term. x <= 1e-30 gives log(1e-30)."""
+    if not _is_f32(x):
+        return dr.log(x)
+    T = type(x)
+    Int = dr.int32_array_t(T)
+    bits = dr.reinterpret_array(Int, dr.maximum(x, 1e-30))
+    e = (bits - 0x3F3504F3) >> 23
+    g = dr.reinterpret_array(T, bits - (e << 23)) - 1
+    ef = T(e)
+    return dr.fma(ef, _LN2_HI, dr.fma(_horner(_LOG1P_P, g), g, ef * _LN2_LO))

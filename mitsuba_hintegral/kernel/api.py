@@ -9,9 +9,9 @@ import numbers
 
 import drjit as dr
 
-from ._jit import float_type, opaque
+from ._jit import atan2_q1, float_type, opaque
 from . import grad as _grad
-from .arc import arc_core, atan2, level
+from .arc import arc_core, level
 
 METHODS = ("auto", "arc", "paper", "gauss", "chebyshev")
 HALF_PI = math.pi / 2
@@ -155,10 +155,12 @@ def _arc_args(T, alpha, beta1, beta2):
     cb2 = dr.select(horizon, 0, dr.maximum(cb2, 0))
     sb2 = dr.select(horizon, 1, sb2)
     sin_dbeta = dr.select(horizon, cb1, dr.sin(dbeta))
-    lam1 = atan2(sigma * sb1, cb1)
+    # both arguments >= 0: the first-quadrant atan2 (one polynomial, ~1.5e-7 in float32; values
+    # only: AD reaches L through the custom op of grad.linear_op, never through this)
+    lam1 = atan2_q1(sigma * sb1, cb1)
     # at the horizon this is atan2(cos beta1, sigma sin beta1) = pi/2 - lam1 without the rounding
     # of pi/2 - lam1 (which in float32 loses a short interval below the horizon)
-    dlam = atan2(sigma * sin_dbeta, cb1 * cb2 + sigma * sigma * sb1 * sb2)
+    dlam = atan2_q1(sigma * sin_dbeta, cb1 * cb2 + sigma * sigma * sb1 * sb2)
     return sigma, dr.maximum(k, 0), lam1, dlam, dbeta, horizon
 
 
