@@ -22,8 +22,11 @@ What is measured (``python benchmarks/kernel_bench.py [--quick]``, or through ``
 * What a user would otherwise write: the same arc rule and fixed 8-point Gauss in phi in numpy
   float64 (single-threaded), and ``scipy.integrate.quad`` per point on a small subset, extrapolated.
 * Roofline: a kernel that evaluates S_m(D) = -expm1(m log1p(-D)) / D once per lane (and one that
-  also forms D = sigma^2 + k^2 sin^2 lambda, the full arc integrand), and the ratio of 'arc''s time
-  per integrand evaluation to it.
+  also forms D = sigma^2 + k^2 sin^2 lambda, the full arc integrand), the same with the Float32
+  polynomial functions the node loop uses (``arc.S_fast``, ``_jit.sin_arc``), and the ratio of
+  'arc''s time per integrand evaluation to them.
+* ``L_arc`` against two bare 8-node rules timed in the same run: with the integrand as the
+  yardstick was first timed, and with the node loop's fast integrand (the stricter one).
 * The note's G-vs-C claim (T_C ~ 2.2 T_G) at equal M and at equal accuracy, on mix (c).
 * ``kernel_error.png``: log10 relative error over (alpha, n) for (0, pi/2), reference
   (pi/2) I_{sin^2 alpha}(1/2, (n+1)/2) (scipy ``betainc``), for 'paper' and 'arc'.
@@ -355,6 +358,10 @@ def bare_g8(dr, T, n1, sigma, lam1, lam2, fast=False):
     return sigma * h * acc
 
 
+BARE = "bare G8 (arc-length, 8 nodes, no cut/tail)"
+BARE_FAST = "bare G8, fast integrand (S_fast, sin_arc)"
+
+
 def arc_entry_rows(dr, mi, mh, mix, reps):
     """L_arc at tol 1e-3/1e-5/1e-6 against the bare 8-node rule, timed interleaved on one mix."""
     args, ref = arc_jit(mi, mh, mix)
@@ -362,14 +369,17 @@ def arc_entry_rows(dr, mi, mh, mix, reps):
     n1 = n + 1
     dr.eval(n1)
     fns = {f"L_arc tol {t:g}": (lambda t=t: mh.L_arc(n, s, l1, l2, tol=t)) for t in (1e-3, 1e-5, 1e-6)}
-    fns["bare G8 (arc-length, 8 nodes, no cut/tail)"] = lambda: bare_g8(dr, mi.Float, n1, s, l1, l2)
+    fns[BARE] = lambda: bare_g8(dr, mi.Float, n1, s, l1, l2)
+    fns[BARE_FAST] = lambda: bare_g8(dr, mi.Float, n1, s, l1, l2, fast=True)
     load0 = os.getloadavg()[0]
     stats, outs = _util.time_group(fns, reps)
     N = len(ref)
-    bare = stats["bare G8 (arc-length, 8 nodes, no cut/tail)"]
+    bare, fast = stats[BARE], stats[BARE_FAST]
     rows = [{"label": k, **st, "L_per_s": N / st["kernel_s_min"],
              "time_over_bare_min": st["kernel_s_min"] / bare["kernel_s_min"],
              "time_over_bare_median": st["kernel_s_median"] / bare["kernel_s_median"],
+             "time_over_bare_fast_min": st["kernel_s_min"] / fast["kernel_s_min"],
+             "time_over_bare_fast_median": st["kernel_s_median"] / fast["kernel_s_median"],
              **err_stats(np.array(outs[k], dtype=np.float64), ref)} for k, st in stats.items()]
     return {"rows": rows, "load_avg_before": load0, "load_avg_after": os.getloadavg()[0]}
 
@@ -529,8 +539,12 @@ def paper_reachable(mi, mh, mix, ref, paper_err, reps):
 # ---------------------------------------------------------------------------------------------
 
 def roofline_kernels(dr, mi, N):
-    """Callables evaluating S_m(D) once per lane, and the full arc integrand once per lane."""
+    """Callables evaluating S_m(D) once per lane, and the full arc integrand once per lane, with
+    the general functions (``arc.S``, ``dr.sin``) and with the Float32 polynomial versions the
+    node loop uses (``arc.S_fast``, ``_jit.sin_arc``)."""
     from mitsuba_hintegral.kernel import S
+    from mitsuba_hintegral.kernel.arc import S_fast
+    from mitsuba_hintegral.kernel._jit import sin_arc
     rng = np.random.default_rng(5)
     m = mi.Float(np.float32((rng.choice(NS, N) + 1) / 2))
     D = mi.Float(np.float32(rng.uniform(1e-6, 1, N)))
@@ -541,15 +555,23 @@ def roofline_kernels(dr, mi, N):
     def integrand():
         sl = dr.sin(lam)
         return S(m, dr.fma(1 - sig * sig, sl * sl, sig * sig))
-    return {"roofline S(D)": lambda: S(m, D), "roofline integrand": integrand}
+    def integrand_fast():
+        sl = sin_arc(lam)
+        return S_fast(m, dr.fma(1 - sig * sig, sl * sl, sig * sig))
+    return {"roofline S(D)": lambda: S(m, D), "roofline integrand": integrand,
+            "roofline S_fast(D)": lambda: S_fast(m, D), "roofline integrand (fast)": integrand_fast}
 
 
 def roofline(stats, N):
     """Per-evaluation times of the roofline kernels (timed with the mix's rows)."""
     t_s = stats["roofline S(D)"]["kernel_s_min"] / N
     t_f = stats["roofline integrand"]["kernel_s_min"] / N
-    return {"S_ns_per_eval": t_s * 1e9, "S_evals_per_s": 1 / t_s,
-            "integrand_ns_per_eval": t_f * 1e9, "integrand_evals_per_s": 1 / t_f, "arc": []}
+    out = {"S_ns_per_eval": t_s * 1e9, "S_evals_per_s": 1 / t_s,
+           "integrand_ns_per_eval": t_f * 1e9, "integrand_evals_per_s": 1 / t_f, "arc": []}
+    if "roofline integrand (fast)" in stats:
+        out["S_fast_ns_per_eval"] = stats["roofline S_fast(D)"]["kernel_s_min"] / N * 1e9
+        out["integrand_fast_ns_per_eval"] = stats["roofline integrand (fast)"]["kernel_s_min"] / N * 1e9
+    return out
 
 
 def arc_vs_roofline(rf, row, N):
@@ -560,7 +582,10 @@ def arc_vs_roofline(rf, row, N):
             "packet_evals_per_L": row["packet_evals_per_L"], "ns_per_L": ns_L, "ns_per_eval": per_eval,
             "ratio_to_S": per_eval / rf["S_ns_per_eval"],
             "ratio_to_integrand": per_eval / rf["integrand_ns_per_eval"],
-            "setup_ns_per_L": ns_L - row["packet_evals_per_L"] * rf["integrand_ns_per_eval"]}
+            "setup_ns_per_L": ns_L - row["packet_evals_per_L"] * rf["integrand_ns_per_eval"],
+            # the node loop evaluates the fast integrand (arc.S_fast, _jit.sin_arc)
+            "ratio_to_integrand_fast": per_eval / rf.get("integrand_fast_ns_per_eval", math.nan),
+            "setup_ns_per_L_fast": ns_L - row["packet_evals_per_L"] * rf.get("integrand_fast_ns_per_eval", math.nan)}
 
 
 def g_vs_c(dr, mi, mh, N, reps, cfg):
@@ -724,12 +749,14 @@ def markdown(res):
         if ae:
             lines += ["", f"Arc-length entry point `L_arc` against the bare 8-node rule, timed interleaved "
                           f"(load average {ae['load_avg_before']:.1f} before, {ae['load_avg_after']:.1f} after):", "",
-                      "| kernel | L/s (min kernel time) | kernel ms min / median | time ÷ bare G8 (min / median) | max rel. err |",
-                      "|---|---:|---:|---:|---:|"]
+                      "| kernel | L/s (min kernel time) | kernel ms min / median | time ÷ bare G8 (min / median) "
+                      "| time ÷ bare G8 fast integrand (min / median) | max rel. err |",
+                      "|---|---:|---:|---:|---:|---:|"]
             for r in ae["rows"]:
+                fm, fd = r.get("time_over_bare_fast_min", math.nan), r.get("time_over_bare_fast_median", math.nan)
                 lines.append(f"| {r['label']} | {_rate(r['L_per_s'])} | {r['kernel_s_min'] * 1e3:.0f} / "
                              f"{r['kernel_s_median'] * 1e3:.0f} | {r['time_over_bare_min']:.2f} / "
-                             f"{r['time_over_bare_median']:.2f} | {_e(r['max_rel_err'])} |")
+                             f"{r['time_over_bare_median']:.2f} | {fm:.2f} / {fd:.2f} | {_e(r['max_rel_err'])} |")
         sh = ", ".join(f"{k} {v:.0%}" for k, v in m["paper_branch_shares"].items() if v > 0)
         lines += ["", f"'paper' branches: {sh} (evals per L counts Gauss nodes only)."]
         pr = m.get("paper_reachable")
@@ -751,11 +778,17 @@ def markdown(res):
                      f"{rf['S_ns_per_eval']:.1f} | 1 | | |")
         lines.append(f"| {kind} | S_m(σ²+k² sin²λ) once per lane | 1 | 1 | {rf['integrand_ns_per_eval']:.1f} | "
                      f"{rf['integrand_ns_per_eval']:.1f} | {rf['integrand_ns_per_eval'] / rf['S_ns_per_eval']:.1f} | 1 | |")
+        fast = rf.get("integrand_fast_ns_per_eval")
+        if fast:
+            lines.append(f"| {kind} | fast integrand (S_fast, sin_arc) once per lane | 1 | 1 | {fast:.1f} | "
+                         f"{fast:.1f} | {fast / rf['S_ns_per_eval']:.1f} | {fast / rf['integrand_ns_per_eval']:.2f} | |")
         for a in rf["arc"]:
+            rest = a.get("setup_ns_per_L_fast", a["setup_ns_per_L"])
             lines.append(f"| {kind} | {a['label']} | {a['evals_per_L']:.2f} | {a['packet_evals_per_L']:.2f} | "
                          f"{a['ns_per_L']:.1f} | {a['ns_per_eval']:.1f} | {a['ratio_to_S']:.1f} | "
-                         f"{a['ratio_to_integrand']:.1f} | {a['setup_ns_per_L']:.0f} |")
-    lines += ["", "ns per eval = ns per L / mean M; rest = ns per L − (packet max M) × integrand ns.", ""]
+                         f"{a['ratio_to_integrand']:.1f} | {rest:.1f} |")
+    lines += ["", "ns per eval = ns per L / mean M; rest = ns per L − (packet max M) × the fast integrand's ns "
+                  "(the integrand the node loop evaluates).", ""]
     g = res["g_vs_c"]
     names = [k for k in g["equal_M"][0] if k not in ("M",) and not k.startswith("T_")]
     lines += ["", "### G vs C (the note's T_C ≈ 2.2·T_G), mix (c) `benign` (α√n ≥ 0.7, n ≥ 20)", "",
@@ -787,7 +820,10 @@ def markdown(res):
         a = next(r for r in ae["rows"] if r["label"] == "L_arc tol 1e-05")
         lines.append(f"`L_arc` tol 1e-5 over mix (b): {_rate(a['L_per_s'])} L/s, "
                      f"{a['time_over_bare_min']:.2f}× the bare 8-node rule's time (min; "
-                     f"{a['time_over_bare_median']:.2f}× by medians).")
+                     f"{a['time_over_bare_median']:.2f}× by medians); "
+                     f"{a.get('time_over_bare_fast_min', math.nan):.2f}× (min; "
+                     f"{a.get('time_over_bare_fast_median', math.nan):.2f}× by medians) that of the bare rule "
+                     f"with the same fast integrand.")
     lines.append("")
     return "\n".join(lines)
 
