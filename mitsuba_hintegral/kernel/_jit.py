@@ -4,6 +4,11 @@ Dr.Jit 1.5 has no ``log1p``/``expm1``. ``log1p`` uses Kahan's correction trick (
 "Mathematics written in sand", 1983; Goldberg 1991, Theorem 4); ``expm1`` a Taylor polynomial
 near 0 and exp(x) - 1 elsewhere. Both are accurate to a few ulp in float32 and float64 (measured
 against numpy: expm1 2.3e-7 / 3.4e-16 relative).
+
+The ``*_fast`` functions, ``sin_arc`` and ``atan2_q1`` are the Float32 versions the arc kernel
+evaluates (docs/design.md §2.10): polynomials after integer range reduction on the float's bits,
+no division where the general function has one; values only (bit operations do not
+differentiate). For Float64 they return the general functions.
 """
 import drjit as dr
 

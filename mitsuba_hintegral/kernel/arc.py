@@ -23,7 +23,8 @@ length scale, 1/sqrt(n + 1). See docs/design.md §2. The pieces:
   is even, and the symmetric 2M-point rule on [-hi, hi] needs only its M positive nodes.
 
 The loop over nodes is a symbolic loop whose trip count differs per lane (one gather of the
-interleaved node/weight table per node); ``n``,
+interleaved node/weight table per node; in Float32 the integrand is evaluated by ``S_fast`` and
+``_jit.sin_arc``, polynomial versions without range reduction, docs/design.md §2.10); ``n``,
 ``tol`` and every table entry enter the kernel as opaque values, so changing them never recompiles.
 """
 import math

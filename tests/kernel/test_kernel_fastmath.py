@@ -90,3 +90,35 @@ def test_S_fast(rng):
     new, old = _rel(S_fast(M, DD), ref), _rel(S(M, DD), ref)
     # m log1p(-D) amplifies the relative error of log1p by |m log1p(-D)|, for both versions alike
     assert new <= max(1.5 * old, 8 * U), (new, old)
+
+
+def test_atan2_q1(rng):
+    """First quadrant, ratios y/x over 1e-12 ... 1e12, both arguments from 1e-30 to 1e30."""
+    N = 400_000
+    y = _f32(np.exp(rng.uniform(math.log(1e-30), math.log(1e30), N)))
+    x = _f32(np.clip(y * np.exp(rng.uniform(math.log(1e-12), math.log(1e12), N)), 1e-30, 1e30))
+    y = np.concatenate([y, [0.0, 1.0, 1.0, 0.0, 3.0]]).astype(np.float32)
+    x = np.concatenate([x, [1.0, 0.0, 1.0, 0.0, 3.0]]).astype(np.float32)
+    ref = np.arctan2(y.astype(np.float64), x.astype(np.float64))
+    Y, X = mi.Float(y), mi.Float(x)
+    got = np.asarray(_jit.atan2_q1(Y, X), dtype=np.float64)
+    ok = ref > 0
+    new = np.max(np.abs(got[ok] / ref[ok] - 1))
+    old = _rel(np.asarray(dr.atan2(Y, X))[ok], ref[ok])
+    print(f"\natan2_q1 {new:.2e}, dr.atan2 {old:.2e}")
+    assert new <= 4 * U and new < old, (new, old)           # 8e-7 for Dr.Jit's float32 atan2
+    assert np.all(got[~ok] == 0)                               # atan2(0, x) = atan2(0, 0) = 0
+    assert got[-4] == np.float32(math.pi / 2)
+
+
+def test_log_fast(rng):
+    x = _f32(np.exp(rng.uniform(math.log(1e-29), math.log(1e30), 400_000)))
+    x = np.concatenate([x, [1.0, 0.5, 2.0, np.nextafter(np.float32(1), np.float32(0))]]).astype(np.float32)
+    ref = np.log(x.astype(np.float64))
+    X = mi.Float(x)
+    got = np.asarray(_jit.log_fast(X), dtype=np.float64)
+    # absolute error near x = 1 (log -> 0), relative elsewhere, as for any log of a rounded x
+    err = np.abs(got - ref) / np.maximum(np.abs(ref), 1)
+    old = np.abs(np.asarray(dr.log(X), dtype=np.float64) - ref) / np.maximum(np.abs(ref), 1)
+    assert err.max() <= max(1.5 * old.max(), 4 * U), (err.max(), old.max())
+    assert got[-4] == 0
