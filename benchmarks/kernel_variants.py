@@ -27,14 +27,14 @@ Variants (cumulative; each is ``_variant`` with one more option switched on):
 * ``+fastS``: S_m(D) by ``_jit.log1p_fast`` (no division) and ``_jit.expm1_fast`` (one
   polynomial, no exp), also for the cut point's expm1.
 * ``+sinpoly``: sin(lambda) at the nodes by one odd polynomial on [0, pi/2] (``_jit.sin_arc``).
-* ``+span2``: the exact span from sincos(lambda_s) and sincos(lambda2 - lambda_s) (all terms
-  positive, ``arc.span_from``): no sincos(lambda2), no sin of the difference.
-* ``+atanq``: first-quadrant atan2 by one polynomial (``_jit.atan2_q1``) instead of Dr.Jit's
-  atan2 and its Newton step (a sincos and a division).
-* ``+logfast``: log k by ``_jit.log_fast`` (= ``shipped``).
+* ``+atanq``: the exact span's atan2 by one polynomial for the first quadrant (``_jit.atan2_q1``)
+  instead of Dr.Jit's atan2 and its Newton step (a sincos and a division) (= ``shipped``).
+* ``not shipped: span from sincos(lambda_s), sincos(d)``: the span with cos/sin of lambda2 expanded
+  in lambda_s and d = lambda2 - lambda_s (all terms positive; no sincos(lambda2), no sin(d)
+  separately): measured no faster in two runs, not shipped.
 * ``rejected: ...`` / ``not shipped: ...``: tried; slower, or within the noise (kept as rows).
-* ``L shipped``: the beta entry point. (The earlier ``not shipped: L with sin/cos(lambda) from
-  beta`` row is gone: the kernel no longer takes sin/cos of lambda1 and lambda2.)
+* ``L shipped`` / ``not shipped: L with sin/cos(lambda) from beta``: the beta entry point, with
+  sincos(lambda) inside arc_core against sin/cos of lambda as (sigma sin beta, cos beta) / r.
 * ``probe nogauss`` / ``probe notail``: the shipped steps without the node loop / without the tail
   (wrong values; they show where the time goes).
 
@@ -54,7 +54,7 @@ import kernel_bench as kb  # noqa: E402
 from kernel_bench import arc_inputs, bare_g8  # noqa: E402,F401
 
 
-OPTIONS = ("onelog", "cc", "order", "onetail", "packed", "fastS", "sinpoly", "span2", "atanq", "logfast")
+OPTIONS = ("onelog", "cc", "order", "onetail", "packed", "fastS", "sinpoly", "atanq")
 PROBES = ("nogauss", "notail")
 
 
@@ -74,7 +74,7 @@ def _variant(dr, T, n1, sigma, k, lam1, dlam, horizon, tol, opts):
     Xs = _thresholds(T, arc_rule.SYMMETRIC, lvl)
     Xgf = _thresholds(T, arc_rule.GENERAL_FRACTIONAL, lvl)
     Xsf = _thresholds(T, arc_rule.SYMMETRIC_FRACTIONAL, lvl)
-    from mitsuba_hintegral.kernel._jit import atan2_q1, log_fast
+    from mitsuba_hintegral.kernel._jit import atan2_q1
     if "atanq" in opts:
         atan2 = atan2_q1
     m = n1 * 0.5
@@ -88,7 +88,7 @@ def _variant(dr, T, n1, sigma, k, lam1, dlam, horizon, tol, opts):
     if "onetail" not in opts:
         dphi = phi_span(sigma, c1, s1, c2, s2, dr.sin(dlam))
     exact1 = n1 == 2
-    logk = log_fast(k) if "logfast" in opts else dr.log(k)
+    logk = dr.log(k)
     ell = log_delta / n1 - logk
     em = expm1(dr.minimum(ell, 0))
     lamc = dr.select(ell < 0, 2 * dr.asin(dr.sqrt(dr.maximum(-em * 0.5, 0))), 0)
@@ -244,6 +244,31 @@ def _loop_variant(dr, T, M, symmetric, m, sig2, k2, lam1, h, pair, packed):
     return acc
 
 
+def _L_unit(dr, mh, n, alpha, beta1, beta2, tol):
+    """``L``'s arc path with sin/cos of lambda as (sigma sin beta, cos beta) / r (rsqrt instead of
+    two sincos; measured no faster, not shipped)."""
+    from mitsuba_hintegral.kernel import api
+    from mitsuba_hintegral.kernel.arc import arc_core_sc
+    T = type(alpha)
+    sigma, k, lam1, dlam, dbeta, horizon = api._arc_args(T, alpha, beta1, beta2)
+    # the same sines and cosines _arc_args forms (Dr.Jit merges the identical operations)
+    sb1, cb1 = dr.sincos(beta1)
+    cb1 = dr.maximum(cb1, 0)
+    sb2, cb2 = dr.sincos(beta2)
+    cb2 = dr.select(horizon, 0, dr.maximum(cb2, 0))
+    sb2 = dr.select(horizon, 1, sb2)
+
+    def unit(y, x):
+        r2 = dr.fma(y, y, x * x)
+        ok = r2 > 0
+        inv = dr.rsqrt(dr.select(ok, r2, 1))
+        return dr.select(ok, y * inv, 1), dr.select(ok, x * inv, 0)
+    sl1, cl1 = unit(sigma * sb1, cb1)
+    sl2, cl2 = unit(sigma * sb2, cb2)
+    return arc_core_sc(n + 1, sigma, k, lam1, dlam, sl1, cl1, sl2, cl2, dbeta, tol,
+                       horizon)
+
+
 def _sq_thresholds(T, rows, lvl):
     from mitsuba_hintegral.kernel.arc import _NX
     from mitsuba_hintegral.kernel._jit import opaque
@@ -298,10 +323,12 @@ def run(lanes, reps, tol=1e-5):
         opts.add(o)
         fns["+" + o] = lambda o=frozenset(opts): _variant(dr, T, n1, ss, k, l1, dlam, hor, tol, o)
     fns["rejected: 2 nodes per trip (padded table)"] = lambda o=frozenset(opts | {"pair"}): _variant(dr, T, n1, ss, k, l1, dlam, hor, tol, o)
+    fns["not shipped: span from sincos(lambda_s), sincos(d)"] = lambda o=frozenset(opts | {"span2"}): _variant(dr, T, n1, ss, k, l1, dlam, hor, tol, o)
     fns["not shipped: x^2 vs X^2 (no sqrt)"] = lambda o=frozenset(opts | {"xsq"}): _variant(dr, T, n1, ss, k, l1, dlam, hor, tol, o)
     # the beta entry point L(n, alpha, beta1, beta2)
     na, a, b1, b2 = kb.to_jit(mi, mix)
     fns["L shipped"] = lambda: mh.L(na, a, b1, b2, method="arc", tol=tol)
+    fns["not shipped: L with sin/cos(lambda) from beta"] = lambda: _L_unit(dr, mh, na, a, b1, b2, tol)
     for o in PROBES:
         fns["probe " + o] = lambda o=frozenset(opts | {o}): _variant(dr, T, n1, ss, k, l1, dlam, hor, tol, o)
     stats, outs = _util.time_group(fns, reps)
@@ -311,7 +338,7 @@ def run(lanes, reps, tol=1e-5):
     ref_beta = kb.fine_reference(mi, mh, mix)
     for name, st in stats.items():
         y = np.array(outs[name], dtype=np.float64)
-        rf = ref_beta if name.startswith("L ") else ref
+        rf = ref_beta if name.startswith(("L ", "not shipped: L ")) else ref
         rows.append({"label": name, **st, "L_per_s": lanes / st["kernel_s_median"], "L_per_s_min_time": lanes / st["kernel_s_min"],
                      "ratio_to_bare_median": st["kernel_s_median"] / stats["bare G8"]["kernel_s_median"],
                      **kb.err_stats(y, rf)})

@@ -171,16 +171,3 @@ def atan2_q1(y, x):
     r = _horner(_ATAN_P, t * t) * t
     return dr.select(y > x, (_HALF_PI_HI - r) + _HALF_PI_LO, r)
 
-
-def log_fast(x):
-    """log(x) for x > 0 (Float32; dr.log otherwise): :func:`log1p_fast`'s split of x into 2^e f and
-    its polynomial, without the rounding term. x <= 1e-30 gives log(1e-30)."""
-    if not _is_f32(x):
-        return dr.log(x)
-    T = type(x)
-    Int = dr.int32_array_t(T)
-    bits = dr.reinterpret_array(Int, dr.maximum(x, 1e-30))
-    e = (bits - 0x3F3504F3) >> 23
-    g = dr.reinterpret_array(T, bits - (e << 23)) - 1
-    ef = T(e)
-    return dr.fma(ef, _LN2_HI, dr.fma(_horner(_LOG1P_P, g), g, ef * _LN2_LO))

@@ -32,7 +32,7 @@ import math
 import drjit as dr
 
 from . import arc_rule, gauss
-from ._jit import array2_t, atan2_q1, expm1, expm1_fast, log1p, log1p_fast, log_fast, opaque, sin_arc
+from ._jit import array2_t, atan2_q1, expm1, expm1_fast, log1p, log1p_fast, opaque, sin_arc
 
 TOL_MIN, TOL_MAX = arc_rule.LEVELS[-1], arc_rule.LEVELS[0]
 _NX = max(len(r) for r in arc_rule.GENERAL + arc_rule.SYMMETRIC
@@ -109,15 +109,27 @@ def arc_core(n1, sigma, k, lam1, dlam, dphi=None, tol=1e-5, horizon=None):
     n1: n + 1 as a float array; sigma, k: sin and cos of alpha; lam1: start of the interval;
     dlam: its length (passed separately so tiny intervals keep their precision); dphi: the
     phi-span beta2 - beta1 if the caller has it exactly (otherwise the trivial lanes compute it,
-    and the result is clipped to [0, pi/2] instead of [0, dphi]). horizon: accepted for the
-    callers' sake and not needed: the exact span is formed from lambda_s and lambda2 - lambda_s
-    (both exact at the horizon, where dlam carries pi/2 - float(pi/2)), never from lambda2.
+    and the result is clipped to [0, pi/2] instead of [0, dphi]).
+    horizon: mask of lanes whose interval ends exactly at pi/2; by default
+    ``lam1 + dlam >= float(pi/2)`` in the working precision.
+    """
+    T = type(sigma)
+    lam2 = lam1 + dlam
+    if horizon is None:
+        horizon = lam2 >= T(math.pi / 2)
+    s1, c1 = dr.sincos(lam1)
+    s2, c2 = dr.sincos(lam2)
+    return arc_core_sc(n1, sigma, k, lam1, dlam, s1, c1, s2, c2, dphi, tol, horizon)
+
+
+def arc_core_sc(n1, sigma, k, lam1, dlam, s1, c1, s2, c2, dphi, tol, horizon):
+    """:func:`arc_core` given also sin/cos of lambda1 and lambda2.
 
     Work per lane, in order (docs/design.md §2): one log (of k) and one expm1 give the cut point
-    lambda_c and the trivial test lambda1 >= lambda_c (equivalent to (k cos lambda1)^(n+1) <= delta);
-    the Gauss order from thresholds selected per lane; the node loop; one exact phi-span from
-    lambda_s to lambda2, lambda_s = lambda_c for a cut lane (the tail) or lambda1 for a trivial
-    lane (the whole value), from sincos(lambda_s) and sincos(lambda2 - lambda_s).
+    lambda_c, its cosine and sine, and the trivial test lambda1 >= lambda_c (equivalent to
+    (k cos lambda1)^(n+1) <= delta); the Gauss order from thresholds selected per lane; the node
+    loop; one exact phi-span from lambda_s to lambda2, lambda_s = lambda_c for a cut lane (the
+    tail) or lambda1 for a trivial lane (the whole value), by ``_jit.atan2_q1``.
     """
     T = type(sigma)
     UInt = dr.uint32_array_t(T)
@@ -130,12 +142,18 @@ def arc_core(n1, sigma, k, lam1, dlam, dphi=None, tol=1e-5, horizon=None):
                                                     arc_rule.GENERAL, arc_rule.GENERAL_FRACTIONAL))))
     m = n1 * 0.5
     lam2 = lam1 + dlam
+    c2 = dr.select(horizon, 0, c2)
+    s2 = dr.select(horizon, 1, s2)
+    c1 = dr.maximum(c1, 0)
     exact1 = n1 == 2  # n = 1 is exact below
 
     # --- Cut point lambda_c: (k cos lambda_c)^(n+1) = delta, cos lambda_c = exp(ell) -----------
-    ell = log_delta / n1 - log_fast(k)
+    ell = log_delta / n1 - dr.log(k)
+    below = ell < 0
     em = expm1_fast(dr.minimum(ell, 0))                     # cos(lambda_c) - 1, without cancellation
-    lamc = dr.select(ell < 0, 2 * dr.asin(dr.sqrt(dr.maximum(-em * 0.5, 0))), 0)
+    lamc = dr.select(below, 2 * dr.asin(dr.sqrt(dr.maximum(-em * 0.5, 0))), 0)
+    cc = dr.select(below, 1 + em, 1)
+    sc = dr.select(below, dr.sqrt(dr.maximum(-em * (2 + em), 0)), 0)
 
     # --- Trivial cutoff f(n, alpha; beta1) = (k cos lambda1)^(n+1) <= delta, i.e. lambda1 >= lambda_c
     trivial = (lam1 >= lamc) & ~exact1
@@ -156,9 +174,12 @@ def arc_core(n1, sigma, k, lam1, dlam, dphi=None, tol=1e-5, horizon=None):
     acc = _gauss_sum(T, M, gauss.offset(M, symmetric), m, sigma * sigma, k * k, lam1, h)
 
     # --- Exact phi-span on [lambda_s, lambda2] (tail of a cut lane, all of a trivial one) -------
-    ss, cs = dr.sincos(dr.select(trivial, lam1, lamc))
-    sd, cd = dr.sincos(dr.maximum(dr.select(trivial, dlam, dlam - (lamc - lam1)), 0))
-    span = span_from(sigma, k, ss, dr.maximum(cs, 0), sd, dr.maximum(cd, 0))
+    cs = dr.select(trivial, c1, cc)
+    ss = dr.select(trivial, s1, sc)
+    # both atan2 arguments >= 0 where the span is used: the first-quadrant polynomial atan2
+    # (values only; the renderer's AD never reaches this, docs/design.md §9)
+    span = atan2_q1(sigma * dr.sin(dr.select(trivial, dlam, dlam - (lamc - lam1))),
+                    sigma * sigma * cs * c2 + ss * s2)
     L = sigma * h * acc + dr.select(cut, span, 0)
     L = dr.select(exact1, sigma * dlam, L)
     if dphi is None:
@@ -166,19 +187,6 @@ def arc_core(n1, sigma, k, lam1, dlam, dphi=None, tol=1e-5, horizon=None):
         return dr.clip(L, 0, T(math.pi / 2))
     L = dr.select(trivial, dphi, L)
     return dr.clip(L, 0, dphi)
-
-
-def span_from(sigma, k, sin_a, cos_a, sin_d, cos_d):
-    """phi(a + d) - phi(a) for tan(phi) = tan(lambda) / sigma, 0 <= a, d, a + d <= pi/2, from the
-    sines and cosines of a and d (docs/design.md §2.3).
-
-    With b = a + d, the difference formula atan2(sigma sin d, sigma^2 cos a cos b + sin a sin b),
-    with cos b and sin b expanded in a and d, becomes
-    atan2(sigma sin d, cos d (sigma^2 cos^2 a + sin^2 a) + k^2 cos a sin a sin d): every term >= 0
-    (no cancellation), and b itself (whose cosine near the horizon would need care) never appears.
-    """
-    x = dr.fma(cos_d, dr.fma(sigma * sigma, cos_a * cos_a, sin_a * sin_a), k * k * cos_a * sin_a * sin_d)
-    return atan2_q1(sigma * sin_d, x)
 
 
 @dr.syntax

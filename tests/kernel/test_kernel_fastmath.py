@@ -110,15 +110,3 @@ def test_atan2_q1(rng):
     assert np.all(got[~ok] == 0)                               # atan2(0, x) = atan2(0, 0) = 0
     assert got[-4] == np.float32(math.pi / 2)
 
-
-def test_log_fast(rng):
-    x = _f32(np.exp(rng.uniform(math.log(1e-29), math.log(1e30), 400_000)))
-    x = np.concatenate([x, [1.0, 0.5, 2.0, np.nextafter(np.float32(1), np.float32(0))]]).astype(np.float32)
-    ref = np.log(x.astype(np.float64))
-    X = mi.Float(x)
-    got = np.asarray(_jit.log_fast(X), dtype=np.float64)
-    # absolute error near x = 1 (log -> 0), relative elsewhere, as for any log of a rounded x
-    err = np.abs(got - ref) / np.maximum(np.abs(ref), 1)
-    old = np.abs(np.asarray(dr.log(X), dtype=np.float64) - ref) / np.maximum(np.abs(ref), 1)
-    assert err.max() <= max(1.5 * old.max(), 4 * U), (err.max(), old.max())
-    assert got[-4] == 0
