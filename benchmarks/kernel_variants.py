@@ -12,14 +12,26 @@ Variants (cumulative; each is ``_variant`` with one more option switched on):
 
 * ``shipped L_arc``: ``kernel.arc.arc_core`` as it is in the package (through ``L_arc``).
 * ``bare G8``: ``kernel_bench.bare_g8``: 8-point Gauss-Legendre on [lambda1, lambda2] of
-  sigma S_m(D), nodes as literals, no trivial test, no cut, no tail (not accurate).
+  sigma S_m(D), nodes as literals, no trivial test, no cut, no tail (not accurate), with the
+  integrand as the yardstick was first timed (``arc.S``, ``dr.sin``).
+* ``bare G8, fast integrand``: the same with the Float32 polynomial integrand of the shipped node
+  loop (``arc.S_fast``, ``_jit.sin_arc``): the stricter yardstick.
 * ``v0``: the kernel body before issue 10, copied here (the reference point of the steps).
 * ``+onelog``: trivial test as lambda1 >= lambda_c (one log, of k, instead of two).
 * ``+cc``: cos/sin of lambda_c from ell (expm1 already computed), no sincos(lambda_c).
 * ``+order``: Gauss order from per-lane selected thresholds (one compare per threshold).
 * ``+onetail``: one exact phi-span serves the tail (from lambda_c) and the trivial lanes' value
   (from lambda1); no separate phi_span for dphi (clip to [0, pi/2] when dphi is not given).
-* ``+packed``: node and weight interleaved, one 2-vector gather per node (= ``shipped``).
+* ``+packed``: node and weight interleaved, one 2-vector gather per node (the kernel of the
+  previous round).
+* ``+fastS``: S_m(D) by ``_jit.log1p_fast`` (no division) and ``_jit.expm1_fast`` (one
+  polynomial, no exp), also for the cut point's expm1.
+* ``+sinpoly``: sin(lambda) at the nodes by one odd polynomial on [0, pi/2] (``_jit.sin_arc``).
+* ``+atanq``: the exact span's atan2 by one polynomial for the first quadrant (``_jit.atan2_q1``)
+  instead of Dr.Jit's atan2 and its Newton step (a sincos and a division) (= ``shipped``).
+* ``not shipped: span from sincos(lambda_s), sincos(d)``: the span with cos/sin of lambda2 expanded
+  in lambda_s and d = lambda2 - lambda_s (all terms positive; no sincos(lambda2), no sin(d)
+  separately): measured no faster in two runs, not shipped.
 * ``rejected: ...`` / ``not shipped: ...``: tried; slower, or within the noise (kept as rows).
 * ``L shipped`` / ``not shipped: L with sin/cos(lambda) from beta``: the beta entry point, with
   sincos(lambda) inside arc_core against sin/cos of lambda as (sigma sin beta, cos beta) / r.
@@ -42,7 +54,7 @@ import kernel_bench as kb  # noqa: E402
 from kernel_bench import arc_inputs, bare_g8  # noqa: E402,F401
 
 
-OPTIONS = ("onelog", "cc", "order", "onetail", "packed")
+OPTIONS = ("onelog", "cc", "order", "onetail", "packed", "fastS", "sinpoly", "atanq")
 PROBES = ("nogauss", "notail")
 
 
@@ -50,8 +62,11 @@ def _variant(dr, T, n1, sigma, k, lam1, dlam, horizon, tol, opts):
     """The arc kernel body with the options ``opts`` (a set of OPTIONS) switched on."""
     from mitsuba_hintegral.kernel import arc_rule, gauss
     from mitsuba_hintegral.kernel.arc import _order, _thresholds, atan2, level, phi_span
-    from mitsuba_hintegral.kernel._jit import expm1, opaque
-    from mitsuba_hintegral.kernel.arc import S
+    from mitsuba_hintegral.kernel._jit import expm1, expm1_fast, opaque, sin_arc
+    from mitsuba_hintegral.kernel.arc import S, S_fast
+    if "fastS" in opts:
+        S, expm1 = S_fast, expm1_fast
+    sin = sin_arc if "sinpoly" in opts else dr.sin
     UInt = dr.uint32_array_t(T)
     lvl = level(tol)
     log_delta = opaque(T, math.log(arc_rule.DELTA[lvl]))
@@ -59,13 +74,17 @@ def _variant(dr, T, n1, sigma, k, lam1, dlam, horizon, tol, opts):
     Xs = _thresholds(T, arc_rule.SYMMETRIC, lvl)
     Xgf = _thresholds(T, arc_rule.GENERAL_FRACTIONAL, lvl)
     Xsf = _thresholds(T, arc_rule.SYMMETRIC_FRACTIONAL, lvl)
+    from mitsuba_hintegral.kernel._jit import atan2_q1
+    if "atanq" in opts:
+        atan2 = atan2_q1
     m = n1 * 0.5
     lam2 = lam1 + dlam
-    s1, c1 = dr.sincos(lam1)
-    s2, c2 = dr.sincos(lam2)
-    c2 = dr.select(horizon, 0, c2)
-    s2 = dr.select(horizon, 1, s2)
-    c1 = dr.maximum(c1, 0)
+    if "span2" not in opts:
+        s1, c1 = dr.sincos(lam1)
+        s2, c2 = dr.sincos(lam2)
+        c2 = dr.select(horizon, 0, c2)
+        s2 = dr.select(horizon, 1, s2)
+        c1 = dr.maximum(c1, 0)
     if "onetail" not in opts:
         dphi = phi_span(sigma, c1, s1, c2, s2, dr.sin(dlam))
     exact1 = n1 == 2
@@ -105,8 +124,7 @@ def _variant(dr, T, n1, sigma, k, lam1, dlam, horizon, tol, opts):
     if "pair" in opts:
         acc = _loop_variant(dr, T, M, symmetric, m, sig2, k2, lam1, h, True, True)
     elif "packed" in opts:
-        from mitsuba_hintegral.kernel.arc import _gauss_sum
-        acc = _gauss_sum(T, M, base, m, sig2, k2, lam1, h)
+        acc = _packed_loop(dr, T, M, base, m, sig2, k2, lam1, h, S, sin)
     else:
         acc = None
 
@@ -126,7 +144,18 @@ def _variant(dr, T, n1, sigma, k, lam1, dlam, horizon, tol, opts):
         sc = dr.select(ell < 0, sc, 0)
     else:
         sc, cc = dr.sincos(lamc)
-    if "onetail" in opts:
+    if "span2" in opts:
+        # the span from lambda_s and d = lambda2 - lambda_s: cos/sin of lambda2 expanded, all
+        # terms >= 0: x = cos d (sigma^2 cos^2 ls + sin^2 ls) + k^2 cos ls sin ls sin d
+        ls = dr.select(trivial, lam1, lamc)
+        ss, cs = dr.sincos(ls)
+        cs = dr.maximum(cs, 0)
+        sd, cd = dr.sincos(dr.maximum(dr.select(trivial, dlam, dlam - (lamc - lam1)), 0))
+        cd = dr.maximum(cd, 0)
+        tl = atan2(sigma * sd, dr.fma(cd, dr.fma(sigma * sigma, cs * cs, ss * ss), k * k * cs * ss * sd))
+        dphi = dr.select(trivial, tl, math.pi / 2)
+        tail = dr.select(cut, tl, 0)
+    elif "onetail" in opts:
         # one exact phi-span from lambda_s = lambda_c (cut) or lambda1 (trivial) to lambda2
         cs = dr.select(trivial, c1, cc)
         ss = dr.select(trivial, s1, sc)
@@ -146,6 +175,23 @@ def _variant(dr, T, n1, sigma, k, lam1, dlam, horizon, tol, opts):
     L = dr.select(exact1, sigma * dlam, L)
     L = dr.select(trivial, dphi, L)
     return dr.clip(L, 0, dphi)
+
+
+def _packed_loop(dr, T, M, base, m, sig2, k2, lam1, h, S, sin):
+    """The node loop of ``kernel.arc._gauss_sum`` (one packet gather per node) with the integrand's
+    S and sin passed in (the round-1 S / dr.sin, or the Float32 polynomial versions)."""
+    from mitsuba_hintegral.kernel import gauss
+    from mitsuba_hintegral.kernel._jit import array2_t
+    table, pair = gauss.pairs(T), array2_t(T)
+
+    def body(i, acc):
+        t, w = dr.gather(pair, table, base + i)
+        sl = sin(dr.fma(h, t, lam1))
+        return i + 1, dr.fma(w, S(m, dr.fma(k2, sl * sl, sig2)), acc)
+    _, acc = dr.while_loop(state=(dr.zeros(dr.uint32_array_t(T), dr.width(M)), dr.zeros(T, dr.width(M))),
+                           cond=lambda i, acc: i < M, body=body, labels=("i", "acc"),
+                           label="variant_packed")
+    return acc
 
 
 _PAD = {}
@@ -269,15 +315,17 @@ def run(lanes, reps, tol=1e-5):
     dlam = dr.maximum(l2 - l1 + dr.select(hor, _half_pi_correction(T), 0), 0)
     dr.eval(n1, k, hor, dlam)
     fns = {"shipped L_arc": lambda: mh.L_arc(nn, ss, l1, l2, tol=tol),
-           "bare G8": lambda: bare_g8(dr, T, n1, ss, l1, l1 + dlam)}
+           "bare G8": lambda: bare_g8(dr, T, n1, ss, l1, l1 + dlam),
+           "bare G8, fast integrand": lambda: bare_g8(dr, T, n1, ss, l1, l1 + dlam, fast=True)}
     opts = set()
     fns["v0"] = lambda o=frozenset(opts): _variant(dr, T, n1, ss, k, l1, dlam, hor, tol, o)
     for o in OPTIONS:
         opts.add(o)
         fns["+" + o] = lambda o=frozenset(opts): _variant(dr, T, n1, ss, k, l1, dlam, hor, tol, o)
     fns["rejected: 2 nodes per trip (padded table)"] = lambda o=frozenset(opts | {"pair"}): _variant(dr, T, n1, ss, k, l1, dlam, hor, tol, o)
+    fns["not shipped: span from sincos(lambda_s), sincos(d)"] = lambda o=frozenset(opts | {"span2"}): _variant(dr, T, n1, ss, k, l1, dlam, hor, tol, o)
     fns["not shipped: x^2 vs X^2 (no sqrt)"] = lambda o=frozenset(opts | {"xsq"}): _variant(dr, T, n1, ss, k, l1, dlam, hor, tol, o)
-    # the beta entry point L(n, alpha, beta1, beta2): shipped (sin/cos of lambda from beta) vs sincos
+    # the beta entry point L(n, alpha, beta1, beta2)
     na, a, b1, b2 = kb.to_jit(mi, mix)
     fns["L shipped"] = lambda: mh.L(na, a, b1, b2, method="arc", tol=tol)
     fns["not shipped: L with sin/cos(lambda) from beta"] = lambda: _L_unit(dr, mh, na, a, b1, b2, tol)

@@ -23,7 +23,8 @@ length scale, 1/sqrt(n + 1). See docs/design.md §2. The pieces:
   is even, and the symmetric 2M-point rule on [-hi, hi] needs only its M positive nodes.
 
 The loop over nodes is a symbolic loop whose trip count differs per lane (one gather of the
-interleaved node/weight table per node); ``n``,
+interleaved node/weight table per node; in Float32 the integrand is evaluated by ``S_fast`` and
+``_jit.sin_arc``, polynomial versions without range reduction, docs/design.md §2.10); ``n``,
 ``tol`` and every table entry enter the kernel as opaque values, so changing them never recompiles.
 """
 import math
@@ -31,7 +32,7 @@ import math
 import drjit as dr
 
 from . import arc_rule, gauss
-from ._jit import array2_t, expm1, log1p, opaque
+from ._jit import array2_t, atan2_q1, expm1, expm1_fast, log1p, log1p_fast, opaque, sin_arc
 
 TOL_MIN, TOL_MAX = arc_rule.LEVELS[-1], arc_rule.LEVELS[0]
 _NX = max(len(r) for r in arc_rule.GENERAL + arc_rule.SYMMETRIC
@@ -55,6 +56,15 @@ def S(m, D):
     tiny = D > 1e-30
     Dsafe = dr.select(tiny, D, 1)
     return dr.select(tiny, -expm1(m * log1p(-Dsafe)) / Dsafe, m)
+
+
+def S_fast(m, D):
+    """:func:`S` for the node loop: in Float32 with :func:`._jit.log1p_fast` (no division) and
+    :func:`._jit.expm1_fast` (one polynomial, no exp); values only (not differentiable)."""
+    D = dr.minimum(D, 1)
+    tiny = D > 1e-30
+    Dsafe = dr.select(tiny, D, 1)
+    return dr.select(tiny, -expm1_fast(m * log1p_fast(-Dsafe)) / Dsafe, m)
 
 
 def atan2(y, x):
@@ -119,7 +129,7 @@ def arc_core_sc(n1, sigma, k, lam1, dlam, s1, c1, s2, c2, dphi, tol, horizon):
     lambda_c, its cosine and sine, and the trivial test lambda1 >= lambda_c (equivalent to
     (k cos lambda1)^(n+1) <= delta); the Gauss order from thresholds selected per lane; the node
     loop; one exact phi-span from lambda_s to lambda2, lambda_s = lambda_c for a cut lane (the
-    tail) or lambda1 for a trivial lane (the whole value).
+    tail) or lambda1 for a trivial lane (the whole value), by ``_jit.atan2_q1``.
     """
     T = type(sigma)
     UInt = dr.uint32_array_t(T)
@@ -140,7 +150,7 @@ def arc_core_sc(n1, sigma, k, lam1, dlam, s1, c1, s2, c2, dphi, tol, horizon):
     # --- Cut point lambda_c: (k cos lambda_c)^(n+1) = delta, cos lambda_c = exp(ell) -----------
     ell = log_delta / n1 - dr.log(k)
     below = ell < 0
-    em = expm1(dr.minimum(ell, 0))                       # cos(lambda_c) - 1, without cancellation
+    em = expm1_fast(dr.minimum(ell, 0))                     # cos(lambda_c) - 1, without cancellation
     lamc = dr.select(below, 2 * dr.asin(dr.sqrt(dr.maximum(-em * 0.5, 0))), 0)
     cc = dr.select(below, 1 + em, 1)
     sc = dr.select(below, dr.sqrt(dr.maximum(-em * (2 + em), 0)), 0)
@@ -166,7 +176,10 @@ def arc_core_sc(n1, sigma, k, lam1, dlam, s1, c1, s2, c2, dphi, tol, horizon):
     # --- Exact phi-span on [lambda_s, lambda2] (tail of a cut lane, all of a trivial one) -------
     cs = dr.select(trivial, c1, cc)
     ss = dr.select(trivial, s1, sc)
-    span = phi_span(sigma, cs, ss, c2, s2, dr.sin(dr.select(trivial, dlam, dlam - (lamc - lam1))))
+    # both atan2 arguments >= 0 where the span is used: the first-quadrant polynomial atan2
+    # (values only; the renderer's AD never reaches this, docs/design.md §9)
+    span = atan2_q1(sigma * dr.sin(dr.select(trivial, dlam, dlam - (lamc - lam1))),
+                    sigma * sigma * cs * c2 + ss * s2)
     L = sigma * h * acc + dr.select(cut, span, 0)
     L = dr.select(exact1, sigma * dlam, L)
     if dphi is None:
@@ -184,7 +197,7 @@ def _gauss_sum(T, M, base, m, sig2, k2, lam1, h):
     acc = dr.zeros(T, dr.width(M))                         # weighted sum of S_m over the nodes so far
     while dr.hint(i < M, label="hintegral_arc_gauss"):
         t, w = dr.gather(pair, table, base + i)            # one packet gather: node and weight
-        sl = dr.sin(dr.fma(h, t, lam1))
-        acc = dr.fma(w, S(m, dr.fma(k2, sl * sl, sig2)), acc)
+        sl = sin_arc(dr.fma(h, t, lam1))                  # lambda in [0, pi/2]
+        acc = dr.fma(w, S_fast(m, dr.fma(k2, sl * sl, sig2)), acc)
         i += 1
     return acc
