@@ -10,7 +10,7 @@ STAMP   := $(VENV)/.installed-stamp
 # Every recipe that runs Dr.Jit goes through $(RUN): it finds (or installs) LLVM >= 16 first.
 RUN     := DRJIT_LIBLLVM_PATH="$$(scripts/ensure_llvm.sh)" && export DRJIT_LIBLLVM_PATH &&
 
-.PHONY: all test demo bench references gallery device-check clean venv
+.PHONY: all test demo bench references gallery inverse device-check clean venv
 
 all: test
 
@@ -41,6 +41,11 @@ references: $(STAMP)
 # The README gallery: every shipped scene analytic beside path-traced, error against spp (~0.5-2 min).
 gallery: $(STAMP)
 	@$(RUN) $(PY) scripts/gallery.py
+
+# Inverse rendering: exponent, specular reflectance and light position recovered with Adam,
+# hintegral's gradients against Mitsuba's Monte Carlo ones (docs/inverse_rendering.*, ~5 min).
+inverse: $(STAMP)
+	@$(RUN) $(PY) examples/inverse_rendering.py
 
 # On a machine with a GPU: the package in cuda_ad_rgb (kernel accuracy, every scene vs its reference).
 device-check: $(STAMP)
