@@ -29,7 +29,8 @@ and iteration count:
   (it differentiates radiance and materials, not emitter geometry: its gradient with respect to
   the light offset is zero), so the Monte Carlo run uses ``--mc-integrator`` (default
   ``prb_projective``, Mitsuba's PRB with projective sampling of the light's silhouette, what a
-  Mitsuba user has to use to move a light) at ``--mc-spp`` samples per pixel.
+  Mitsuba user has to use to move a light) at ``--mc-spp`` samples per pixel, with
+  ``guiding="none"`` (:func:`mc_integrator`).
 
 Loss: mean squared difference to the target image. Parameter error (the same for both):
 
@@ -38,7 +39,8 @@ Loss: mean squared difference to the target image. Parameter error (the same for
 h the light's height above the floor (the light-to-surface distance). Every iteration (setting
 the parameters, render, backward, Adam step, all kernels finished) is timed by wall clock after
 one untimed warm-up iteration per method (JIT compilation excluded; Dr.Jit caches kernels).
-"Time to 1 %" is the wall time after which the error stays <= 1 % to the end of the run.
+"Time to 1 %" is the wall time after which the error stays <= 1 % to the end of the run (the
+first crossing is reported too). Seeds are fixed, so a run is reproducible up to timing.
 
 Writes ``<out>/inverse_rendering.png`` (2 x 2: loss and parameter error against iteration and
 against wall time), ``<out>/inverse_rendering.md`` (the table) and the JSON (every number;
@@ -68,7 +70,8 @@ KS_RANGE = (0.01, 1.0 - KD)    # k_d + k_s <= 1
 LR = {"log_n": 0.08, "ks": 0.02, "offset": 0.02}
 # Schedule (the same for both): rates decay exponentially to LR_END of their start by the last
 # iteration, so that Adam settles (and a noisy gradient's jitter shrinks).
-LR_END = 0.05
+LR_END = 0.02
+BETA_2 = 0.9     # Adam's second-moment decay (the same for both; 0.999 stalled in the valley)
 THRESHOLD = 0.01
 
 
@@ -154,7 +157,7 @@ class Unknowns:
 
     def optimizer(self, init):
         mi = self.mi
-        opt = mi.ad.Adam(lr=LR["offset"])
+        opt = mi.ad.Adam(lr=LR["offset"], beta_2=BETA_2)
         opt["log_n"] = mi.Float(math.log(init["exponent"]))
         opt["ks"] = mi.Float(init["ks"])
         opt["offset"] = mi.Vector3f(*init["offset"])
@@ -188,8 +191,10 @@ def parameter_error(n, ks, off):
     return max(e.values()), e
 
 
-def optimise(mi, scene, target, integrator, spp, iterations, seed0=0, log=None):
-    """Adam from INIT; per iteration: loss, parameter error, the three values, wall seconds."""
+def optimise(mi, scene, target, integrator, spp, iterations, seed0=0, log=None, lr_end=LR_END,
+             grad_sign=1.0):
+    """Adam from INIT; per iteration: loss, parameter error, the three values, wall seconds.
+    ``grad_sign = -1`` ascends the loss instead (the tests' negative control)."""
     import drjit as dr
     params = mi.traverse(scene)
     unk = Unknowns(mi, params)
@@ -200,9 +205,9 @@ def optimise(mi, scene, target, integrator, spp, iterations, seed0=0, log=None):
         img = mi.render(scene, params, integrator=integrator, spp=spp, seed=seed0 + 2 * (it + 1),
                         seed_grad=seed0 + 2 * (it + 1) + 1)
         loss = dr.mean(dr.square(img[..., :3] - target_t).array)
-        dr.backward(loss)
+        dr.backward(loss * grad_sign)
         if do_step:
-            f = LR_END ** (it / max(iterations - 1, 1))
+            f = lr_end ** (it / max(iterations - 1, 1))
             opt.set_learning_rate({k: v * f for k, v in LR.items()})
             opt.step()
         else:
@@ -309,11 +314,9 @@ def summarise(runs):
                      "compile_s": run["compile_s"], "min_error": min(r["err"] for r in rows)}
     h, m = out.get("hintegral"), out.get("mc")
     if h and m:
+        out["per_iteration_ratio_hintegral_over_mc"] = h["per_iteration_s"] / m["per_iteration_s"]
         if h["to_1pct"] and m["to_1pct"]:
             out["speedup_to_1pct"] = m["to_1pct"]["time"] / h["to_1pct"]["time"]
-        elif h["to_1pct"]:
-            # a lower bound: the MC run did not stay below 1 % within its whole run
-            out["speedup_to_1pct_lower_bound"] = m["total_s"] / h["to_1pct"]["time"]
     return out
 
 
@@ -329,7 +332,8 @@ def write_table(summary, meta, path):
         f"Unknowns: exponent (true {TRUE['exponent']:g}, start {INIT['exponent']:g}), "
         f"k_s (true {TRUE['ks']:g}, start {INIT['ks']:g}), light offset (true 0, start "
         f"{tuple(INIT['offset'])}); Adam learning rates {LR} decaying exponentially to "
-        f"{LR_END:g}× by the last of {meta['iterations']} iterations (both methods).",
+        f"{meta['lr_end']:g}× by the last of {meta['iterations']} iterations, Adam β₂ = "
+        f"{BETA_2:g} (both methods).",
         "Parameter error = max(|Δn|/n, |Δk_s|/k_s, |Δt|/h), h = light height "
         f"{LIGHT_Z:g}. Time to 1 %: wall time after which the error stays ≤ 1 %.",
         "",
@@ -345,12 +349,15 @@ def write_table(summary, meta, path):
                      f"{s['final_error']:.2%} ({p['exponent']:.2%}, {p['ks']:.2%}, "
                      f"{p['offset']:.2%}) | {s['min_error']:.2%} |")
     lines.append("")
+    ratio = summary["per_iteration_ratio_hintegral_over_mc"]
+    lines.append(f"Time per iteration, hintegral / Monte Carlo: {ratio:.2f}.")
+    h, m = summary["hintegral"], summary["mc"]
     if "speedup_to_1pct" in summary:
         lines.append(f"Speed-up to 1 %: **{summary['speedup_to_1pct']:.1f}×** (target ≥ 10×).")
-    elif "speedup_to_1pct_lower_bound" in summary:
-        lines.append(f"Speed-up to 1 %: **≥ {summary['speedup_to_1pct_lower_bound']:.1f}×** "
-                     f"(the Monte Carlo run did not stay below 1 % in its "
-                     f"{summary['mc']['total_s']:.1f} s; target ≥ 10×).")
+    elif h["to_1pct"]:
+        lines.append(f"The Monte Carlo run did not reach 1 % (lowest error {m['min_error']:.2%} in "
+                     f"{m['iterations']} iterations, {m['total_s']:.1f} s), so no speed-up ratio "
+                     "to 1 % can be measured (target ≥ 10×).")
     else:
         lines.append("hintegral did not reach 1 % in this run.")
     from mitsuba_hintegral.io.atomic import atomic_output
@@ -372,7 +379,7 @@ def mc_integrator(mi, name):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--iterations", type=int, default=100)
+    ap.add_argument("--iterations", type=int, default=200)
     ap.add_argument("--res", type=int, default=64)
     ap.add_argument("--spp", type=int, default=1, help="hintegral spp per iteration")
     ap.add_argument("--mc-spp", type=int, default=4, help="Monte Carlo spp per iteration")
@@ -381,10 +388,14 @@ def main(argv=None):
     ap.add_argument("--target-spp", type=int, default=2048)
     ap.add_argument("--out", default=None,
                     help="output folder (default: docs/, JSON in benchmarks/results/)")
-    ap.add_argument("--quick", action="store_true", help="smoke run: 24², few iterations")
+    ap.add_argument("--lr-end", type=float, default=LR_END,
+                    help="learning-rate factor reached by the last iteration")
+    ap.add_argument("--quick", action="store_true",
+                    help="smoke run: 24², 16 iterations, slower decay of the rates")
     args = ap.parse_args(argv)
     if args.quick:
-        args.res, args.iterations, args.target_spp, args.mc_spp = 24, 12, 2048, 4
+        args.res, args.iterations, args.target_spp, args.mc_spp = 24, 16, 2048, 4
+        args.lr_end = 0.5
     if args.out:
         out_dir = json_dir = args.out
     else:
@@ -411,7 +422,8 @@ def main(argv=None):
               f"{args.mc_integrator} (Monte Carlo)")]
     for name, integ, spp, label in specs:
         log(f"{label}, {spp} spp, {args.iterations} iterations")
-        runs[name] = optimise(mi, scene, target, integ, spp, args.iterations, log=log)
+        runs[name] = optimise(mi, scene, target, integ, spp, args.iterations, log=log,
+                              lr_end=args.lr_end)
         runs[name]["label"] = label
     summary = summarise(runs)
     import platform
@@ -419,6 +431,7 @@ def main(argv=None):
             "machine": f"{platform.machine()}, {os.cpu_count()} cores, {mi.variant()}",
             "load": " ".join(f"{x:.1f}" for x in load), "res": args.res,
             "target_spp": args.target_spp, "target_s": target_s, "iterations": args.iterations,
+            "lr": LR, "lr_end": args.lr_end, "beta_2": BETA_2,
             "check_ok": bool(stats.ok), "check_z": stats.z_pass_fraction,
             "check_bias": stats.rel_bias, "mitsuba": mi.__version__}
     plot(runs, os.path.join(out_dir, "inverse_rendering.png"))

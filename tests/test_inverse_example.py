@@ -54,3 +54,15 @@ def test_hintegral_descends(quick_run, clean):
     for k in ("exponent", "ks", "offset"):
         assert e1[k] < e0[k], (k, e0, e1)
     assert rows[-1]["err"] < 0.8 * rows[0]["err"], (rows[0]["err"], rows[-1]["err"])
+
+
+def test_negative_control_ascent_increases_error(quick_run, clean):
+    """The same optimiser with the gradient's sign flipped must move away from the truth: the
+    descent above is due to the gradients, not to the schedule or the clamping."""
+    import mitsuba as mi
+    mod, _, _ = quick_run
+    scene = mod.build_scene(mi, 24)
+    target, _, _ = mod.render_target(mi, scene, 256, passes=2)
+    integ = mi.load_dict({"type": "hintegral", "shadows": "none"})
+    rows = mod.optimise(mi, scene, target, integ, 1, 6, lr_end=0.5, grad_sign=-1.0)["rows"]
+    assert rows[-1]["err"] > rows[0]["err"], (rows[0]["err"], rows[-1]["err"])
