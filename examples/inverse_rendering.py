@@ -10,7 +10,7 @@ Recovers three unknowns of a scene from one target image:
 Scene (built here, :func:`build_scene`): a glossy ttphong floor (k_d = 0.25 known) and a diffuse
 back wall under a flat quad light (stock ``area`` emitter on a two-triangle mesh), seen by a
 camera that keeps the light out of view (a light's silhouette in the image is a visibility
-discontinuity, which neither hintegral nor ``prb`` differentiates). Nothing occludes the light
+discontinuity, which hintegral does not differentiate, docs/design.md §9.3). Nothing occludes the light
 from any visible point, so ``hintegral`` with ``shadows="none"`` is exact for this scene: its
 image equals the expectation of a path tracer's, and its gradients are those of the exact image
 (noise-free apart from the pixel-footprint jitter).
@@ -25,7 +25,7 @@ Optimisation, run twice from the same initial guess with the same ``mi.ad.Adam``
 and iteration count:
 
 * ``hintegral``: ``mi.render(scene, params, integrator=hintegral, spp=--spp)`` + ``dr.backward``;
-* ``prb``: Mitsuba's path-replay integrator. ``prb`` itself detaches the light sample's position
+* Monte Carlo: Mitsuba's path-replay integrators. ``prb`` itself detaches the light sample's position
   (it differentiates radiance and materials, not emitter geometry: its gradient with respect to
   the light offset is zero), so the Monte Carlo run uses ``--mc-integrator`` (default
   ``prb_projective``, Mitsuba's PRB with projective sampling of the light's silhouette, what a
@@ -45,7 +45,8 @@ first crossing is reported too). Seeds are fixed, so a run is reproducible up to
 Writes ``<out>/inverse_rendering.png`` (2 x 2: loss and parameter error against iteration and
 against wall time), ``<out>/inverse_rendering.md`` (the table) and the JSON (every number;
 ``benchmarks/results/inverse_rendering.json`` by default). Run: ``make inverse``;
-``--quick`` is a smoke run (tiny image, few iterations) for the tests.
+``--quick`` is a smoke run (tiny image, few iterations) for the tests. Measurements and their
+discussion: docs/design.md §9.6.
 """
 import argparse
 import json
@@ -369,8 +370,9 @@ def write_table(summary, meta, path):
 
 def mc_integrator(mi, name):
     """Mitsuba's integrator for the Monte Carlo run (max_depth 2: direct lighting, as the target).
-    ``prb_projective`` with ``guiding="none"``: its default octree guiding cost ~70 s per
-    iteration at 24² on this machine (the guiding structure is rebuilt every backward pass)."""
+    ``prb_projective`` with ``guiding="none"``: with its default octree guiding the first timed
+    iteration at 24² took 72 s on this loaded machine (the guiding structure is built in every
+    backward pass), with ``"none"`` 0.24 s."""
     props = {"type": name, "max_depth": 2}
     if name.endswith("projective"):
         props["guiding"] = "none"
