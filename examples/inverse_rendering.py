@@ -21,7 +21,7 @@ known. Before optimising, the hintegral image at the true parameters is compared
 by ``mitsuba_hintegral.analysis.compare`` (the package's acceptance rule); the example stops if
 it fails, since the comparison would then be meaningless.
 
-Optimisation, run twice from the same initial guess with the same ``mi.ad.Adam`` learning rates
+Optimisation, run for each method from the same initial guess with the same ``mi.ad.Adam`` learning rates
 and iteration count:
 
 * ``hintegral``: ``mi.render(scene, params, integrator=hintegral, spp=--spp)`` + ``dr.backward``;
@@ -29,8 +29,9 @@ and iteration count:
   (it differentiates radiance and materials, not emitter geometry: its gradient with respect to
   the light offset is zero), so the Monte Carlo run uses ``--mc-integrator`` (default
   ``prb_projective``, Mitsuba's PRB with projective sampling of the light's silhouette, what a
-  Mitsuba user has to use to move a light) at ``--mc-spp`` samples per pixel, with
-  ``guiding="none"`` (:func:`mc_integrator`).
+  Mitsuba user has to use to move a light) with ``guiding="none"`` (:func:`mc_integrator`),
+  once for each of ``--mc-spp`` samples per pixel (default 4, 32 and 128: how many samples a
+  user spends per iteration is their choice, so the comparison is made at several).
 
 Loss: mean squared difference to the target image. Parameter error (the same for both):
 
@@ -285,8 +286,8 @@ def plot(runs, path):
             axes[row, col].set_xlabel(xl)
             axes[row, col].grid(True, which="both", alpha=0.3)
         axes[1, col].axhline(THRESHOLD, color="k", lw=0.8, ls="--", label="1 %")
-    axes[1, 0].legend()
-    axes[0, 0].legend()
+    axes[1, 0].legend(fontsize=8)
+    axes[0, 0].legend(fontsize=8)
     fig.suptitle("Recovering exponent, specular reflectance and light position (Adam, same rates)")
     fig.tight_layout()
     from mitsuba_hintegral.io.atomic import atomic_output
@@ -313,11 +314,13 @@ def summarise(runs):
                      "final": {k: rows[-1][k] for k in ("exponent", "ks", "offset")},
                      "total_s": rows[-1]["time"], "per_iteration_s": rows[-1]["time"] / max(n_it, 1),
                      "compile_s": run["compile_s"], "min_error": min(r["err"] for r in rows)}
-    h, m = out.get("hintegral"), out.get("mc")
-    if h and m:
-        out["per_iteration_ratio_hintegral_over_mc"] = h["per_iteration_s"] / m["per_iteration_s"]
+    h = out.get("hintegral")
+    for name, m in list(out.items()):
+        if name == "hintegral" or h is None:
+            continue
+        m["per_iteration_ratio_hintegral_over_this"] = h["per_iteration_s"] / m["per_iteration_s"]
         if h["to_1pct"] and m["to_1pct"]:
-            out["speedup_to_1pct"] = m["to_1pct"]["time"] / h["to_1pct"]["time"]
+            m["speedup_to_1pct"] = m["to_1pct"]["time"] / h["to_1pct"]["time"]
     return out
 
 
@@ -342,7 +345,7 @@ def write_table(summary, meta, path):
         "final error (n, k_s, t) | lowest error |",
         "|---|---|---|---|---|---|---|",
     ]
-    for name in ("hintegral", "mc"):
+    for name in summary:
         s = summary[name]
         p = s["final_parts"]
         lines.append(f"| {s['label']} | {s['spp']} | {1e3 * s['per_iteration_s']:.0f} ms | "
@@ -350,17 +353,22 @@ def write_table(summary, meta, path):
                      f"{s['final_error']:.2%} ({p['exponent']:.2%}, {p['ks']:.2%}, "
                      f"{p['offset']:.2%}) | {s['min_error']:.2%} |")
     lines.append("")
-    ratio = summary["per_iteration_ratio_hintegral_over_mc"]
-    lines.append(f"Time per iteration, hintegral / Monte Carlo: {ratio:.2f}.")
-    h, m = summary["hintegral"], summary["mc"]
-    if "speedup_to_1pct" in summary:
-        lines.append(f"Speed-up to 1 %: **{summary['speedup_to_1pct']:.1f}×** (target ≥ 10×).")
-    elif h["to_1pct"]:
-        lines.append(f"The Monte Carlo run did not reach 1 % (lowest error {m['min_error']:.2%} in "
-                     f"{m['iterations']} iterations, {m['total_s']:.1f} s), so no speed-up ratio "
-                     "to 1 % can be measured (target ≥ 10×).")
-    else:
-        lines.append("hintegral did not reach 1 % in this run.")
+    h = summary["hintegral"]
+    for name, m in summary.items():
+        if name == "hintegral":
+            continue
+        head = (f"{m['label']}, {m['spp']} spp: time per iteration hintegral / this "
+                f"{m['per_iteration_ratio_hintegral_over_this']:.2f}; ")
+        if "speedup_to_1pct" in m:
+            lines.append(head + f"hintegral reaches 1 % **{m['speedup_to_1pct']:.1f}×** faster "
+                         "(target ≥ 10×).")
+        elif h["to_1pct"]:
+            lines.append(head + f"did not stay below 1 % (lowest error {m['min_error']:.2%} in "
+                         f"{m['iterations']} iterations, {m['total_s']:.1f} s): no speed-up ratio "
+                         "to 1 % can be measured (target ≥ 10×).")
+        else:
+            lines.append(head + "hintegral did not reach 1 % in this run.")
+        lines.append("")
     from mitsuba_hintegral.io.atomic import atomic_output
     with atomic_output(path, suffix=".md") as tmp:
         with open(tmp, "w") as f:
@@ -384,7 +392,8 @@ def main(argv=None):
     ap.add_argument("--iterations", type=int, default=200)
     ap.add_argument("--res", type=int, default=64)
     ap.add_argument("--spp", type=int, default=1, help="hintegral spp per iteration")
-    ap.add_argument("--mc-spp", type=int, default=4, help="Monte Carlo spp per iteration")
+    ap.add_argument("--mc-spp", type=int, nargs="+", default=[4, 32, 128],
+                    help="Monte Carlo spp per iteration (one run per value)")
     ap.add_argument("--mc-integrator", default="prb_projective",
                     choices=("prb_projective", "prb", "direct_projective"))
     ap.add_argument("--target-spp", type=int, default=2048)
@@ -396,7 +405,7 @@ def main(argv=None):
                     help="smoke run: 24², 16 iterations, slower decay of the rates")
     args = ap.parse_args(argv)
     if args.quick:
-        args.res, args.iterations, args.target_spp, args.mc_spp = 24, 16, 2048, 4
+        args.res, args.iterations, args.target_spp, args.mc_spp = 24, 16, 2048, [4]
         args.lr_end = 0.5
     if args.out:
         out_dir = json_dir = args.out
@@ -419,9 +428,10 @@ def main(argv=None):
 
     runs = {}
     specs = [("hintegral", mi.load_dict({"type": "hintegral", "shadows": "none"}), args.spp,
-              "hintegral (analytic)"),
-             ("mc", mc_integrator(mi, args.mc_integrator), args.mc_spp,
-              f"{args.mc_integrator} (Monte Carlo)")]
+              "hintegral (analytic)")]
+    for spp in args.mc_spp:
+        specs.append((f"{args.mc_integrator}_{spp}spp", mc_integrator(mi, args.mc_integrator), spp,
+                      f"{args.mc_integrator} {spp} spp (Monte Carlo)"))
     for name, integ, spp, label in specs:
         log(f"{label}, {spp} spp, {args.iterations} iterations")
         runs[name] = optimise(mi, scene, target, integ, spp, args.iterations, log=log,

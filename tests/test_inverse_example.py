@@ -40,7 +40,7 @@ def test_files_written(quick_run, clean):
         assert (out / name).stat().st_size > 0, name
     data = json.loads((out / "inverse_rendering.json").read_text())
     assert data["meta"]["check_ok"] is True
-    assert set(data["runs"]) == {"hintegral", "mc"}
+    assert set(data["runs"]) == {"hintegral", "prb_4spp"}
     assert "| hintegral (analytic) |" in (out / "inverse_rendering.md").read_text()
 
 
