@@ -89,7 +89,6 @@ def edge_term(A, a, b, n1, tol=1e-5, active=True, method='arc'):
     ok = active & (sc > 0)
     m = c / dr.select(ok, sc, 1)
     s = dr.dot(A, m)
-    sigma = dr.minimum(dr.abs(s), 1)
     f = A - s * m
     kf = _norm(f)
     # Edge on A's horizon (A = +-m): any in-plane frame works, L is then the plain arc length.
@@ -99,6 +98,22 @@ def edge_term(A, a, b, n1, tol=1e-5, active=True, method='arc'):
     t = dr.cross(m, fdir)
     la = dr.atan2(dr.dot(a, t), dr.dot(a, fdir))
     delta = atan2(sc, dr.dot(a, b))
+    T_e, Phi_e, _, _ = arc_terms(s, k, la, delta, n1, tol, ok, method)
+    return T_e, Phi_e
+
+
+@dr.syntax
+def arc_terms(s, k, la, delta, n1, tol, ok, method='arc', rest=None):
+    """(T_e, Phi_e, R_e, c_e) of an edge from its frame about A: s = A.m (m the edge's unit
+    normal), k = |A - s m|, la the arc position of its start from the foot, delta its angle.
+
+    With ``rest`` (a function (n1, sigma, k, lam1, dlam) -> int cos^(n+1)(theta) dphi over the
+    piece, :func:`mitsuba_hintegral.render.small_light.rest`), also R_e = sign(s) * the integral
+    of cos^(n+1)(theta) dphi over the edge's part above A's horizon (so that T_e = Phi_e - R_e
+    exactly, docs/design.md §10.5) and c_e, the largest cos^(n+1)(theta) on that part; else 0, 0.
+    """
+    T = type(s)
+    sigma = dr.minimum(dr.abs(s), 1)
     lb = la + delta
 
     # The part of [la, lb] above the horizon: [-pi/2, pi/2] or its copy shifted by 2 pi.
@@ -135,7 +150,15 @@ def edge_term(A, a, b, n1, tol=1e-5, active=True, method='arc'):
     full = (la >= -HALF_PI) & (lb <= HALF_PI)
     below = dr.select(full, 0, dr.maximum(span_all - span_in, 0))
     sgn = dr.select(ok, dr.sign(s), 0)
-    return sgn * (L_in + below), sgn * span_all
+    R_e, c_e = T(0), T(0)
+    if dr.hint(rest is not None, mode="scalar"):
+        R_in = rest(n1, sigma, k, p_lo, dr.select(inside, p_hi - p_lo, 0))
+        R_in += dr.select(inside & straddle, rest(n1, sigma, k, T(0), q_hi), 0)
+        near = dr.select(straddle, 0, p_lo)           # the inside part's point nearest A
+        kc = k * dr.cos(near)
+        c_e = dr.select(inside & (kc > 0), dr.exp(n1 * dr.log(dr.select(kc > 0, kc, 1))), 0)
+        R_e = sgn * dr.select(inside, R_in, 0)
+    return sgn * (L_in + below), sgn * span_all, R_e, c_e
 
 
 def close_polygon(T_sum, Phi_sum, A, d):
@@ -198,7 +221,7 @@ def polygon_normal(vertices):
     return acc
 
 
-def lobe_integral(axis, n, vertices, tol=1e-5, clip_normal=None, center=None):
+def lobe_integral(axis, n, vertices, tol=1e-5, clip_normal=None, center=None, method='arc'):
     """int over P & {axis.w >= 0} (& {clip_normal.w >= 0}) of (axis.w)^n dw.
 
     Parameters
@@ -216,10 +239,15 @@ def lobe_integral(axis, n, vertices, tol=1e-5, clip_normal=None, center=None):
         so their rounding is relative to its size, not to its distance: the integrator's form,
         docs/design.md §10). Default: c = the mean of the corners.
 
+    method : 'arc' or 'paper', the kernel of the edge terms (as the integrator's ``method``)
+
     Lights that subtend little (where the bound of :mod:`mitsuba_hintegral.render.small_light` is below
     tol / 10 and no horizon cuts them) are integrated over their area about c; the rest by the
-    edge sum (:func:`edge_sum_integral`), whose absolute error floor is about
-    tol * sum_e |T_e| / (n + 1): its terms cancel when the axis is far outside the light.
+    edge sum. Where no clip horizon cuts the light, the edge terms are formed in the lobe's frame
+    from c and the offsets (:func:`small_light.edge_lobe`), and where cos^(n+1) is <= 1/2 on the
+    whole boundary (a lobe off the light's edges) summed in the R-form, winding - sum_e R_e, whose
+    terms do not cancel (docs/design.md §10.5). Otherwise (:func:`edge_sum_integral`) the absolute
+    error floor is about eps * sum_e |T_e| / (n + 1).
 
     Returns the float array of the vertices' type.
     """
@@ -251,9 +279,19 @@ def lobe_integral(axis, n, vertices, tol=1e-5, clip_normal=None, center=None):
     Axp = small_light.cross_accurate(A, c) / dr.select(ok, pn, 1)
     # the per-edge terms in one symbolic loop over the corners (an unrolled loop made kernels,
     # and their reverse-mode AD, too large to compile in reasonable time)
-    total, phi, tele, fan_sum = _polygon_loop(A, N, c0, n1, tol, c, p_hat, Axp,
-                                              _stack(V, corners), _stack(V, offsets),
-                                              _stack(V, w), K, lambert, diffuse)
+    # the edge sum in the lobe's frame (small_light.edge_lobe) where no clip horizon cuts the light
+    margin = rho * 1.001 + 1e-6
+    rel = ok & (rho < 0.5)
+    if N is not None:
+        rel &= dr.dot(N, c) > margin * pn
+    total, phi, tele, fan_sum, rest, cmax = _polygon_loop(
+        A, N, c0, n1, tol, c, p_hat, Axp, _stack(V, corners), _stack(V, offsets), _stack(V, w), K,
+        lambert, diffuse, rel, method)
+    # R-form (design §10.5): where cos^(n+1) is small on the whole boundary, the edge terms are
+    # T_e = Phi_e - R_e, the spans Phi_e sum to the winding exactly, and only the R_e are summed
+    winding = dr.round(phi * (0.5 / math.pi)) * (2 * math.pi)
+    use_rest = rel & (n1 > 2) & (cmax <= small_light.REST_C)
+    total = dr.select(use_rest, winding - rest, total)
     edge_form = close_polygon(total, phi, A, d) / n1
     if lambert:
         margin = rho * 1.001 + 1e-6
@@ -320,33 +358,40 @@ def _stack(V, vs):
 
 
 @dr.syntax
-def _polygon_loop(A, N, c0, n1, tol, c, p_hat, Axp, corners, offsets, w, K, lambert, diffuse):
-    """Sums over the K edges of a polygon: edge terms T_e and Phi_e (clipped to N when given),
-    the telescoped n = 1 terms, and the fan rule's triangles (see :func:`lobe_integral`)."""
+def _polygon_loop(A, N, c0, n1, tol, c, p_hat, Axp, corners, offsets, w, K, lambert, diffuse,
+                  rel, method):
+    """Sums over the K edges of a polygon: edge terms T_e and Phi_e (clipped to N when given; in
+    the lobe's frame where ``rel``), the R_e and the largest cos^(n+1) on the boundary (where
+    ``rel``), the telescoped n = 1 terms, and the fan rule's triangles (see :func:`lobe_integral`)."""
     from . import small_light
     (P, W), (O, _), (Wn, _) = corners, offsets, w
     T = type(n1)
     UInt = dr.uint32_array_t(T)
     lane = dr.arange(UInt, W)
-    total, phi, tele, fan_sum = T(0), T(0), T(0), T(0)   # the four sums
+    total, phi, tele, fan_sum = T(0), T(0), T(0), T(0)   # T_e, Phi_e, telescoped, fan sums
+    rest, cmax = T(0), T(0)                               # sum of R_e; max of c_e
+    Axc = small_light.cross_accurate(A, c)                # A x c, each component to ~1 rounding
     i = UInt(0)                                           # edge index
     while dr.hint(i < K, label="hintegral_polygon_edges", max_iterations=K,
                   exclude=[P, O, Wn]):
         ia, ib = i * W + lane, ((i + 1) % K) * W + lane
         a, b = dr.gather(type(A), P, ia), dr.gather(type(A), P, ib)
-        if dr.hint(N is None, mode="scalar"):
-            t, p = edge_term(A, a, b, n1, tol)
-        else:
-            t, p = clipped_edge_terms(A, N, c0, a, b, n1, tol)
-        total += t
-        phi += p
         oa, ob = dr.gather(type(A), O, ia), dr.gather(type(A), O, ib)
+        if dr.hint(N is None, mode="scalar"):
+            t, p = edge_term(A, a, b, n1, tol, method=method)
+        else:
+            t, p = clipped_edge_terms(A, N, c0, a, b, n1, tol, method=method)
+        tr, pr, r, ce = small_light.edge_lobe(A, Axc, c, oa, ob, n1, tol, method)
+        total += dr.select(rel, tr, t)
+        phi += dr.select(rel, pr, p)
+        rest += dr.select(rel, r, 0)
+        cmax = dr.maximum(cmax, dr.select(rel, ce, 1))
         if dr.hint(lambert, mode="scalar"):
             tele += small_light.lambert_telescoped(A, c, oa, ob)
         fan_sum += small_light.triangle(A, n1, p_hat, Axp, dr.gather(type(A), Wn, ia),
                                         dr.gather(type(A), Wn, ib), diffuse=diffuse)
         i += 1
-    return total, phi, tele, fan_sum
+    return total, phi, tele, fan_sum, rest, cmax
 
 
 def _small_light(A, n1, c, offsets, tol, clip, diffuse=False):

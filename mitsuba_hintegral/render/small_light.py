@@ -196,3 +196,80 @@ def lambert_telescoped(A, p, oa, ob):
     t = dr.select(theta < 0.25, series, direct)
     dw = t / ab - dr.fma(pp, al_a + al_b, al_a * al_b) / ((pp + ab) * ab * pp)
     return dr.dot(A, c) * dw + dr.dot(A, dr.cross(oa, ob)) / pp
+
+
+# ---- the edge sum in the lobe's own frame (docs/design.md §10.5) ------------------------------
+REST_Q = 30.0                         # R's integrand is cut where it falls below e^-Q of its start
+REST_PANELS = ((0.0, 0.25), (0.25, 1.0))   # graded panels on [lambda1, lambda1 + h]
+REST_G = 8                            # Gauss-Legendre points per panel
+REST_C = 0.5                          # R-form where cos^(n+1)(theta) <= this on the whole boundary
+
+
+def _rest_rule():
+    t, w = np.polynomial.legendre.leggauss(REST_G)
+    t, w = 0.5 * (t + 1), 0.5 * w
+    return [(a0 + (a1 - a0) * float(ti), (a1 - a0) * float(wi))
+            for a0, a1 in REST_PANELS for ti, wi in zip(t, w)]
+
+
+REST_RULE = _rest_rule()
+
+
+def rest(n1, sigma, k, lam1, dlam):
+    """R = int cos^(n+1)(theta) dphi over the piece [lam1, lam1 + dlam] (0 <= lam1, lam1 + dlam
+    <= pi/2) of an edge at sin(alpha) = sigma, cos(alpha) = k from A (arc length lambda from its
+    foot): R = sigma int (k cos lambda)^(n+1) / D dlambda, D = sigma^2 + k^2 sin^2(lambda).
+
+    The part of the edge term that does not telescope (T_e = Phi_e - R_e), computed directly
+    to relative accuracy: the integrand decreases from lam1, and is cut at lam_t where
+    cos(lam_t) = cos(lam1) e^(-Q/(n+1)) (the rest is <= e^-Q times its value at lam1, over an
+    azimuth span <= pi); Gauss-Legendre on two graded panels of [lam1, lam_t] (design §10.5).
+    """
+    T = type(n1)
+    s1, c1 = dr.sincos(lam1)
+    q = REST_Q / n1
+    # sin^2(lam_t) = 1 - cos^2(lam1) e^(-2q) = s1^2 - c1^2 expm1(-2q), without cancellation
+    from ..kernel._jit import expm1
+    st2 = dr.fma(s1, s1, -c1 * c1 * expm1(-2 * q))
+    lam_t = dr.atan2(dr.sqrt(dr.maximum(st2, 0)), c1 * dr.exp(-q))
+    h = dr.maximum(dr.minimum(dlam, lam_t - lam1), 0)
+    m = 0.5 * n1
+    k2, sig2 = k * k, sigma * sigma
+    acc = T(0)
+    for t, w in REST_RULE:
+        sl = dr.sin(dr.fma(h, t, lam1))
+        D = dr.clip(dr.fma(k2, sl * sl, sig2), 1e-30, 1 - 2 ** -23)
+        acc = dr.fma(w, dr.exp(m * log1p(-D)) / D, acc)
+    return sigma * h * acc
+
+
+def edge_lobe(A, Axp, p, oa, ob, n1, tol=1e-5, method='arc'):
+    """(T_e, Phi_e, R_e, c_e) of the edge p + oa -> p + ob about the unit axis A, its frame formed
+    from the light's reference point p (relative to the shading point), the small offsets oa, ob
+    and Axp = A x p (:func:`cross_accurate`), so that the quantities the large-n kernel is
+    sensitive to keep float32 precision relative to themselves (docs/design.md §10.5):
+
+    * s = A.m = (Axp.(ob - oa) + A.(oa x ob)) / |c| (c = p x (ob - oa) + oa x ob = a x b):
+      the plain A.m has an absolute error eps, i.e. a relative error eps / sigma, and the in-lobe
+      L ~ sigma m dlambda inherits it (1e-4 at n = 1e4 for an edge 5e-4 from A);
+    * the arc position of a from the foot, atan2(m.(A x a), A.a) with A x a = Axp + A x oa.
+
+    No clipping to a second horizon (the light must lie wholly above it). R_e, c_e: see
+    :func:`mitsuba_hintegral.render.geometry.arc_terms`.
+    """
+    from ..kernel.arc import atan2
+    from .geometry import _norm, arc_terms
+    a = p + oa
+    e = ob - oa
+    oxo = dr.cross(oa, ob)
+    c = dr.cross(p, e) + oxo
+    sc = _norm(c)
+    ok = sc > 0
+    inv = 1 / dr.select(ok, sc, 1)
+    m = c * inv
+    s = dr.clip((dr.dot(Axp, e) + dr.dot(A, oxo)) * inv, -1, 1)
+    k = dr.sqrt(dr.maximum(dr.fma(-s, s, 1), 0))
+    la = dr.atan2(dr.dot(m, Axp + dr.cross(A, oa)), dr.dot(a, A))
+    dot_ab = dr.squared_norm(p) + dr.dot(p, oa + ob) + dr.dot(oa, ob)
+    delta = atan2(sc, dot_ab)
+    return arc_terms(s, k, la, delta, n1, tol, ok, method, rest=rest)
