@@ -7,18 +7,19 @@
   the reference point relative to the shading point, rounded in float32, and the corners' float32
   offsets from it), the error measured relative to I + (2/(n+1)) I_1 (I_1: n = 1 about the
   light's own direction). Target 2e-5.
-  - Met (asserted) for s <= 2e-4 at every n, for s = 2e-3 at n <= 1e3, and for the diffuse
-    term (n = 1 about the normal) at every s.
-  - Not met (strict xfail, so a fix shows up) where the edge sum must still be used: larger
-    lights seen by narrow lobes, where the float32 rounding of the edge terms, times their
-    cancellation, dominates (docs/design.md §10, "What is left").
+  - Asserted for every s in 2e-1 ... 2e-6 and n in 1 ... 1e4, and for the diffuse term (n = 1
+    about the normal) at every s. Larger lights seen by narrow lobes need the edge terms formed
+    in the lobe's frame and the R-form (docs/design.md §10.5).
   - Negative control: the old edge sum alone on the old inputs fails the target by >= 10x there.
 * The fan rule against the independent brute force (tests/helpers/bruteforce.py) in Float64, convex and
   non-convex lights: within its proven bound (0.1 tol (2/(n+1)) I_1) -- the bound is honest.
+* The R-form (the edge sum as winding - sum R_e, docs/design.md §10.5) in Float64 against the brute
+  force, forced everywhere and as chosen, and a negative control (R cut too early fails).
 * Small lights straddling a horizon (edge form) against the brute force, with the tolerance of
   tests/render/test_geometry.py: as good as before.
 * The edge buffer's reference point: corners = centre + centre_lo + offsets, per group.
 """
+import functools
 import math
 
 import numpy as np
@@ -72,9 +73,10 @@ def test_sweep_2e3_meets_target_up_to_n_1000():
     assert e.max() <= TARGET, worst(e, labels)
 
 
-@pytest.mark.xfail(strict=True, reason="edge-sum regime: float32 rounding x cancellation (docs/design.md §10)")
 @pytest.mark.parametrize("s,ns", [(2e-3, (1e4,)), (2e-2, NS), (2e-1, NS)])
 def test_sweep_larger_lights_target(s, ns):
+    """The edge-sum regime (narrow lobes over lights the fan rule cannot take): the edge terms in
+    the lobe's frame and, off the light's edges, the R-form (docs/design.md §10.5)."""
     cases, labels = cells([s], ns, seed=5)
     e = errors(cases)
     assert e.max() <= TARGET, worst(e, labels)
@@ -139,6 +141,61 @@ def test_fan_rule_within_its_bound_against_bruteforce():
             used += 1
             assert abs(got - ref) <= 0.1 * TOL * 2 / (n + 1) * I1 + rerr, (n, got, ref)
     assert used >= 12
+
+
+# ---- the R-form against the brute force (docs/design.md §10.5) ------------------------------
+@functools.lru_cache(maxsize=1)
+def rest_cases():
+    """Float64 lights of the sweep's kinds where the edge sum is used (s = 2e-1 ... 2e-3; narrow
+    lobes near, about a lobe width off, and far from the light), with their brute-force values:
+    (p, offsets, A, N, n, reference, its error bound, I_1)."""
+    rng = np.random.default_rng(21)
+    out = []
+    for s, n, kind in ((2e-1, 10.0, "random"), (2e-1, 1e3, "lobe"), (2e-2, 1e3, "lobe"),
+                       (2e-2, 1e4, "near"), (2e-3, 1e4, "lobe"), (2e-3, 1e4, "near")):
+        c = sl.make_cases(rng, 1, s, 1.0, n, kind)
+        p, O, A, N = (c[k][0].astype(np.float64) for k in ("p", "off", "A", "N"))
+        ref, rerr = bf.lobe_reference(p + O, A, n, N, rtol=1e-8)
+        I1, _ = bf.lobe_reference(p + O, unit(p), 1.0, rtol=1e-8)
+        out.append((p, O, A, N, n, ref, rerr, I1))
+    return out
+
+
+def _rest_values(monkeypatch, rest_c=None, rest_q=None):
+    """lobe_integral (Float64) of rest_cases(), with REST_C / REST_Q patched if given."""
+    if rest_c is not None:
+        monkeypatch.setattr(small_light, "REST_C", rest_c)
+    if rest_q is not None:
+        monkeypatch.setattr(small_light, "REST_Q", rest_q)
+    return [float(geometry.lobe_integral(_v3(A), n, [_v3(o) for o in O], tol=TOL,
+                                         clip_normal=_v3(N), center=_v3(p))[0])
+            for p, O, A, N, n, *_ in rest_cases()]
+
+
+def _worst(values):
+    """max of |value - brute force| / (I + 2/(n+1) I_1), the brute force's own bound subtracted."""
+    return max((abs(v - ref) - rerr) / (ref + 2 / (n + 1) * I1)
+               for v, (*_, n, ref, rerr, I1) in zip(values, rest_cases()))
+
+
+def test_rest_form_against_bruteforce(monkeypatch):
+    """Float64, the default choice of forms (R-form where cos^(n+1) <= 1/2 on the boundary, else
+    the L-form in the lobe's frame or the fan rule) against the brute force: within a tenth of
+    the sweep's target (where the L-form is chosen its kernel tolerance tol = 1e-5 shows: up to
+    ~1e-6). The R-form is taken in at least a third of the cases (its value differs from the
+    L-form's)."""
+    got = _rest_values(monkeypatch)
+    assert _worst(got) <= 0.1 * TARGET
+    never = _rest_values(monkeypatch, rest_c=-1.0)
+    used = [g != v for g, v in zip(got, never)]
+    assert sum(used) >= len(used) // 3
+    # where it is taken, the R-form is far closer than the kernel tolerance
+    assert _worst([g if u else ref for g, u, (*_, ref, _e, _i) in zip(got, used, rest_cases())]) <= 1e-7
+
+
+def test_rest_form_negative_control(monkeypatch):
+    """R's integrand cut at e^-2 of its start instead of e^-30: the test above fails by far."""
+    assert _worst(_rest_values(monkeypatch, rest_q=2.0)) > 1e-4
 
 
 def test_horizon_straddling_small_lights_as_before():
