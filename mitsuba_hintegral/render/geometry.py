@@ -279,19 +279,24 @@ def lobe_integral(axis, n, vertices, tol=1e-5, clip_normal=None, center=None, me
     Axp = small_light.cross_accurate(A, c) / dr.select(ok, pn, 1)
     # the per-edge terms in one symbolic loop over the corners (an unrolled loop made kernels,
     # and their reverse-mode AD, too large to compile in reasonable time)
-    # the edge sum in the lobe's frame (small_light.edge_lobe) where no clip horizon cuts the light
+    # the edge sum in the lobe's frame (small_light.edge_lobe) where no clip horizon cuts the light;
+    # not in differentiated calls (design §10.5: the plain edge form's derivatives, and kernels
+    # whose AD graph stays small enough to compile quickly)
+    frame = not dr.grad_enabled(A, n1, c, offsets, N)
     margin = rho * 1.001 + 1e-6
     rel = ok & (rho < 0.5)
     if N is not None:
         rel &= dr.dot(N, c) > margin * pn
     total, phi, tele, fan_sum, rest, cmax = _polygon_loop(
         A, N, c0, n1, tol, c, p_hat, Axp, _stack(V, corners), _stack(V, offsets), _stack(V, w), K,
-        lambert, diffuse, rel, method)
-    # R-form (design §10.5): where cos^(n+1) is small on the whole boundary, the edge terms are
-    # T_e = Phi_e - R_e, the spans Phi_e sum to the winding exactly, and only the R_e are summed
-    winding = dr.round(phi * (0.5 / math.pi)) * (2 * math.pi)
-    use_rest = rel & (n1 > 2) & (cmax <= small_light.REST_C)
-    total = dr.select(use_rest, winding - rest, total)
+        lambert, diffuse, rel, method, frame)
+    if frame:
+        # R-form (design §10.5): where cos^(n+1) is small on the whole boundary, the edge terms
+        # are T_e = Phi_e - R_e, the spans Phi_e sum to the winding exactly, and only the R_e
+        # are summed
+        winding = dr.round(phi * (0.5 / math.pi)) * (2 * math.pi)
+        use_rest = rel & (n1 > 2) & (cmax <= small_light.REST_C)
+        total = dr.select(use_rest, winding - rest, total)
     edge_form = close_polygon(total, phi, A, d) / n1
     if lambert:
         margin = rho * 1.001 + 1e-6
@@ -359,10 +364,11 @@ def _stack(V, vs):
 
 @dr.syntax
 def _polygon_loop(A, N, c0, n1, tol, c, p_hat, Axp, corners, offsets, w, K, lambert, diffuse,
-                  rel, method):
+                  rel, method, frame):
     """Sums over the K edges of a polygon: edge terms T_e and Phi_e (clipped to N when given; in
-    the lobe's frame where ``rel``), the R_e and the largest cos^(n+1) on the boundary (where
-    ``rel``), the telescoped n = 1 terms, and the fan rule's triangles (see :func:`lobe_integral`)."""
+    the lobe's frame where ``rel`` if ``frame``), the R_e and the largest cos^(n+1) on the
+    boundary (where ``rel``, if ``frame``), the telescoped n = 1 terms, and the fan rule's
+    triangles (see :func:`lobe_integral`)."""
     from . import small_light
     (P, W), (O, _), (Wn, _) = corners, offsets, w
     T = type(n1)
@@ -370,7 +376,7 @@ def _polygon_loop(A, N, c0, n1, tol, c, p_hat, Axp, corners, offsets, w, K, lamb
     lane = dr.arange(UInt, W)
     total, phi, tele, fan_sum = T(0), T(0), T(0), T(0)   # T_e, Phi_e, telescoped, fan sums
     rest, cmax = T(0), T(0)                               # sum of R_e; max of c_e
-    Axc = small_light.cross_accurate(A, c)                # A x c, each component to ~1 rounding
+    Axc = small_light.cross_accurate(A, c) if frame else None   # A x c, each component to ~1 rounding
     i = UInt(0)                                           # edge index
     while dr.hint(i < K, label="hintegral_polygon_edges", max_iterations=K,
                   exclude=[P, O, Wn]):
@@ -381,11 +387,14 @@ def _polygon_loop(A, N, c0, n1, tol, c, p_hat, Axp, corners, offsets, w, K, lamb
             t, p = edge_term(A, a, b, n1, tol, method=method)
         else:
             t, p = clipped_edge_terms(A, N, c0, a, b, n1, tol, method=method)
-        tr, pr, r, ce = small_light.edge_lobe(A, Axc, c, oa, ob, n1, tol, method)
-        total += dr.select(rel, tr, t)
-        phi += dr.select(rel, pr, p)
-        rest += dr.select(rel, r, 0)
-        cmax = dr.maximum(cmax, dr.select(rel, ce, 1))
+        if dr.hint(frame, mode="scalar"):
+            tr, pr, r, ce = small_light.edge_lobe(A, Axc, c, oa, ob, n1, tol, method)
+            t = dr.select(rel, tr, t)
+            p = dr.select(rel, pr, p)
+            rest += dr.select(rel, r, 0)
+            cmax = dr.maximum(cmax, dr.select(rel, ce, 1))
+        total += t
+        phi += p
         if dr.hint(lambert, mode="scalar"):
             tele += small_light.lambert_telescoped(A, c, oa, ob)
         fan_sum += small_light.triangle(A, n1, p_hat, Axp, dr.gather(type(A), Wn, ia),

@@ -238,7 +238,8 @@ def rest(n1, sigma, k, lam1, dlam):
     acc = T(0)
     for t, w in REST_RULE:
         sl = dr.sin(dr.fma(h, t, lam1))
-        D = dr.clip(dr.fma(k2, sl * sl, sig2), 1e-30, 1 - 2 ** -23)
+        # (the floor keeps 1/D^2 finite for AD; where the R-form is used D >= ~1.39/(n+1))
+        D = dr.clip(dr.fma(k2, sl * sl, sig2), 1e-12, 1 - 2 ** -23)
         acc = dr.fma(w, dr.exp(m * log1p(-D)) / D, acc)
     return sigma * h * acc
 
@@ -268,7 +269,8 @@ def edge_lobe(A, Axp, p, oa, ob, n1, tol=1e-5, method='arc'):
     inv = 1 / dr.select(ok, sc, 1)
     m = c * inv
     s = dr.clip((dr.dot(Axp, e) + dr.dot(A, oxo)) * inv, -1, 1)
-    k = dr.sqrt(dr.maximum(dr.fma(-s, s, 1), 0))
+    kk = dr.fma(-s, s, 1)
+    k = dr.select(kk > 0, dr.sqrt(dr.select(kk > 0, kk, 1)), 0)   # (a finite gradient at s = +-1)
     la = dr.atan2(dr.dot(m, Axp + dr.cross(A, oa)), dr.dot(a, A))
     dot_ab = dr.squared_norm(p) + dr.dot(p, oa + ob) + dr.dot(oa, ob)
     delta = atan2(sc, dot_ab)
