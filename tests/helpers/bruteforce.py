@@ -257,7 +257,8 @@ def edge_abs(A, a, b, n1, panels=24):
     q2 = np.einsum("ij,ij->i", q, q)
     p2 = np.einsum("ij,ij->i", p, p)
     dphi = np.abs(np.cross(p, e) @ A) / np.where(q2 > 0, q2, 1.0)
-    one_minus = -np.expm1(0.5 * n1 * np.log1p(-np.minimum(q2 / p2, 1.0)))
+    with np.errstate(divide="ignore"):   # q2 = p2 (p on A's horizon): log1p(-1) = -inf, 1 - 0 = 1
+        one_minus = -np.expm1(0.5 * n1 * np.log1p(-np.minimum(q2 / p2, 1.0)))
     above = float(np.sum(wt * np.where(q2 > 0, one_minus * dphi, 0.0)))   # q -> 0: p || A, A.(p x e) -> 0
     return below + above
 
