@@ -37,6 +37,37 @@ def symbolic_branches():
     return getattr(_state, "symbolic", False)
 
 
+# the edge loop's hand-written adjoint in the reverse pass (integrator._edge_sums_adjoint); False:
+# Dr.Jit's reverse-mode replay of the loop, as before (kept for comparison, docs/design.md §9.4)
+EDGE_ADJOINT = True
+
+
+def edge_adjoint_weight():
+    """Inside :func:`render_backward` with :data:`EDGE_ADJOINT`: the adjoint of the integrator's
+    RGB radiance sum per camera sample (Color3f, detached), else None."""
+    return getattr(_state, "dacc", None)
+
+
+def add_surrogate(s):
+    """Register a scalar whose gradient the reverse pass adds to the parameters' (the edge loop's
+    hand-written adjoint, integrator._edge_sums_adjoint)."""
+    _state.surrogates.append(s)
+
+
+@contextlib.contextmanager
+def _edge_adjoint(dL):
+    if mi.is_rgb:
+        dacc = mi.Color3f(dL)
+    else:   # the integrator's sum enters the spectrum as its luminance
+        c = [mi.luminance(mi.ScalarColor3f(*e)) for e in ((1, 0, 0), (0, 1, 0), (0, 0, 1))]
+        dacc = mi.Color3f(*(dL[0] * float(w) for w in c))
+    _state.dacc, _state.surrogates = dacc, []
+    try:
+        yield _state.surrogates
+    finally:
+        _state.dacc, _state.surrogates = None, []
+
+
 @contextlib.contextmanager
 def _symbolic_branches():
     old = symbolic_branches()
@@ -161,8 +192,12 @@ def render_backward(integrator, scene, params, grad_in, sensor=0, seed=0, spp=0)
         film.clear()
         dr.eval(dL)
         # the radiance once more, with AD, and dL pushed into the parameters
-        with dr.resume_grad(), _symbolic_branches():
+        adj = _edge_adjoint(dL) if EDGE_ADJOINT else contextlib.nullcontext([])
+        with dr.resume_grad(), _symbolic_branches(), adj as surrogates:
             L, _, _ = integrator.sample(scene, sampler, ray, None, mi.Bool(True))
-            dr.backward_from(mi.Spectrum(dL) * L)
+            if surrogates:   # the edge loop's own adjoint (detached acc, plus these scalars)
+                dr.backward_from(dr.sum(dr.sum(mi.Spectrum(dL) * L), axis=None) + sum(surrogates))
+            else:
+                dr.backward_from(mi.Spectrum(dL) * L)
         del L, dL, ray, weight, pos, sampler
         dr.eval()
