@@ -365,16 +365,18 @@ def _edge_sums_adjoint(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol
                 n1=dr.grad_enabled(n1))
     dacc = mi.Color3f(dr.select(shade, dr.detach(dacc), 0))
     det = dr.detach((x, N, R, n1, kd, ks))
-    # (evaluated once: the two loops and the rest of the pass read them, rather than each kernel
-    # tracing the camera rays and evaluating the BSDF again)
-    dr.eval(det, shade, has_spec, dacc)
-    edge_ad = need["oa"] or need["ob"] or need["N"] or need["R"] or need["n1"]
+    # where n is the only edge-level input with derivatives (the exponent; the reflectances and
+    # radiance need only the totals), its derivative is accumulated forward in the first loop
+    # (one tangent) and no second loop runs
+    fwd_n = need["n1"] and not (need["oa"] or need["ob"] or need["N"] or need["R"])
+    edge_ad = (need["oa"] or need["ob"] or need["N"] or need["R"] or need["n1"]) and not fwd_n
     with dr.suspend_grad():
-        acc, res, tot, gkd, gks, grad_rad = _adjoint_totals(
-            edges, sb, res, *det, shade, has_spec, tol, method, dacc, gid, need, edge_ad)
-        # (the loop's outputs and its stores in one kernel; else the stores' kernel and the
-        # outputs' would each run the loop)
-        dr.eval(acc, res, tot, gkd, gks, grad_rad)
+        acc, res, tot, gkd, gks, grad_rad, gn1_fwd = _adjoint_totals(
+            edges, sb, res, *det, shade, has_spec, tol, method, dacc, gid, need, edge_ad, fwd_n)
+        # (the loop's outputs, its stores and its per-lane inputs in one kernel: else the stores'
+        # kernel and the outputs' would each run the loop, and every later kernel would trace the
+        # camera rays and evaluate the BSDF again)
+        dr.eval(acc, res, tot, gkd, gks, grad_rad, gn1_fwd, det, shade, has_spec)
     surrogate = []
     if need["kd"]:
         surrogate.append(dr.sum(dr.sum(gkd * kd), axis=None))
@@ -382,6 +384,8 @@ def _edge_sums_adjoint(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol
         surrogate.append(dr.sum(dr.sum(gks * ks), axis=None))
     if need["rad"]:
         surrogate.append(dr.sum(dr.sum(mi.Vector3f(grad_rad) * edges["radiance"]), axis=None))
+    if fwd_n:
+        surrogate.append(dr.sum(gn1_fwd * n1, axis=None))
     if edge_ad:
         leaves = {k: dr.detach(edges[k]) for k in ("oa", "ob")}
         for k in ("oa", "ob"):
@@ -418,7 +422,7 @@ def _group_value_parts(rad, kd, ks, Td, Ts, Ps, R, d, has_spec):
 
 @dr.syntax
 def _adjoint_totals(edges, sb, res, x, N, R, n1, kd, ks, shade, has_spec, tol, method, dacc, gid,
-                    need, store):
+                    need, store, fwd_n):
     """The detached pass of :func:`_edge_sums_adjoint`: the loop of :func:`_edge_sums_culled`
     (same values, same reservoir) that also stores each lane's group totals (Td, Ts, Ps, 1 where
     the group is counted) at index group * width + lane, and accumulates the adjoint's parts that
@@ -438,6 +442,8 @@ def _adjoint_totals(edges, sb, res, x, N, R, n1, kd, ks, shade, has_spec, tol, m
     acc = mi.Color3f(0)                  # the finished groups' analytic values
     gkd = mi.Color3f(0)                  # d(dacc . acc)/d(k_d) so far
     gks = mi.Color3f(0)                  # d(dacc . acc)/d(k_s) so far
+    Sn = mi.Float(zero)                  # d(Ts)/d(n + 1) of the current group (with fwd_n)
+    gn1 = mi.Float(zero)                 # d(dacc . acc)/d(n + 1) so far (with fwd_n)
     first_u = dr.full(mi.UInt32, 1, W)   # 1 on a group's first edge
     small_du = dr.zeros(mi.UInt32, W)    # the group's fan-rule flag, diffuse term
     small_su = dr.zeros(mi.UInt32, W)    # the same, specular term
@@ -446,7 +452,7 @@ def _adjoint_totals(edges, sb, res, x, N, R, n1, kd, ks, shade, has_spec, tol, m
     rho = mi.Float(zero)                 # the group's angular radius (radius / distance)
     nf = mi.Vector3f(zero)               # the group's front normal
     while dr.hint(i < edges["count"], label="hintegral_edges_adjoint_totals",
-                  exclude=[edges, sb, tol, method, tot, grad_rad, gid, lane]):
+                  exclude=[edges, sb, tol, method, tot, grad_rad, gid, lane, fwd_n]):
         oa = dr.gather(mi.Vector3f, edges["oa"], i)
         ob = dr.gather(mi.Vector3f, edges["ob"], i)
         last = dr.gather(mi.Bool, edges["last"], i)
@@ -457,23 +463,55 @@ def _adjoint_totals(edges, sb, res, x, N, R, n1, kd, ks, shade, has_spec, tol, m
         pa, pb = p + oa, p + ob
         front = go & shade & (dr.dot(-pa, nf) > 0)
         d = -nf
-        td, ts, ps = _if(
+        td, ts, ps, dts = _edge_terms_tangent_n(
             front, (R, N, d, pa, pb, n1, p, pn, rho, oa, ob, small_du != 0, small_su != 0, front),
-            lambda *a: _edge_form(*a, has_spec, tol, method), _no_edge,
-            label="hintegral_edge_front")
+            has_spec, tol, method, fwd_n)
         Td += td
         Ts += ts
         Ps += ps
+        Sn += dts
         done = last & front
         acc, res, gkd, gks = _adjoint_close(
             done, acc, res, gkd, gks, Td, Ts, Ps, R, d, kd, ks, has_spec, i, edges, sb, dacc, gid,
             lane, W, tot, grad_rad)
+        if dr.hint(fwd_n, mode="scalar"):
+            gn1 += dr.select(done, _n_adjoint(dacc, edges, i, ks, Ts, Ps, R, d, has_spec, Sn), 0)
+            Sn = dr.select(last, 0, Sn)
         Td = dr.select(last, 0, Td)
         Ts = dr.select(last, 0, Ts)
         Ps = dr.select(last, 0, Ps)
         first_u = dr.select(last | ~go, mi.UInt32(1), mi.UInt32(0))
         i = dr.select(go, i + 1, dr.gather(mi.UInt32, edges["next"], i, ~go))
-    return acc, res, tot, gkd, gks, grad_rad
+    return acc, res, tot, gkd, gks, grad_rad, gn1 if fwd_n else None
+
+
+def _edge_terms_tangent_n(front, args, has_spec, tol, method, fwd_n):
+    """(td, ts, ps, d(ts)/d(n + 1)) of one edge, detached; the tangent by forward-mode AD of the
+    edge forms in n + 1 alone (0 without ``fwd_n``)."""
+    form = lambda *a: _edge_form(*a, has_spec, tol, method)
+    if not fwd_n:
+        td, ts, ps = _if(front, args, form, _no_edge, label="hintegral_edge_front")
+        return td, ts, ps, mi.Float(0)
+    with dr.resume_grad():
+        n1l = dr.detach(args[5])
+        dr.enable_grad(n1l)
+        a = args[:5] + (n1l,) + args[6:]
+        td, ts, ps = _if(front, a, form, _no_edge, label="hintegral_edge_front")
+        dr.set_grad(n1l, 1)
+        dr.forward_to(ts)
+        dts = dr.grad(ts)
+    return dr.detach(td), dr.detach(ts), dr.detach(ps), mi.Float(dts)
+
+
+def _n_adjoint(dacc, edges, i, ks, Ts, Ps, R, d, has_spec, Sn):
+    """dacc . d(group value)/d(n + 1) from the group's totals and Sn = d(Ts)/d(n + 1): the value's
+    k_s I_s part, I_s = |Ts - winding| (geometry.close_polygon), has derivative
+    sign(Ts - winding) Sn."""
+    rad = mi.Color3f(dr.gather(mi.Vector3f, edges["radiance"], i))
+    winding = dr.round(Ps * (0.5 / math.pi)) * (2 * math.pi)
+    s = Ts - dr.select(dr.dot(d, R) < 0, winding, 0)
+    sign = dr.select(s >= 0, mi.Float(1), mi.Float(-1))
+    return dr.select(has_spec, dr.sum(dacc * rad * ks) * (0.5 / math.pi) * sign * Sn, 0)
 
 
 def _adjoint_close(done, acc, res, gkd, gks, Td, Ts, Ps, R, d, kd, ks, has_spec, i, edges, sb,
