@@ -324,92 +324,49 @@ def _edge_sums(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method
     :func:`_edge_sums_culled`, or by :func:`_edge_sums_unculled` where the edge buffer was made
     with ``edge_topology.CULL_LIGHTS = False``."""
     dacc = adjoint.edge_adjoint_weight()
-    # (light-vertex gradients by the hand-written adjoint were wrong on the L-shaped mesh light of
-    # tests/render/test_image_grad.py, though right for the rectangle: those passes keep Dr.Jit's
-    # loop replay, docs/design.md §9.4)
-    if (dacc is not None and edges.get("cull", False)
-            and not dr.grad_enabled(edges["oa"], edges["ob"])
-            and dr.width(x) * int(edges["last_host"].sum()) <= _ADJOINT_TOTALS_MAX):
+    # the hand-written adjoint only where it measured faster than Dr.Jit's loop replay: passes in
+    # which n is the only edge-level input with derivatives (docs/design.md §9.4)
+    if (dacc is not None and edges.get("cull", False) and dr.grad_enabled(n1)
+            and not dr.grad_enabled(edges["oa"], edges["ob"], N, R)):
         return _edge_sums_adjoint(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method,
                                   dacc)
     fn = _edge_sums_culled if edges.get("cull", False) else _edge_sums_unculled
     return fn(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method)
 
 
-# the hand-written adjoint stores one (Td, Ts, Ps, counted) per lane and light group; beyond
-# this many entries the reverse pass falls back to Dr.Jit's loop replay (which stores more)
-_ADJOINT_TOTALS_MAX = 2 ** 26
-
-
 def _edge_sums_adjoint(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method, dacc):
-    """:func:`_edge_sums_culled` in the reverse-mode adjoint pass, with a hand-written adjoint
-    (docs/design.md §9.2): returns the same (acc, res), detached, and hands
-    :func:`.adjoint.add_surrogate` a scalar whose gradient is d(Σ dacc · acc)/dθ.
+    """:func:`_edge_sums_culled` in the reverse-mode adjoint pass with a hand-written adjoint, for
+    passes in which the edge terms depend on the parameters only through n (light geometry, N
+    and R without derivatives; docs/design.md §9.2): returns the same (acc, res), detached, and
+    hands :func:`.adjoint.add_surrogate` scalars whose gradients are d(Σ dacc · acc)/dθ.
 
     ``dacc`` (Color3f per lane, detached): the adjoint of ``acc``. A group's value is
-    rad (k_d |Td| + k_s I_s(Ts, Ps)) / (2 pi), with Td, Ts, Ps sums of per-edge terms. A first
-    loop, detached (:func:`_adjoint_totals`), computes the values, the reservoir, each lane's
-    group totals (stored per lane and group) and the derivatives that need only them (radiance,
-    k_d, k_s). A second loop (:func:`_adjoint_edges`), only where an edge term carries
-    derivatives (light vertices, n, N or R), recomputes each edge's terms with AD and pushes
-    dacc · d(value)/d(term) at the group's totals into them with ``dr.backward_from``: gradients
-    of the light buffers arrive by the gathers' scatter-adds, those of the per-lane inputs are
-    read off fresh leaves and summed in loop state. Nothing is recorded per edge, unlike Dr.Jit's
-    reverse-mode loop (a trajectory pass, then a reverse replay)."""
-    W = dr.width(x)
-    last_host = edges["last_host"]
-    gid = _owned(mi.UInt32, (np.cumsum(last_host) - last_host).astype(np.uint32))
+    rad (k_d |Td| + k_s I_s) / (2 pi), I_s = |Ts - winding| (geometry.close_polygon), with Td, Ts
+    sums of per-edge terms. One detached loop (:func:`_adjoint_totals`) computes the values and
+    the reservoir as :func:`_edge_sums_culled` does, and from each group's totals the adjoint's
+    parts: dacc · rad |Td| / (2 pi) per lane (for k_d), dacc · rad I_s / (2 pi) (for k_s),
+    dacc · (k_d |Td| + k_s I_s) / (2 pi) per edge (for the radiance), and
+    dacc · rad k_s sign(Ts - winding) dTs/dn / (2 pi) (for n), dTs/dn = Σ_e dT_e/dn accumulated by
+    a forward-mode tangent of each edge term in n alone. Nothing is recorded per edge and the
+    loop is not replayed (Dr.Jit's reverse-mode loop records a trajectory, then replays every
+    edge backwards)."""
     need = dict(kd=dr.grad_enabled(kd), ks=dr.grad_enabled(ks),
-                rad=dr.grad_enabled(edges["radiance"]), oa=dr.grad_enabled(edges["oa"]),
-                ob=dr.grad_enabled(edges["ob"]), N=dr.grad_enabled(N), R=dr.grad_enabled(R),
-                n1=dr.grad_enabled(n1))
+                rad=dr.grad_enabled(edges["radiance"]))
     dacc = mi.Color3f(dr.select(shade, dr.detach(dacc), 0))
     det = dr.detach((x, N, R, n1, kd, ks))
-    # where n is the only edge-level input with derivatives (the exponent; the reflectances and
-    # radiance need only the totals), its derivative is accumulated forward in the first loop
-    # (one tangent) and no second loop runs
-    fwd_n = need["n1"] and not (need["oa"] or need["ob"] or need["N"] or need["R"])
-    edge_ad = (need["oa"] or need["ob"] or need["N"] or need["R"] or need["n1"]) and not fwd_n
     with dr.suspend_grad():
-        acc, res, tot, gkd, gks, grad_rad, gn1_fwd = _adjoint_totals(
-            edges, sb, res, *det, shade, has_spec, tol, method, dacc, gid, need, edge_ad, fwd_n)
-        # (the loop's outputs, its stores and its per-lane inputs in one kernel: else the stores'
-        # kernel and the outputs' would each run the loop, and every later kernel would trace the
-        # camera rays and evaluate the BSDF again)
-        dr.eval(acc, res, tot, gkd, gks, grad_rad, gn1_fwd, det, shade, has_spec)
-    surrogate = []
+        acc, res, gkd, gks, grad_rad, gn1 = _adjoint_totals(
+            edges, sb, res, *det, shade, has_spec, tol, method, dacc, need)
+        # (the loop's outputs and its per-lane inputs in one kernel: else every later kernel
+        # would trace the camera rays and evaluate the BSDF again)
+        dr.eval(acc, res, gkd, gks, grad_rad, gn1, det, shade, has_spec)
+    adjoint.add_surrogate(dr.sum(gn1 * n1, axis=None))
     if need["kd"]:
-        surrogate.append(dr.sum(dr.sum(gkd * kd), axis=None))
+        adjoint.add_surrogate(dr.sum(gkd * kd, axis=None))
     if need["ks"]:
-        surrogate.append(dr.sum(dr.sum(gks * ks), axis=None))
+        adjoint.add_surrogate(dr.sum(gks * ks, axis=None))
     if need["rad"]:
-        surrogate.append(dr.sum(dr.sum(mi.Vector3f(grad_rad) * edges["radiance"]), axis=None))
-    if fwd_n:
-        surrogate.append(dr.sum(gn1_fwd * n1, axis=None))
-    if edge_ad:
-        leaves = {k: dr.detach(edges[k]) for k in ("oa", "ob")}
-        for k in ("oa", "ob"):
-            if need[k]:
-                dr.enable_grad(leaves[k])
-        gN, gR, gn1 = _adjoint_edges(edges, leaves, *det, shade, has_spec, tol, method, dacc,
-                                     gid, tot, need)
-        g_leaf = {k: dr.grad(leaves[k]) for k in ("oa", "ob") if need[k]}
-        # (evaluated: the leaves' gradients are the loop's scatter-adds, which Dr.Jit 1.5 will not
-        # mix with the reverse pass's later ones)
-        dr.eval(gN, gR, gn1, g_leaf)
-        for k, g in g_leaf.items():
-            # (one traversal per buffer, now: Dr.Jit 1.5 raised "not legal to mix different
-            # types of scatter-reductions" for both in the reverse pass's traversal; edges kept
-            # for that traversal)
-            dr.backward_from(dr.sum(dr.sum(g * edges[k]), axis=None),
-                             flags=dr.ADFlag.ClearInterior)
-        for g, v, k in ((gN, N, "N"), (gR, R, "R")):
-            if need[k]:
-                surrogate.append(dr.sum(dr.sum(g * v), axis=None))
-        if need["n1"]:
-            surrogate.append(dr.sum(gn1 * n1, axis=None))
-    for s in surrogate:
-        adjoint.add_surrogate(s)
+        adjoint.add_surrogate(dr.sum(mi.Vector3f(grad_rad) * edges["radiance"], axis=None))
     return acc, res
 
 
@@ -421,29 +378,21 @@ def _group_value_parts(rad, kd, ks, Td, Ts, Ps, R, d, has_spec):
 
 
 @dr.syntax
-def _adjoint_totals(edges, sb, res, x, N, R, n1, kd, ks, shade, has_spec, tol, method, dacc, gid,
-                    need, store, fwd_n):
-    """The detached pass of :func:`_edge_sums_adjoint`: the loop of :func:`_edge_sums_culled`
-    (same values, same reservoir) that also stores each lane's group totals (Td, Ts, Ps, 1 where
-    the group is counted) at index group * width + lane, and accumulates the adjoint's parts that
-    need only the totals: per lane dacc * rad |Td| / (2 pi) (for k_d) and dacc * rad I_s / (2 pi)
-    (for k_s), per edge the radiance's dacc * (k_d |Td| + k_s I_s) / (2 pi) (scatter-added at the
-    group's last edge)."""
+def _adjoint_totals(edges, sb, res, x, N, R, n1, kd, ks, shade, has_spec, tol, method, dacc, need):
+    """The loop of :func:`_edge_sums_adjoint` (detached): the loop of :func:`_edge_sums_culled`
+    (same values, same reservoir) with the group totals' adjoint parts and the n-tangent."""
     W = dr.width(x)
-    G = int(edges["last_host"].sum())
-    lane = dr.arange(mi.UInt32, W)
-    tot = [dr.zeros(mi.Float, G * W) for _ in range(4)] if store else None
     grad_rad = dr.zeros(mi.Vector3f, edges["E"]) if need["rad"] else None
     zero = dr.zeros(mi.Float, W)
     i = dr.select(shade, mi.UInt32(0), edges["count"])   # edge index (past the end: no edges)
     Td = mi.Float(zero)                  # diffuse edge sum of the current group
     Ts = mi.Float(zero)                  # specular edge sum of the current group
     Ps = mi.Float(zero)                  # azimuth sum of the current group (its winding)
+    Sn = mi.Float(zero)                  # d(Ts)/d(n + 1) of the current group
     acc = mi.Color3f(0)                  # the finished groups' analytic values
     gkd = mi.Color3f(0)                  # d(dacc . acc)/d(k_d) so far
     gks = mi.Color3f(0)                  # d(dacc . acc)/d(k_s) so far
-    Sn = mi.Float(zero)                  # d(Ts)/d(n + 1) of the current group (with fwd_n)
-    gn1 = mi.Float(zero)                 # d(dacc . acc)/d(n + 1) so far (with fwd_n)
+    gn1 = mi.Float(zero)                 # d(dacc . acc)/d(n + 1) so far
     first_u = dr.full(mi.UInt32, 1, W)   # 1 on a group's first edge
     small_du = dr.zeros(mi.UInt32, W)    # the group's fan-rule flag, diffuse term
     small_su = dr.zeros(mi.UInt32, W)    # the same, specular term
@@ -451,8 +400,8 @@ def _adjoint_totals(edges, sb, res, x, N, R, n1, kd, ks, shade, has_spec, tol, m
     pn = mi.Float(zero)                  # its distance
     rho = mi.Float(zero)                 # the group's angular radius (radius / distance)
     nf = mi.Vector3f(zero)               # the group's front normal
-    while dr.hint(i < edges["count"], label="hintegral_edges_adjoint_totals",
-                  exclude=[edges, sb, tol, method, tot, grad_rad, gid, lane, fwd_n]):
+    while dr.hint(i < edges["count"], label="hintegral_edges_adjoint",
+                  exclude=[edges, sb, tol, method, grad_rad]):
         oa = dr.gather(mi.Vector3f, edges["oa"], i)
         ob = dr.gather(mi.Vector3f, edges["ob"], i)
         last = dr.gather(mi.Bool, edges["last"], i)
@@ -465,157 +414,67 @@ def _adjoint_totals(edges, sb, res, x, N, R, n1, kd, ks, shade, has_spec, tol, m
         d = -nf
         td, ts, ps, dts = _edge_terms_tangent_n(
             front, (R, N, d, pa, pb, n1, p, pn, rho, oa, ob, small_du != 0, small_su != 0, front),
-            has_spec, tol, method, fwd_n)
+            has_spec, tol, method)
         Td += td
         Ts += ts
         Ps += ps
         Sn += dts
-        done = last & front
-        acc, res, gkd, gks = _adjoint_close(
-            done, acc, res, gkd, gks, Td, Ts, Ps, R, d, kd, ks, has_spec, i, edges, sb, dacc, gid,
-            lane, W, tot, grad_rad)
-        if dr.hint(fwd_n, mode="scalar"):
-            gn1 += dr.select(done, _n_adjoint(dacc, edges, i, ks, Ts, Ps, R, d, has_spec, Sn), 0)
-            Sn = dr.select(last, 0, Sn)
+        acc, res, gkd, gks, gn1 = _adjoint_close(
+            last & front, acc, res, gkd, gks, gn1, Td, Ts, Ps, Sn, R, d, kd, ks, has_spec, i,
+            edges, sb, dacc, grad_rad)
         Td = dr.select(last, 0, Td)
         Ts = dr.select(last, 0, Ts)
         Ps = dr.select(last, 0, Ps)
+        Sn = dr.select(last, 0, Sn)
         first_u = dr.select(last | ~go, mi.UInt32(1), mi.UInt32(0))
         i = dr.select(go, i + 1, dr.gather(mi.UInt32, edges["next"], i, ~go))
-    return acc, res, tot, gkd, gks, grad_rad, gn1 if fwd_n else None
+    return acc, res, gkd, gks, grad_rad, gn1
 
 
-def _edge_terms_tangent_n(front, args, has_spec, tol, method, fwd_n):
+def _edge_terms_tangent_n(front, args, has_spec, tol, method):
     """(td, ts, ps, d(ts)/d(n + 1)) of one edge, detached; the tangent by forward-mode AD of the
-    edge forms in n + 1 alone (0 without ``fwd_n``)."""
+    edge forms in n + 1 alone (``args[5]``)."""
     form = lambda *a: _edge_form(*a, has_spec, tol, method)
-    if not fwd_n:
-        td, ts, ps = _if(front, args, form, _no_edge, label="hintegral_edge_front")
-        return td, ts, ps, mi.Float(0)
     with dr.resume_grad():
-        n1l = dr.detach(args[5])
-        dr.enable_grad(n1l)
-        a = args[:5] + (n1l,) + args[6:]
-        td, ts, ps = _if(front, a, form, _no_edge, label="hintegral_edge_front")
-        dr.set_grad(n1l, 1)
+        n1 = dr.detach(args[5])
+        dr.enable_grad(n1)
+        td, ts, ps = _if(front, args[:5] + (n1,) + args[6:], form, _no_edge,
+                         label="hintegral_edge_front")
+        dr.set_grad(n1, 1)
         dr.forward_to(ts)
         dts = dr.grad(ts)
     return dr.detach(td), dr.detach(ts), dr.detach(ps), mi.Float(dts)
 
 
-def _n_adjoint(dacc, edges, i, ks, Ts, Ps, R, d, has_spec, Sn):
-    """dacc . d(group value)/d(n + 1) from the group's totals and Sn = d(Ts)/d(n + 1): the value's
-    k_s I_s part, I_s = |Ts - winding| (geometry.close_polygon), has derivative
-    sign(Ts - winding) Sn."""
-    rad = mi.Color3f(dr.gather(mi.Vector3f, edges["radiance"], i))
-    winding = dr.round(Ps * (0.5 / math.pi)) * (2 * math.pi)
-    s = Ts - dr.select(dr.dot(d, R) < 0, winding, 0)
-    sign = dr.select(s >= 0, mi.Float(1), mi.Float(-1))
-    return dr.select(has_spec, dr.sum(dacc * rad * ks) * (0.5 / math.pi) * sign * Sn, 0)
-
-
-def _adjoint_close(done, acc, res, gkd, gks, Td, Ts, Ps, R, d, kd, ks, has_spec, i, edges, sb,
-                   dacc, gid, lane, W, tot, grad_rad):
-    """:func:`_close_group` of the detached pass, storing the totals and the totals-only parts of
-    the adjoint (:func:`_adjoint_totals`)."""
+def _adjoint_close(done, acc, res, gkd, gks, gn1, Td, Ts, Ps, Sn, R, d, kd, ks, has_spec, i,
+                   edges, sb, dacc, grad_rad):
+    """:func:`_close_group` of :func:`_adjoint_totals`, with the adjoint's parts of the group
+    (its docstring) added on lanes ``done``."""
     has_res, has_rad = res is not None, grad_rad is not None
 
-    def close(acc, res, gkd, gks, Td, Ts, Ps, R, d, kd, ks, has_spec, i, dacc, lane):
+    def close(acc, res, gkd, gks, gn1, Td, Ts, Ps, Sn, R, d, kd, ks, has_spec, i, dacc):
         rad = mi.Color3f(dr.gather(mi.Vector3f, edges["radiance"], i))
         aTd, Is, contrib = _group_value_parts(rad, kd, ks, Td, Ts, Ps, R, d, has_spec)
         if has_res:
             res = shadows.reservoir_step(
                 res, mi.Bool(True), dr.gather(mi.UInt32, sb["gid"], i),
                 contrib, rad * kd * aTd, rad * ks * Is, Is * (0.5 / math.pi))
-        if tot is not None:
-            k = dr.gather(mi.UInt32, gid, i) * W + lane
-            for buf, v in zip(tot, (Td, Ts, Ps, mi.Float(1))):
-                dr.scatter(buf, v, k)
         w = dacc * rad * (0.5 / math.pi)
         if has_rad:
             dr.scatter_add(grad_rad, mi.Vector3f(dacc * (kd * aTd + ks * Is) * (0.5 / math.pi)), i)
-        return acc + contrib, res, gkd + w * aTd, gks + w * Is
+        # dI_s/dTs = sign(Ts - winding), the winding as geometry.close_polygon forms it
+        winding = dr.round(Ps * (0.5 / math.pi)) * (2 * math.pi)
+        s = Ts - dr.select(dr.dot(d, R) < 0, winding, 0)
+        dIs = dr.select(has_spec, dr.select(s >= 0, Sn, -Sn), 0)
+        return acc + contrib, res, gkd + w * aTd, gks + w * Is, gn1 + dr.sum(w * ks) * dIs
 
     # (no None among a conditional's arguments: an absent res enters as ())
-    acc, res, gkd, gks = _if(
-        done, (acc, res if has_res else (), gkd, gks, Td, Ts, Ps, R, d, kd, ks, has_spec, i, dacc,
-               lane),
-        close, lambda acc, res, gkd, gks, *a: (acc, res, gkd, gks),
+    acc, res, gkd, gks, gn1 = _if(
+        done, (acc, res if has_res else (), gkd, gks, gn1, Td, Ts, Ps, Sn, R, d, kd, ks, has_spec,
+               i, dacc),
+        close, lambda acc, res, gkd, gks, gn1, *a: (acc, res, gkd, gks, gn1),
         label="hintegral_close_adjoint", both=False)
-    return acc, res if has_res else None, gkd, gks
-
-
-@dr.syntax
-def _adjoint_edges(edges, leaves, x, N, R, n1, kd, ks, shade, has_spec, tol, method, dacc, gid,
-                   tot, need):
-    """The second loop of :func:`_edge_sums_adjoint`: each edge's terms once more, with AD on the
-    inputs in ``need``, and dacc . d(group value)/d(edge terms) at the stored totals pushed into
-    them (``dr.backward_from`` per edge); returns the per-lane gradients (N, R, n + 1)."""
-    W = dr.width(x)
-    lane = dr.arange(mi.UInt32, W)
-    zero = dr.zeros(mi.Float, W)
-    i = dr.select(shade, mi.UInt32(0), edges["count"])   # edge index (past the end: no edges)
-    gN = mi.Vector3f(zero)               # d(dacc . acc)/dN so far
-    gR = mi.Vector3f(zero)               # d(dacc . acc)/dR so far
-    gn1 = mi.Float(zero)                 # d(dacc . acc)/d(n + 1) so far
-    first_u = dr.full(mi.UInt32, 1, W)   # 1 on a group's first edge
-    small_du = dr.zeros(mi.UInt32, W)    # the group's fan-rule flag, diffuse term
-    small_su = dr.zeros(mi.UInt32, W)    # the same, specular term
-    p = mi.Vector3f(zero)                # the group's reference point relative to x
-    pn = mi.Float(zero)                  # its distance
-    rho = mi.Float(zero)                 # the group's angular radius (radius / distance)
-    nf = mi.Vector3f(zero)               # the group's front normal
-    while dr.hint(i < edges["count"], label="hintegral_edges_adjoint",
-                  exclude=[edges, leaves, tol, method, tot, gid, lane]):
-        last = dr.gather(mi.Bool, edges["last"], i)
-        oa_d = dr.gather(mi.Vector3f, edges["oa_detached"], i)
-        p, pn, rho, small_du, small_su, nf, skip = _group_entry(
-            edges, i, first_u != 0, shade, (p, pn, rho, small_du, small_su, nf),
-            x, N, R, n1, oa_d, False)
-        go = skip == 0
-        gN, gR, gn1 = _adjoint_edge_step(
-            edges, leaves, i, go, p, pn, rho, small_du, small_su, nf, N, R, n1, kd, ks, shade,
-            has_spec, tol, method, dacc, gid, lane, W, tot, need, gN, gR, gn1)
-        first_u = dr.select(last | ~go, mi.UInt32(1), mi.UInt32(0))
-        i = dr.select(go, i + 1, dr.gather(mi.UInt32, edges["next"], i, ~go))
-    return gN, gR, gn1
-
-
-def _adjoint_edge_step(edges, leaves, i, go, p, pn, rho, small_du, small_su, nf, N, R, n1, kd, ks,
-                       shade, has_spec, tol, method, dacc, gid, lane, W, tot, need, gN, gR, gn1):
-    """One edge of :func:`_adjoint_edges`: (gN, gR, gn1) with this edge's share added."""
-    k = dr.gather(mi.UInt32, gid, i) * W + lane
-    Td, Ts, Ps, counted = (dr.gather(mi.Float, b, k, go) for b in tot)
-    with dr.resume_grad():
-        lv = {}
-        for name, v in (("N", N), ("R", R), ("n1", n1)):
-            lv[name] = dr.detach(v)
-            if need[name]:
-                dr.enable_grad(lv[name])
-        oa = dr.gather(mi.Vector3f, leaves["oa"], i)
-        ob = dr.gather(mi.Vector3f, leaves["ob"], i)
-        Nl, Rl, n1l = lv["N"], lv["R"], lv["n1"]
-        pa, pb = p + oa, p + ob
-        front = go & shade & (dr.dot(-dr.detach(pa), nf) > 0)
-        d = -nf
-        td, ts, ps = _if(
-            front, (Rl, Nl, d, pa, pb, n1l, p, pn, rho, oa, ob, small_du != 0, small_su != 0,
-                    front),
-            lambda *a: _edge_form(*a, has_spec, tol, method), _no_edge,
-            label="hintegral_edge_front")
-        rad = mi.Color3f(dr.gather(mi.Vector3f, edges["radiance"], i))
-        # the group's value with this edge's terms varying about the totals
-        _, _, contrib = _group_value_parts(
-            dr.detach(rad), kd, ks, Td + (td - dr.detach(td)), Ts + (ts - dr.detach(ts)), Ps,
-            dr.detach(Rl), d, has_spec)
-        dr.backward_from(dr.select(front & (counted > 0), dr.sum(dacc * contrib), 0))
-        if need["N"]:
-            gN = gN + mi.Vector3f(dr.grad(Nl))
-        if need["R"]:
-            gR = gR + mi.Vector3f(dr.grad(Rl))
-        if need["n1"]:
-            gn1 = gn1 + dr.grad(n1l)
-    return gN, gR, gn1
+    return acc, res if has_res else None, gkd, gks, gn1
 
 
 @dr.syntax
