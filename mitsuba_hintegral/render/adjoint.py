@@ -10,8 +10,11 @@ Mitsuba's radiative-backpropagation integrators instead (docs/design.md §9):
   then ``sample()`` runs once more with AD enabled and ``dr.backward_from(dL * L)`` pushes dL into
   the scene parameters. The AD graph is one sample's worth of kernel per lane: the edge loop is a
   symbolic loop that Dr.Jit replays in reverse (its ``max_iterations`` hint), and the H-integrals
-  inside it are custom ops with exact partials (:mod:`.kernel.grad`). There is no path state to
-  carry from a primal pass (one bounce, no sampling), so the primal is not re-rendered.
+  inside it are custom ops with exact partials (:mod:`.kernel.grad`); where only n varies inside
+  the loop (exponent, reflectance and radiance passes), the integrator's own adjoint of the loop
+  runs instead (:data:`EDGE_ADJOINT`, ``integrator._edge_sums_adjoint``: one detached loop, its
+  gradients handed back as scalars for ``backward_from``). There is no path state to carry from
+  a primal pass (one bounce, no sampling), so the primal is not re-rendered.
 * forward: ``sample()`` with AD enabled, splatted, and ``dr.forward_to`` the developed image.
 
 The rays are generated exactly as Mitsuba's ``SamplingIntegrator::render`` generates them (same
