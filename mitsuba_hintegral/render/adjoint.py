@@ -10,8 +10,11 @@ Mitsuba's radiative-backpropagation integrators instead (docs/design.md §9):
   then ``sample()`` runs once more with AD enabled and ``dr.backward_from(dL * L)`` pushes dL into
   the scene parameters. The AD graph is one sample's worth of kernel per lane: the edge loop is a
   symbolic loop that Dr.Jit replays in reverse (its ``max_iterations`` hint), and the H-integrals
-  inside it are custom ops with exact partials (:mod:`.kernel.grad`). There is no path state to
-  carry from a primal pass (one bounce, no sampling), so the primal is not re-rendered.
+  inside it are custom ops with exact partials (:mod:`.kernel.grad`); where only n varies inside
+  the loop (exponent, reflectance and radiance passes), the integrator's own adjoint of the loop
+  runs instead (:data:`EDGE_ADJOINT`, ``integrator._edge_sums_adjoint``: one detached loop, its
+  gradients handed back as scalars for ``backward_from``). There is no path state to carry from
+  a primal pass (one bounce, no sampling), so the primal is not re-rendered.
 * forward: ``sample()`` with AD enabled, splatted, and ``dr.forward_to`` the developed image.
 
 The rays are generated exactly as Mitsuba's ``SamplingIntegrator::render`` generates them (same
@@ -35,6 +38,37 @@ def symbolic_branches():
     Dr.Jit 1.5 differentiates them correctly; elsewhere (forward mode, AD outside ``mi.render``)
     the integrator evaluates both branches (``integrator._if``, docs/design.md §9.2)."""
     return getattr(_state, "symbolic", False)
+
+
+# the edge loop's hand-written adjoint in the reverse pass (integrator._edge_sums_adjoint); False:
+# Dr.Jit's reverse-mode replay of the loop, as before (kept for comparison, docs/design.md §9.4)
+EDGE_ADJOINT = True
+
+
+def edge_adjoint_weight():
+    """Inside :func:`render_backward` with :data:`EDGE_ADJOINT`: the adjoint of the integrator's
+    RGB radiance sum per camera sample (Color3f, detached), else None."""
+    return getattr(_state, "dacc", None)
+
+
+def add_surrogate(s):
+    """Register a scalar whose gradient the reverse pass adds to the parameters' (the edge loop's
+    hand-written adjoint, integrator._edge_sums_adjoint)."""
+    _state.surrogates.append(s)
+
+
+@contextlib.contextmanager
+def _edge_adjoint(dL):
+    if mi.is_rgb:
+        dacc = mi.Color3f(dL)
+    else:   # the integrator's sum enters the spectrum as its luminance
+        c = [mi.luminance(mi.ScalarColor3f(*e)) for e in ((1, 0, 0), (0, 1, 0), (0, 0, 1))]
+        dacc = mi.Color3f(*(dL[0] * float(w) for w in c))
+    _state.dacc, _state.surrogates = dacc, []
+    try:
+        yield _state.surrogates
+    finally:
+        _state.dacc, _state.surrogates = None, []
 
 
 @contextlib.contextmanager
@@ -161,8 +195,12 @@ def render_backward(integrator, scene, params, grad_in, sensor=0, seed=0, spp=0)
         film.clear()
         dr.eval(dL)
         # the radiance once more, with AD, and dL pushed into the parameters
-        with dr.resume_grad(), _symbolic_branches():
+        adj = _edge_adjoint(dL) if EDGE_ADJOINT else contextlib.nullcontext([])
+        with dr.resume_grad(), _symbolic_branches(), adj as surrogates:
             L, _, _ = integrator.sample(scene, sampler, ray, None, mi.Bool(True))
-            dr.backward_from(mi.Spectrum(dL) * L)
+            if surrogates:   # the edge loop's own adjoint (detached acc, plus these scalars)
+                dr.backward_from(dr.sum(dr.sum(mi.Spectrum(dL) * L), axis=None) + sum(surrogates))
+            else:
+                dr.backward_from(mi.Spectrum(dL) * L)
         del L, dL, ray, weight, pos, sampler
         dr.eval()

@@ -323,8 +323,158 @@ def _edge_sums(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method
     shadow reservoir after offering it every group (``res``; ``None`` without shadows): by
     :func:`_edge_sums_culled`, or by :func:`_edge_sums_unculled` where the edge buffer was made
     with ``edge_topology.CULL_LIGHTS = False``."""
+    dacc = adjoint.edge_adjoint_weight()
+    # the hand-written adjoint only where it measured faster than Dr.Jit's loop replay: passes in
+    # which n is the only edge-level input with derivatives (docs/design.md §9.4)
+    if (dacc is not None and edges.get("cull", False) and dr.grad_enabled(n1)
+            and not dr.grad_enabled(edges["oa"], edges["ob"], N, R)):
+        return _edge_sums_adjoint(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method,
+                                  dacc)
     fn = _edge_sums_culled if edges.get("cull", False) else _edge_sums_unculled
     return fn(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method)
+
+
+def _edge_sums_adjoint(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method, dacc):
+    """:func:`_edge_sums_culled` in the reverse-mode adjoint pass with a hand-written adjoint, for
+    passes in which the edge terms depend on the parameters only through n (light geometry, N
+    and R without derivatives; docs/design.md §9.2): returns the same (acc, res), detached, and
+    hands :func:`.adjoint.add_surrogate` scalars whose gradients are d(Σ dacc · acc)/dθ.
+
+    ``dacc`` (Color3f per lane, detached): the adjoint of ``acc``. A group's value is
+    rad (k_d |Td| + k_s I_s) / (2 pi), I_s = |Ts - winding| (geometry.close_polygon), with Td, Ts
+    sums of per-edge terms. One detached loop (:func:`_adjoint_totals`) computes the values and
+    the reservoir as :func:`_edge_sums_culled` does, and from each group's totals the adjoint's
+    parts: dacc · rad |Td| / (2 pi) per lane (for k_d), dacc · rad I_s / (2 pi) (for k_s),
+    dacc · (k_d |Td| + k_s I_s) / (2 pi) per edge (for the radiance), and
+    dacc · rad k_s sign(Ts - winding) dTs/dn / (2 pi) (for n), dTs/dn = Σ_e dT_e/dn accumulated by
+    a forward-mode tangent of each edge term in n alone. Nothing is recorded per edge and the
+    loop is not replayed (Dr.Jit's reverse-mode loop records a trajectory, then replays every
+    edge backwards)."""
+    need = dict(kd=dr.grad_enabled(kd), ks=dr.grad_enabled(ks),
+                rad=dr.grad_enabled(edges["radiance"]))
+    dacc = mi.Color3f(dr.select(shade, dr.detach(dacc), 0))
+    det = dr.detach((x, N, R, n1, kd, ks))
+    with dr.suspend_grad():
+        acc, res, gkd, gks, grad_rad, gn1 = _adjoint_totals(
+            edges, sb, res, *det, shade, has_spec, tol, method, dacc, need)
+        # (the loop's outputs and its per-lane inputs in one kernel: else every later kernel
+        # would trace the camera rays and evaluate the BSDF again)
+        dr.eval(acc, res, gkd, gks, grad_rad, gn1, det, shade, has_spec)
+    adjoint.add_surrogate(dr.sum(gn1 * n1, axis=None))
+    if need["kd"]:
+        adjoint.add_surrogate(dr.sum(gkd * kd, axis=None))
+    if need["ks"]:
+        adjoint.add_surrogate(dr.sum(gks * ks, axis=None))
+    if need["rad"]:
+        adjoint.add_surrogate(dr.sum(mi.Vector3f(grad_rad) * edges["radiance"], axis=None))
+    return acc, res
+
+
+def _group_value_parts(rad, kd, ks, Td, Ts, Ps, R, d, has_spec):
+    """(|Td|, I_s, the group's value rad (k_d |Td| + k_s I_s) / (2 pi))."""
+    Is = dr.select(has_spec, close_polygon(Ts, Ps, R, d), 0)
+    aTd = dr.abs(Td)
+    return aTd, Is, rad * (kd * aTd + ks * Is) * (0.5 / math.pi)
+
+
+@dr.syntax
+def _adjoint_totals(edges, sb, res, x, N, R, n1, kd, ks, shade, has_spec, tol, method, dacc, need):
+    """The loop of :func:`_edge_sums_adjoint` (detached): the loop of :func:`_edge_sums_culled`
+    (same values, same reservoir) with the group totals' adjoint parts and the n-tangent."""
+    W = dr.width(x)
+    grad_rad = dr.zeros(mi.Vector3f, edges["E"]) if need["rad"] else None
+    zero = dr.zeros(mi.Float, W)
+    i = dr.select(shade, mi.UInt32(0), edges["count"])   # edge index (past the end: no edges)
+    Td = mi.Float(zero)                  # diffuse edge sum of the current group
+    Ts = mi.Float(zero)                  # specular edge sum of the current group
+    Ps = mi.Float(zero)                  # azimuth sum of the current group (its winding)
+    Sn = mi.Float(zero)                  # d(Ts)/d(n + 1) of the current group
+    acc = mi.Color3f(0)                  # the finished groups' analytic values
+    gkd = mi.Color3f(0)                  # d(dacc . acc)/d(k_d) so far
+    gks = mi.Color3f(0)                  # d(dacc . acc)/d(k_s) so far
+    gn1 = mi.Float(zero)                 # d(dacc . acc)/d(n + 1) so far
+    first_u = dr.full(mi.UInt32, 1, W)   # 1 on a group's first edge
+    small_du = dr.zeros(mi.UInt32, W)    # the group's fan-rule flag, diffuse term
+    small_su = dr.zeros(mi.UInt32, W)    # the same, specular term
+    p = mi.Vector3f(zero)                # the group's reference point relative to x
+    pn = mi.Float(zero)                  # its distance
+    rho = mi.Float(zero)                 # the group's angular radius (radius / distance)
+    nf = mi.Vector3f(zero)               # the group's front normal
+    while dr.hint(i < edges["count"], label="hintegral_edges_adjoint",
+                  exclude=[edges, sb, tol, method, grad_rad]):
+        oa = dr.gather(mi.Vector3f, edges["oa"], i)
+        ob = dr.gather(mi.Vector3f, edges["ob"], i)
+        last = dr.gather(mi.Bool, edges["last"], i)
+        p, pn, rho, small_du, small_su, nf, skip = _group_entry(
+            edges, i, first_u != 0, shade, (p, pn, rho, small_du, small_su, nf),
+            x, N, R, n1, oa, False)
+        go = skip == 0
+        pa, pb = p + oa, p + ob
+        front = go & shade & (dr.dot(-pa, nf) > 0)
+        d = -nf
+        td, ts, ps, dts = _edge_terms_tangent_n(
+            front, (R, N, d, pa, pb, n1, p, pn, rho, oa, ob, small_du != 0, small_su != 0, front),
+            has_spec, tol, method)
+        Td += td
+        Ts += ts
+        Ps += ps
+        Sn += dts
+        acc, res, gkd, gks, gn1 = _adjoint_close(
+            last & front, acc, res, gkd, gks, gn1, Td, Ts, Ps, Sn, R, d, kd, ks, has_spec, i,
+            edges, sb, dacc, grad_rad)
+        Td = dr.select(last, 0, Td)
+        Ts = dr.select(last, 0, Ts)
+        Ps = dr.select(last, 0, Ps)
+        Sn = dr.select(last, 0, Sn)
+        first_u = dr.select(last | ~go, mi.UInt32(1), mi.UInt32(0))
+        i = dr.select(go, i + 1, dr.gather(mi.UInt32, edges["next"], i, ~go))
+    return acc, res, gkd, gks, grad_rad, gn1
+
+
+def _edge_terms_tangent_n(front, args, has_spec, tol, method):
+    """(td, ts, ps, d(ts)/d(n + 1)) of one edge, detached; the tangent by forward-mode AD of the
+    edge forms in n + 1 alone (``args[5]``)."""
+    form = lambda *a: _edge_form(*a, has_spec, tol, method)
+    with dr.resume_grad():
+        n1 = dr.detach(args[5])
+        dr.enable_grad(n1)
+        td, ts, ps = _if(front, args[:5] + (n1,) + args[6:], form, _no_edge,
+                         label="hintegral_edge_front")
+        dr.set_grad(n1, 1)
+        dr.forward_to(ts)
+        dts = dr.grad(ts)
+    return dr.detach(td), dr.detach(ts), dr.detach(ps), mi.Float(dts)
+
+
+def _adjoint_close(done, acc, res, gkd, gks, gn1, Td, Ts, Ps, Sn, R, d, kd, ks, has_spec, i,
+                   edges, sb, dacc, grad_rad):
+    """:func:`_close_group` of :func:`_adjoint_totals`, with the adjoint's parts of the group
+    (its docstring) added on lanes ``done``."""
+    has_res, has_rad = res is not None, grad_rad is not None
+
+    def close(acc, res, gkd, gks, gn1, Td, Ts, Ps, Sn, R, d, kd, ks, has_spec, i, dacc):
+        rad = mi.Color3f(dr.gather(mi.Vector3f, edges["radiance"], i))
+        aTd, Is, contrib = _group_value_parts(rad, kd, ks, Td, Ts, Ps, R, d, has_spec)
+        if has_res:
+            res = shadows.reservoir_step(
+                res, mi.Bool(True), dr.gather(mi.UInt32, sb["gid"], i),
+                contrib, rad * kd * aTd, rad * ks * Is, Is * (0.5 / math.pi))
+        w = dacc * rad * (0.5 / math.pi)
+        if has_rad:
+            dr.scatter_add(grad_rad, mi.Vector3f(dacc * (kd * aTd + ks * Is) * (0.5 / math.pi)), i)
+        # dI_s/dTs = sign(Ts - winding), the winding as geometry.close_polygon forms it
+        winding = dr.round(Ps * (0.5 / math.pi)) * (2 * math.pi)
+        s = Ts - dr.select(dr.dot(d, R) < 0, winding, 0)
+        dIs = dr.select(has_spec, dr.select(s >= 0, Sn, -Sn), 0)
+        return acc + contrib, res, gkd + w * aTd, gks + w * Is, gn1 + dr.sum(w * ks) * dIs
+
+    # (no None among a conditional's arguments: an absent res enters as ())
+    acc, res, gkd, gks, gn1 = _if(
+        done, (acc, res if has_res else (), gkd, gks, gn1, Td, Ts, Ps, Sn, R, d, kd, ks, has_spec,
+               i, dacc),
+        close, lambda acc, res, gkd, gks, gn1, *a: (acc, res, gkd, gks, gn1),
+        label="hintegral_close_adjoint", both=False)
+    return acc, res if has_res else None, gkd, gks, gn1
 
 
 @dr.syntax
