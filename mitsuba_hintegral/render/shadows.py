@@ -222,22 +222,34 @@ def hit_light(x, w, N, g, sb, active):
 
 
 @dr.syntax
-def sample_light(x, N, R, n, c_lobe, q, g, sb, rng, active):
+def sample_light(x, N, R, n, c_lobe, q, g, sb, rng, active, uv=None):
     """One direction towards light group ``g`` from ``x`` (surface normal ``N``) by the mixture of
     solid-angle sampling (share 1 - c_lobe) and the Phong lobe about ``R`` of exponent ``n``
     restricted to the light (share c_lobe; ``q`` the lobe's mass on the light), see the module
-    docstring. Draws from ``rng`` (an ``mi.PCG32``).
+    docstring. ``uv`` is the sample's primary pair, drawn from ``rng`` (an ``mi.PCG32``) where not
+    given: its first number picks the technique (lobe below c_lobe) and, rescaled, the triangle
+    (by solid angle), then it serves the lobe's first direction or Arvo's map, so that a
+    stratified set of pairs gives each technique a stratified set and stays stratified over the
+    whole light. The lobe technique's further tries and its fallback draw from ``rng``
+    (independent of ``uv``).
 
     Returns ``(w, t, pdf, hit)``: direction, distance to the light point, mixture density (solid
     angle measure) and whether a direction was found (false only where the light has no solid
     angle or the sampled point is not in front of ``x``).
     """
-    u0 = rng.next_float32(active)
-    lobe = active & (u0 < c_lobe)
-    # the rest of the uniform picks the triangle (streaming, by solid angle)
-    u = dr.select(lobe, u0 / dr.select(c_lobe > 0, c_lobe, 1),
-                  (u0 - c_lobe) / dr.select(c_lobe < 1, 1 - c_lobe, 1))
-    u = dr.clip(u, 0, 0.99999994)  # the reservoir's uniform, rescaled at every triangle
+    if uv is None:
+        uv = mi.Point2f(rng.next_float32(active), rng.next_float32(active))
+    lobe = active & (uv.x < c_lobe)
+    ux = dr.select(lobe, uv.x / dr.select(c_lobe > 0, c_lobe, 1),
+                   (uv.x - c_lobe) / dr.select(c_lobe < 1, 1 - c_lobe, 1))
+    uv = mi.Point2f(dr.clip(ux, 0, 0.99999994), uv.y)   # uniform given the technique
+    # the solid-angle sample's numbers: uv, or fresh ones as the lobe technique's fallback
+    fresh = mi.Point2f(rng.next_float32(lobe), rng.next_float32(lobe))
+    uv_sa = dr.select(lobe, fresh, uv)
+    # its first number picks the triangle (streaming inverse CDF by solid angle, rescaled at every
+    # triangle so that it stays uniform given the choice), then serves Arvo's map: a stratified
+    # pair stays stratified over the whole light
+    u = dr.clip(uv_sa.x, 0, 0.99999994)
     i = dr.gather(mi.UInt32, sb["first"], g, active)          # current triangle
     end = i + dr.gather(mi.UInt32, sb["count"], g, active)
     omega = mi.Float(0)          # solid angle of the triangles seen so far
@@ -263,7 +275,6 @@ def sample_light(x, N, R, n, c_lobe, q, g, sb, rng, active):
         i += 1
 
     # --- lobe technique: lobe directions until one meets the light ---------------------------
-    uv = mi.Point2f(rng.next_float32(active), rng.next_float32(active))
     w_lobe = sample_cosine_power(R, n, uv)          # the current lobe direction
     t_lobe = hit_light(x, w_lobe, N, g, sb, lobe)   # its distance to the light (inf: a miss)
     tries = mi.UInt32(1)                            # lobe directions drawn
@@ -275,8 +286,7 @@ def sample_light(x, N, R, n, c_lobe, q, g, sb, rng, active):
     use_lobe = lobe & (t_lobe < dr.inf)
 
     # --- solid-angle technique (also the lobe's fallback, with fresh numbers) -----------------
-    fresh = mi.Point2f(rng.next_float32(lobe), rng.next_float32(lobe))
-    w_sa, _ = sample_spherical_triangle(a, b, c, dr.select(lobe, fresh, uv))
+    w_sa, _ = sample_spherical_triangle(a, b, c, mi.Point2f(u, uv_sa.y))
     nt = dr.cross(b - a, c - a)
     cos_p = dr.dot(w_sa, nt)
     t_sa = dr.dot(a, nt) / dr.select(cos_p != 0, cos_p, 1)
@@ -293,6 +303,15 @@ def sample_light(x, N, R, n, c_lobe, q, g, sb, rng, active):
     pdf = (1 - c_lobe * ps) / dr.select(omega > 0, omega, 1)
     pdf += dr.select((c_lobe > 0) & (dr.dot(N, w) >= 0), c_lobe * ps_q * cosine_power_pdf(R, n, w), 0)
     return w, t, pdf, hit
+
+
+# the golden ratio's fractional part: the second coordinate of the per-call lattice
+PHI = (math.sqrt(5) - 1) / 2
+
+
+def _frac(u):
+    """u modulo 1, kept below 1 in float32."""
+    return dr.minimum(u - dr.floor(u), 0.99999994)
 
 
 def integrand(w, N, R, n, kd, ks, rad):
@@ -314,10 +333,22 @@ def shadow_sums(scene, sampler, si, N, R, n, kd, ks, res, K, sb, active):
     symbolic loop a Mitsuba sampler hands every iteration the same dimension, which for the
     stratified and low-discrepancy samplers makes the K samples and the lobe technique's tries
     nearly equal (the tries then no longer succeed with probability 1 - (1 - q)^M: measured
-    -0.17 % bias on star_slot.xml with the stratified sampler)."""
+    -0.17 % bias on star_slot.xml with the stratified sampler).
+
+    Each sample's primary pair uv (:func:`sample_light`: technique, triangle and direction) is
+    instead taken from the pixel sampler once, before the loop (straight-line code: one 2-D
+    dimension, stratified over the pixel's samples by ``multijitter``/``stratified``/
+    ``ldsampler``), and sample k uses it shifted by a rank-1 lattice point modulo 1
+    (Cranley-Patterson rotation), uv_k = {uv + (k/K, k phi)}, phi = (sqrt 5 - 1)/2: every uv_k is
+    uniform on its own, so each sample has the density of the module docstring and the sum is
+    unbiased, while the K samples of one call spread over the light. The lobe's further tries
+    and fallback draw from the PCG32 stream (independent of uv_k, so the tries still succeed
+    with probability q each)."""
     _, W, g, U, c_lobe, q = res
     rad = mi.Color3f(dr.gather(mi.Vector3f, sb["radiance"], g, active))
     x = si.p
+    uv_pix = sampler.next_2d(active)
+    inv_K = dr.opaque(mi.Float, 1.0 / K)
     s2 = sampler.next_2d(active)
     state = (mi.UInt64(dr.reinterpret_array(mi.UInt32, s2.x)) << 32) | \
         mi.UInt64(dr.reinterpret_array(mi.UInt32, s2.y))
@@ -327,7 +358,9 @@ def shadow_sums(scene, sampler, si, N, R, n, kd, ks, res, K, sb, active):
     k = mi.UInt32(0)                                      # light samples taken
     while dr.hint(active & (k < K), label="hintegral_shadow_samples", max_iterations=K,
                   exclude=[sb, scene]):
-        w, t, pdf, hit = sample_light(x, N, R, n, c_lobe, q, g, sb, rng, active)
+        kf = mi.Float(k)
+        uv = mi.Point2f(_frac(uv_pix.x + kf * inv_K), _frac(uv_pix.y + kf * PHI))
+        w, t, pdf, hit = sample_light(x, N, R, n, c_lobe, q, g, sb, rng, active, uv)
         cn = dr.dot(N, w)
         Gd = INV_PI * dr.maximum(cn, 0)
         Gs = dr.select(cn >= 0, cosine_power_pdf(R, n, w), 0)

@@ -106,3 +106,51 @@ def test_parameters_load_from_xml():
     integ = mi.load_string(xml).integrator()
     assert "shadows=ratio" in str(integ) and "shadow_samples=4" in str(integ)
     assert "shadows=residual, shadow_samples=1" in str(mi.load_dict({"type": "hintegral"}))
+
+
+def _penumbra_crop_means(name, sampler, K, seeds=8, spp=64, shadows="residual"):
+    """Means over the penumbra pixels of ball_over_floor-like scenes: the stored ``path`` reference
+    (with its SE from the stored per-pixel variance) and ``seeds`` independent hintegral renders
+    (``shadows``, ``shadow_samples`` K, the given pixel sampler; SE from their spread)."""
+    import os
+    from mitsuba_hintegral import reference
+    from mitsuba_hintegral.io import exrio
+    from test_regression import REFS
+    from helpers import paths
+    ref, var_ref = exrio.image_arrays(exrio.read_exr(os.path.join(REFS, name + ".exr"))[0])
+    ref, var_ref = ref.astype(np.float64), var_ref.astype(np.float64)
+    h, w = ref.shape[:2]
+    scene = reference.load_scene(paths.scene(name), resolution=(w, h), params={"sampler": sampler})
+    U = np.array(mi.render(scene, integrator=mi.load_dict({"type": "hintegral", "shadows": "none"}),
+                           spp=64, seed=1), dtype=np.float64)[..., :3].mean(axis=2)
+    r = ref.mean(axis=2)
+    pen = (r > 0.05 * U) & (r < 0.95 * U)            # partly shadowed pixels
+    assert pen.sum() > 200
+    integ = mi.load_dict({"type": "hintegral", "shadows": shadows, "shadow_samples": K})
+    m = [float(np.array(mi.render(scene, integrator=integ, spp=spp, seed=17 + s),
+                        dtype=np.float64)[..., :3][pen].mean()) for s in range(seeds)]
+    del scene, integ
+    return (float(ref[pen].mean()), float(np.sqrt(var_ref[pen].sum()) / (3 * pen.sum())),
+            float(np.mean(m)), float(np.std(m, ddof=1) / np.sqrt(seeds)))
+
+
+@pytest.mark.parametrize("sampler, K", [("multijitter", 1), ("multijitter", 4), ("stratified", 1),
+                                        ("stratified", 4)])
+def test_stratified_shadow_samples_are_unbiased_in_the_penumbra(clean, sampler, K):
+    """The shadow term's primary pair comes from the pixel sampler (stratified over the pixel's
+    samples) and, for K > 1, a lattice shift of it (docs/design.md §8.2): over the penumbra of
+    ball_over_floor the mean of 8 independent 64-spp renders matches the stored path reference
+    within 4 combined SE (the pair must be used once per sample: reusing a sampler dimension
+    for correlated draws is what once gave -0.17 % here)."""
+    ref, se_ref, mean, se = _penumbra_crop_means("ball_over_floor", sampler, K)
+    print(f"{sampler} K={K}: penumbra mean {mean:.5f} +- {se:.1e}, path {ref:.5f} +- {se_ref:.1e}")
+    assert abs(mean - ref) <= 4 * math.hypot(se, se_ref), (mean, ref, se, se_ref)
+    assert se < 2e-3 * ref   # the check resolves a bias well below the 1e-2 target
+
+
+
+def test_penumbra_bias_check_detects_a_biased_estimator(clean):
+    """Negative control for the check above: the same comparison with occluders ignored fails."""
+    ref, se_ref, mean, se = _penumbra_crop_means("ball_over_floor", "multijitter", 1, seeds=4,
+                                                 shadows="none")
+    assert abs(mean - ref) > 4 * math.hypot(se, se_ref), (mean, ref, se, se_ref)
