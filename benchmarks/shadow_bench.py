@@ -15,11 +15,14 @@ of its stored reference (96^2). Run ``python benchmarks/shadow_bench.py [--quick
 * Rows: ``hintegral`` residual (the default, shadow_samples 1), residual with shadow_samples 4
   (``residual_k4``), ratio (shadow_samples 1) and ``path`` (max_depth 2), each at a few spp, all timed interleaved in one run (warm-up, then
   round-robin, minimum kernel time; ``_util.time_group``), one error render per row.
-* Equal-error time: rel_rmse = c / sqrt(spp) fitted per unbiased integrator (residual,
-  residual_k4, path; free slope reported), time to 1e-2 relative RMSE = spp(1e-2) * kernel time
-  per spp, taken from the row with the most spp (96^2 frames at 1-4 spp are too small to time
-  per spp on a loaded machine); the ratios path / residual are reported. (Where the target lies
-  beyond the largest measured spp it is an extrapolation of the fit and flagged.)
+* Equal-error time: spp(1e-2) per unbiased integrator (residual, residual_k4, path) by log-log
+  interpolation between the measured rows around 1e-2 relative RMSE, or beyond the largest spp
+  by c/sqrt(spp) through that row (flagged as extrapolated; conservative for the residual,
+  whose shadow samples are stratified over the pixel's samples and fall faster than 1/sqrt(spp)
+  at low spp); time = spp(1e-2) * kernel time per spp, taken from the row with the most spp
+  (96^2 frames at 1-4 spp are too small to time per spp on a loaded machine); the ratios path /
+  residual are reported. The free slope of the log-log fit and the older estimate (one
+  c/sqrt(spp) fit through all rows, ``*_fit_all``) are kept in the JSON.
 * Ratio's bias against shadow_samples K: mean relative bias of the image (and of the penumbra)
   against R, with its standard error from var_R and the render's own pixel noise.
 * Cost of shadows where nothing occludes: ``scenes/plane_rect.xml`` frame time, residual vs none.
@@ -35,7 +38,7 @@ import _util  # noqa: E402
 
 SCENES = ["ball_over_floor", "box_two_lights", "coloured_lights", "light_hides_light", "shelf",
           "star_slot"]
-CONFIG = {"full": dict(residual_spp=[1, 4, 16], ratio_spp=[1, 4, 16], path_spp=[4, 16, 64, 256],
+CONFIG = {"full": dict(residual_spp=[1, 4, 16, 64], ratio_spp=[1, 4, 16], path_spp=[4, 16, 64, 256],
                        reps=5, ratio_K=[1, 4, 16, 64], ratio_bias_spp=64, cost_res=256),
           "quick": dict(residual_spp=[1, 4], ratio_spp=[1, 4], path_spp=[4, 16, 64], reps=2,
                         ratio_K=[1, 4, 16], ratio_bias_spp=16, cost_res=128)}
@@ -66,12 +69,33 @@ def _fit(rows, key):
     return c, slope
 
 
+def _spp_to(rows, key, target):
+    """spp at which the error reaches ``target``: log-log interpolation between the two measured
+    rows around it; beyond the largest spp, c/sqrt(spp) through that row (conservative for the
+    stratified shadow term, whose error falls at least that fast); below the smallest, through
+    the smallest."""
+    spp = np.array([r["spp"] for r in rows], dtype=np.float64)
+    e = np.maximum(np.array([r[key] for r in rows]), 1e-300)
+    if e[-1] > target:
+        return max(1.0, spp[-1] * (e[-1] / target) ** 2)
+    if e[0] <= target:
+        return max(1.0, spp[0] * (e[0] / target) ** 2)
+    i = int(np.nonzero(e <= target)[0][0])   # first row at or below the target
+    a = np.log(e[i] / e[i - 1]) / np.log(spp[i] / spp[i - 1])
+    return float(spp[i - 1] * np.exp(np.log(target / e[i - 1]) / a)) if a < 0 else float(spp[i])
+
+
 def _time_to(rows, key, target):
     c, slope = _fit(rows, key)
     t = rows[-1]["kernel_s"] / rows[-1]["spp"]   # the largest frame: least overhead per spp
-    spp = max(1.0, (c / target) ** 2)
+    spp = float(_spp_to(rows, key, target))
+    spp_fit = max(1.0, (c / target) ** 2)        # one c/sqrt(spp) fit through all rows
     return {"c": c, "slope": slope, "kernel_s_per_spp": t, "spp": spp, "kernel_s": spp * t,
-            "extrapolated": spp > max(r["spp"] for r in rows)}
+            "spp_fit_all": spp_fit, "kernel_s_fit_all": spp_fit * t,
+            "extrapolated": bool(spp > max(r["spp"] for r in rows)),
+            # the reference's own noise is over half the raw squared error of the largest row:
+            # the corrected error (and so this time) is then uncertain
+            "reference_noise_limited": bool(rows[-1][key] ** 2 < 0.5 * rows[-1][key + "_raw"] ** 2)}
 
 
 def bench_scene(dr, mi, name, cfg):
@@ -121,7 +145,8 @@ def bench_scene(dr, mi, name, cfg):
         a4 = _time_to(rows["residual_k4"], key, TARGET)
         equal[region] = {"path": p, "residual": a, "residual_k4": a4,
                          "ratio_path_over_residual": p["kernel_s"] / a["kernel_s"],
-                         "ratio_path_over_residual_k4": p["kernel_s"] / a4["kernel_s"]}
+                         "ratio_path_over_residual_k4": p["kernel_s"] / a4["kernel_s"],
+                         "ratio_path_over_residual_fit_all": p["kernel_s_fit_all"] / a["kernel_s_fit_all"]}
     # ratio's bias against shadow_samples (one render each, error bars from both images' noise)
     bias = []
     for K in cfg["ratio_K"]:
@@ -194,15 +219,18 @@ def markdown(res):
             for r in s["rows"][kind]:
                 lines.append(f"| {nm} | {kind} | {r['spp']} | {_t(r['kernel_s'])} | {r['rel_rmse']:.2e} | "
                              f"{r['penumbra_rel_rmse']:.2e} | {r['mean_bias']:+.1e} |")
-    lines += ["", f"Equal error ({res['target']:.0e} relative RMSE, fits c/√spp; * = extrapolated "
-                  "beyond the measured spp):", "",
+    lines += ["", f"Equal error ({res['target']:.0e} relative RMSE; spp by log-log interpolation "
+                  "between the measured rows, beyond the largest spp c/√spp through it, * = "
+                  "extrapolated so; † = the reference's own noise is over half the raw squared "
+                  "error of the largest row, so the time is uncertain):", "",
               "| scene | penumbra px | region | path time | residual time | path / residual | "
               "residual_k4 time | path / residual_k4 |",
               "|---|---:|---|---:|---:|---:|---:|---:|"]
     for s in res["scenes"]:
         nm = os.path.basename(s["scene"])
         for region, e in s["equal_error"].items():
-            star = lambda d: "*" if d["extrapolated"] else ""
+            star = lambda d: ("*" if d["extrapolated"] else "") + \
+                ("†" if d.get("reference_noise_limited") else "")
             lines.append(f"| {nm} | {s['penumbra_pixels']} | {region} | {_t(e['path']['kernel_s'])}"
                          f"{star(e['path'])} | {_t(e['residual']['kernel_s'])}{star(e['residual'])} | "
                          f"**{e['ratio_path_over_residual']:.0f}×** | {_t(e['residual_k4']['kernel_s'])}"
