@@ -329,7 +329,9 @@ def shadow_sums(scene, sampler, si, N, R, n, kd, ks, res, K, sb, active):
     G_d = max(N.w, 0)/pi, G_s = (n+1)/(2 pi) max(R.w, 0)^n [N.w >= 0] and X = 1 - V for ``num``,
     X = 1 for ``den``. Runs detached (the sampling density is not differentiated).
 
-    The samples come from a PCG32 stream per lane seeded by two sampler dimensions: inside a
+    The lobe's further tries and fallback come from a PCG32 stream per lane (seeded from the
+    primary pair's bits, hashed by TEA, so no sampler dimension is spent on it; before, from two
+    sampler dimensions; the K samples came from it too): inside a
     symbolic loop a Mitsuba sampler hands every iteration the same dimension, which for the
     stratified and low-discrepancy samplers makes the K samples and the lobe technique's tries
     nearly equal (the tries then no longer succeed with probability 1 - (1 - q)^M: measured
@@ -349,9 +351,11 @@ def shadow_sums(scene, sampler, si, N, R, n, kd, ks, res, K, sb, active):
     x = si.p
     uv_pix = sampler.next_2d(active)
     inv_K = dr.opaque(mi.Float, 1.0 / K)
-    s2 = sampler.next_2d(active)
-    state = (mi.UInt64(dr.reinterpret_array(mi.UInt32, s2.x)) << 32) | \
-        mi.UInt64(dr.reinterpret_array(mi.UInt32, s2.y))
+    # the PCG32 stream's seed: the pair's bits through TEA (no further sampler dimension, so the
+    # Monte Carlo fallback after the shadow term keeps its dimensions)
+    h0, h1 = mi.sample_tea_32(dr.reinterpret_array(mi.UInt32, uv_pix.x),
+                              dr.reinterpret_array(mi.UInt32, uv_pix.y), 8)
+    state = (mi.UInt64(h0) << 32) | mi.UInt64(h1)
     rng = mi.PCG32(dr.width(x), state)
     nd, ns, nl = mi.Float(0), mi.Float(0), mi.Float(0)   # shadowed part: G_d, G_s, G_s log(R.w)
     dd, ds, dl = mi.Float(0), mi.Float(0), mi.Float(0)   # whole light: the same
