@@ -207,7 +207,11 @@ def _gold_ball_stats(spp=256):
     del scene, film
     (x, y), k = CROP_OFFSET, CROP_SIZE
     crop = (slice(y, y + k), slice(x, x + k))
-    return compare.compare(img.mean, ref_mean[crop], var_a=img.variance, var_b=ref_var[crop])
+    # bias within 4 combined SE (not the regression rule's 1 SE + 1e-3): the crop's mean has an SE
+    # of ~1.2e-3, so the 1-SE check rejected the correct fallback at 4 of 10 seeds, a coin flip on
+    # any change to the random numbers; every broken fallback below is off by 24-54 %
+    return compare.compare(img.mean, ref_mean[crop], var_a=img.variance, var_b=ref_var[crop],
+                           bias_k=4.0)
 
 
 def test_gold_ball_crop_passes(clean):

@@ -3,7 +3,7 @@
 Every shipped scene declares ``$sampler`` with default ``multijitter``, kept at its default spp.
 The regression tests (test_regression.py) render the analytic image with ``stratified`` 16 x 16;
 here an occluded scene is rendered with the scene's own sampler, which also feeds the shadow
-term (light choice ``next_1d``, the per-lane PCG32 seeded by a ``next_2d``; §8.2), and must pass
+term (light choice ``next_1d``, each shadow sample's main pair ``next_2d``; §8.2), and must pass
 the same acceptance rule against the same ``path`` reference, i.e. the default ``residual``
 estimator stays unbiased with it; the negative control (occluders ignored) must still fail with
 the variance estimate of stratified samples, which over-estimates the error of their mean.
