@@ -106,18 +106,10 @@ def edge_term(A, a, b, n1, tol=1e-5, active=True, method='arc'):
     return T_e, Phi_e
 
 
-@dr.syntax
-def arc_terms(s, k, la, delta, n1, tol, ok, method='arc', rest=None):
-    """(T_e, Phi_e, R_e, c_e) of an edge from its frame about A: s = A.m (m the edge's unit
-    normal), k = |A - s m|, la the arc position of its start from the foot, delta its angle.
-
-    With ``rest`` (a function (n1, sigma, k, lam1, dlam) -> int cos^(n+1)(theta) dphi over the
-    piece, :func:`mitsuba_hintegral.render.small_light.rest`), also R_e = sign(s) * the integral
-    of cos^(n+1)(theta) dphi over the edge's part above A's horizon (so that T_e = Phi_e - R_e
-    exactly, docs/design.md §10.5) and c_e, the largest cos^(n+1)(theta) on that part; else 0, 0.
-    """
-    T = type(s)
-    sigma = dr.minimum(dr.abs(s), 1)
+def _arc_parts(la, delta, ok):
+    """The part of the arc [la, la + delta] above A's horizon and its split at the foot:
+    (lb, u1, u2, inside, straddle, p_lo, p_hi, q_hi); pieces [p_lo, p_hi] (>= 0) and, where
+    ``straddle``, [0, q_hi] (see :func:`arc_terms`)."""
     lb = la + delta
 
     # The part of [la, lb] above the horizon: [-pi/2, pi/2] or its copy shifted by 2 pi.
@@ -135,6 +127,76 @@ def arc_terms(s, k, la, delta, n1, tol, ok, method='arc', rest=None):
     p_hi = dr.select(straddle, -u1, dr.select(pos, u2, -u1))
     q_hi = dr.select(straddle, u2, 0)
     p_lo = dr.maximum(p_lo, 0)
+    return lb, u1, u2, inside, straddle, p_lo, p_hi, q_hi
+
+
+def _spans(sigma, la, lb, u1, u2, delta, inside):
+    """(span_all, below): the (unsigned) azimuth spans about A of the whole arc [la, lb] and of
+    its part below A's horizon (0 exactly where there is none), as in :func:`arc_terms`."""
+    sa, ca = dr.sincos(la)
+    sb, cb = dr.sincos(lb)
+    span_all = phi_span(sigma, ca, sa, cb, sb, dr.sin(delta))
+    s1, c1 = dr.sincos(u1)
+    s2, c2 = dr.sincos(u2)
+    span_in = dr.select(inside, phi_span(sigma, c1, s1, c2, s2, dr.sin(u2 - u1)), 0)
+    # No part below the horizon: 0 exactly (span_all - span_in would leave u * span_all).
+    full = (la >= -HALF_PI) & (lb <= HALF_PI)
+    return span_all, dr.select(full, 0, dr.maximum(span_all - span_in, 0))
+
+
+NO_REST = 1e30                  # arc_rest's R_e where the R-form does not apply (a marker)
+
+
+@dr.syntax
+def arc_rest(s, k, la, delta, n1, tol, ok, rest, rest_c, method='arc'):
+    """(T_e, R_e) of an edge from its frame about A (as :func:`arc_terms`), for the renderer's
+    choice between the L-form sum_e T_e and the R-form 2 pi w - sum_e R_e (docs/design.md §10.4).
+
+    Where the largest cos^(n+1)(theta) on the edge's part above A's horizon, c_e, is <= ``rest_c``,
+    R_e = sign(s) int cos^(n+1)(theta) dphi over that part (``rest``) and T_e = Phi_e - R_e (Phi_e
+    the edge's signed azimuth span; R_e <= Phi_e / 2 there, so the difference keeps T_e to a few
+    eps of itself); elsewhere T_e from the kernel's L, as :func:`arc_terms`, and R_e = NO_REST
+    (so a boundary's sum of R_e is >= NO_REST / 2 exactly where the R-form does not apply to
+    it). Per lane only one of the two integrals is evaluated (a symbolic conditional)."""
+    T = type(s)
+    sigma = dr.minimum(dr.abs(s), 1)
+    lb, u1, u2, inside, straddle, p_lo, p_hi, q_hi = _arc_parts(la, delta, ok)
+    near = dr.select(straddle, 0, p_lo)           # the inside part's point nearest A
+    kc = k * dr.cos(near)
+    c_e = dr.select(inside & (kc > 0), dr.exp(n1 * dr.log(dr.select(kc > 0, kc, 1))), 0)
+    span_all, below = _spans(sigma, la, lb, u1, u2, delta, inside)
+    dlam = dr.select(inside, p_hi - p_lo, 0)
+    use_r = c_e <= rest_c
+    val = T(0)                           # R or L over the first piece
+    if dr.hint(use_r, label="hintegral_rest_form"):
+        val = rest(n1, sigma, k, p_lo, dlam)
+    else:
+        val = _piece(method, n1, sigma, k, p_lo, dlam, tol)
+    second = T(0)                        # the same over the second piece [0, q_hi]
+    if dr.hint(inside & straddle, label="hintegral_rest_second_piece"):
+        if dr.hint(use_r, label="hintegral_rest_form_second"):
+            second = rest(n1, sigma, k, T(0), q_hi)
+        else:
+            second = _piece(method, n1, sigma, k, T(0), q_hi, tol)
+    val += second
+    sgn = dr.select(ok, dr.sign(s), 0)
+    T_e = sgn * dr.select(use_r, span_all - val, val + below)
+    return T_e, dr.select(use_r, sgn * val, NO_REST)
+
+
+@dr.syntax
+def arc_terms(s, k, la, delta, n1, tol, ok, method='arc', rest=None):
+    """(T_e, Phi_e, R_e, c_e) of an edge from its frame about A: s = A.m (m the edge's unit
+    normal), k = |A - s m|, la the arc position of its start from the foot, delta its angle.
+
+    With ``rest`` (a function (n1, sigma, k, lam1, dlam) -> int cos^(n+1)(theta) dphi over the
+    piece, :func:`mitsuba_hintegral.render.small_light.rest`), also R_e = sign(s) * the integral
+    of cos^(n+1)(theta) dphi over the edge's part above A's horizon (so that T_e = Phi_e - R_e
+    exactly, docs/design.md §10.5) and c_e, the largest cos^(n+1)(theta) on that part; else 0, 0.
+    """
+    T = type(s)
+    sigma = dr.minimum(dr.abs(s), 1)
+    lb, u1, u2, inside, straddle, p_lo, p_hi, q_hi = _arc_parts(la, delta, ok)
     L_in = _piece(method, n1, sigma, k, p_lo, dr.select(inside, p_hi - p_lo, 0), tol)
     # The second piece only where the edge straddles its foot: a symbolic conditional, so SIMD
     # packets (GPU warps) without such a lane skip its setup entirely.

@@ -104,7 +104,9 @@ reparameterised); they are not validated against finite differences.
         'integrator': {'type': 'hintegral', 'tol': 1e-5,
                        'shadows': 'residual', 'shadow_samples': 1}
 """
+import contextlib
 import math
+import threading
 
 import drjit as dr
 import mitsuba as mi
@@ -113,10 +115,39 @@ import numpy as np
 from ..errors import ParameterError
 from ..kernel.arc import level
 from . import adjoint, edge_topology, fallback, shadows, small_light
-from .geometry import clipped_edge_terms, close_polygon, edge_lambert, edge_term, horizon_center
+from .geometry import (NO_REST, clipped_edge_terms, close_polygon, edge_lambert, edge_term,
+                       horizon_center)
 from .scene_support import check_bsdfs, light_shapes
 
 METHODS = ("arc", "paper")
+
+# The specular term's form per light group and lane (the loop's UInt32 ``small_su``): the clipped
+# edge form, the fan rule, or the lobe's frame with the R-form (docs/design.md §10.4).
+EDGE, FAN, LOBE = 0, 1, 2
+RHO_FRAME = 0.5               # the lobe's frame only for lights with rho below this ...
+N_FRAME = 2.0                 # ... and n + 1 above this (n > 1: the R-form's condition, §10.5)
+
+
+class _Frame(threading.local):
+    on = False                # whether the edge loop being traced may use the lobe's frame
+
+
+_FRAME = _Frame()
+
+
+@contextlib.contextmanager
+def lobe_frame(on):
+    """Within it, the edge loops traced use the lobe's frame and the R-form for the specular
+    term where it applies (docs/design.md §10.4); :func:`_edge_sums` turns it on for primal
+    renders only (not where the edge buffer, n, N or R carry derivatives: as in
+    ``geometry.lobe_integral``, the R quadrature made the AD kernels take minutes to compile;
+    differentiated renders keep the plain edge form's values and derivatives)."""
+    old = _FRAME.on
+    _FRAME.on = bool(on)
+    try:
+        yield
+    finally:
+        _FRAME.on = old
 
 
 def _rgb(x):
@@ -162,10 +193,15 @@ def _if(cond, args, true_fn, false_fn, label, both=None):
 
 
 def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False):
-    """(p, |p|, rho, fan rule for the diffuse term, for the specular term) of the light group
+    """(p, |p|, rho, fan rule for the diffuse term, the specular term's form) of the light group
     starting at edge ``i``: p = c - x from c = center + center_lo (rounded about once, however
     large |x| is), rho = radius / |p|; with ``cull``, also whether the group cannot reach the
-    lane (:func:`_culled`; the fan-rule flags, which it would not use, are then not formed)."""
+    lane (:func:`_culled`; the fan-rule flags, which it would not use, are then not formed).
+
+    The specular form (UInt32): :data:`FAN` (the fan rule), :data:`LOBE` (the lobe's frame and
+    the R-form, docs/design.md §10.4: primal renders only, see :func:`lobe_frame`; where no clip
+    horizon cuts the light, rho < RHO_FRAME and n > N_FRAME - 1), else :data:`EDGE` (the
+    clipped edge form)."""
     p = (dr.gather(mi.Vector3f, edges["center"], i) - x
          + dr.gather(mi.Vector3f, edges["center_lo"], i))
     pn = dr.norm(p)
@@ -180,6 +216,12 @@ def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False):
             N, R, p / pn, rho, dr.gather(mi.Float, edges["fan"], i), n1, edges["log_budget"]),
         lambda p, pn, rho, n1, i, N, R: (mi.Bool(False), mi.Bool(False)),
         label="hintegral_small_light")
+    form = dr.select(small_s, mi.UInt32(FAN), mi.UInt32(EDGE))
+    if _FRAME.on:
+        lobe = (front & ~skip & ~small_s & (rho < RHO_FRAME) & (n1 > N_FRAME)
+                & (dr.dot(N, p) > (rho * 1.001 + 1e-6) * pn))
+        form = dr.select(lobe, mi.UInt32(LOBE), form)
+    small_s = form
     if not cull:
         return p, pn, rho, small_d, small_s
     return p, pn, rho, small_d, small_s, skip
@@ -219,12 +261,50 @@ def _plain_edge(R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, fron
     # specular term only where a lane needs it (packets of diffuse-only or back-facing lanes
     # skip it)
     ts, ps = _if(
-        front & has_spec, (R, N, c0, pa, pb, n1),
-        lambda R, N, c0, pa, pb, n1: clipped_edge_terms(
-            R, N, c0, pa, pb, n1, tol, True, method=method),
-        lambda R, N, c0, pa, pb, n1: (mi.Float(0), mi.Float(0)),
+        front & has_spec, (R, N, c0, pa, pb, n1, p, oa, ob, small_s),
+        lambda R, N, c0, pa, pb, n1, p, oa, ob, ss: _or_lobe(
+            ss, R, n1, p, oa, ob, tol, method,
+            lambda R, N, c0, pa, pb, n1: clipped_edge_terms(
+                R, N, c0, pa, pb, n1, tol, True, method=method), (R, N, c0, pa, pb, n1)),
+        lambda R, N, c0, pa, pb, n1, p, oa, ob, ss: (mi.Float(0), mi.Float(0)),
         label="hintegral_specular")
     return td, ts, ps
+
+
+def _lobe_edge(R, n1, p, oa, ob, tol, method):
+    """(T_e, R_e) of the specular term of one edge in the lobe's frame (:func:`small_light.edge_rest`):
+    the LOBE form's loop sums these in place of (T_e, Phi_e), :func:`_with_winding` closes them."""
+    return small_light.edge_rest(R, small_light.cross_accurate(R, p), p, oa, ob, n1, tol, method)
+
+
+def _or_lobe(ss, R, n1, p, oa, ob, tol, method, other, args):
+    """:func:`_lobe_edge` where the group's specular form ``ss`` is LOBE, else ``other(*args)``;
+    outside :func:`lobe_frame` just ``other(*args)`` (nothing of the lobe's frame traced)."""
+    if not _FRAME.on:
+        return other(*args)
+    return _if(ss == LOBE, (R, n1, p, oa, ob) + tuple(args),
+               lambda R, n1, p, oa, ob, *a: _lobe_edge(R, n1, p, oa, ob, tol, method),
+               lambda R, n1, p, oa, ob, *a: other(*a), label="hintegral_specular_lobe")
+
+
+def _with_winding(Ts, Ps, ss):
+    """(sum of T_e, sum of Phi_e) of a group's specular term at its close, for close_polygon:
+    (Ts, Ps) themselves, or for the LOBE form, where Ps sums the R_e (:func:`_lobe_edge`):
+
+    * sum R_e finite (cos^(n+1) <= 1/2 on the whole boundary): the R-form, 2 pi w - sum R_e with
+      2 pi w = 2 pi round((Ts + Ps) / 2 pi) (sum T_e + sum R_e = sum Phi_e = 2 pi w up to a
+      rounding far below pi), exact whatever the rounding of the spans, and Phi = Ts + Ps;
+    * else the L-form, Ts, with Phi = 0: the lobe reaches the light, so (rho < 1/2) the polygon
+      cannot contain -A, and close_polygon's winding correction is 0 (docs/design.md §10.4).
+    """
+    if not _FRAME.on:
+        return Ts, Ps
+    lobe = ss == LOBE
+    rest = lobe & (dr.abs(Ps) < 0.5 * NO_REST)
+    phi = Ts + Ps
+    w = dr.round(phi * (0.5 / math.pi)) * (2 * math.pi)
+    return (dr.select(rest, w - Ps, Ts),
+            dr.select(rest, phi, dr.select(lobe, 0, Ps)))
 
 
 def _small_light_edge(R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front, has_spec,
@@ -241,10 +321,10 @@ def _small_light_edge(R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s
             N, c0, pa, pb, p, pn, rho, oa, ob, tol, front),
         label="hintegral_diffuse")
     ts, ps = _if(
-        front & has_spec, (R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s),
-        lambda R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s: _specular(
-            R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s, tol, method),
-        lambda R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s: (mi.Float(0), mi.Float(0)),
+        front & has_spec, (R, N, c0, pa, pb, n1, p, pn, wa, wb, oa, ob, small_s),
+        lambda R, N, c0, pa, pb, n1, p, pn, wa, wb, oa, ob, small_s: _specular(
+            R, N, c0, pa, pb, n1, p, pn, wa, wb, oa, ob, small_s, tol, method),
+        lambda R, N, c0, pa, pb, n1, p, pn, wa, wb, oa, ob, small_s: (mi.Float(0), mi.Float(0)),
         label="hintegral_specular_small")
     return td, ts, ps
 
@@ -262,15 +342,18 @@ def _diffuse_edge(N, c0, pa, pb, p, pn, rho, oa, ob, tol, front):
         label="hintegral_diffuse_form")
 
 
-def _specular(R, N, c0, pa, pb, n1, p, pn, wa, wb, small_s, tol, method):
-    """(T_e, Phi_e) of the specular term of one edge: fan rule or clipped edge form."""
+def _specular(R, N, c0, pa, pb, n1, p, pn, wa, wb, oa, ob, small_s, tol, method):
+    """(T_e, Phi_e) of the specular term of one edge by the group's form ``small_s``: fan rule,
+    the lobe's frame ((T_e, R_e): :func:`_lobe_edge`) or clipped edge form."""
     return _if(
-        small_s, (R, N, c0, pa, pb, n1, p, pn, wa, wb),
-        lambda R, N, c0, pa, pb, n1, p, pn, wa, wb: (
+        small_s == FAN, (R, N, c0, pa, pb, n1, p, pn, wa, wb, oa, ob, small_s),
+        lambda R, N, c0, pa, pb, n1, p, pn, wa, wb, oa, ob, ss: (
             n1 * small_light.triangle(R, n1, p / pn, small_light.cross_accurate(R, p) / pn, wa, wb),
             mi.Float(0)),
-        lambda R, N, c0, pa, pb, n1, p, pn, wa, wb: clipped_edge_terms(
-            R, N, c0, pa, pb, n1, tol, True, method=method),
+        lambda R, N, c0, pa, pb, n1, p, pn, wa, wb, oa, ob, ss: _or_lobe(
+            ss, R, n1, p, oa, ob, tol, method,
+            lambda R, N, c0, pa, pb, n1: clipped_edge_terms(
+                R, N, c0, pa, pb, n1, tol, True, method=method), (R, N, c0, pa, pb, n1)),
         label="hintegral_specular_form")
 
 
@@ -297,18 +380,20 @@ def _split_edge(R, N, d, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front
     return _if(
         above, (R, N, d, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front),
         lambda R, N, d, pa, pb, n1, p, pn, rho, oa, ob, sd, ss, front: _above_edge(
-            R, N, pa, pb, n1, front, has_spec, tol, method),
+            R, N, pa, pb, n1, p, oa, ob, ss, front, has_spec, tol, method),
         lambda R, N, d, *a: _plain_edge(R, N, horizon_center(N, d), *a, has_spec, tol, method),
         label="hintegral_edge_above")
 
 
-def _above_edge(R, N, pa, pb, n1, front, has_spec, tol, method):
+def _above_edge(R, N, pa, pb, n1, p, oa, ob, ss, front, has_spec, tol, method):
     """:func:`_plain_edge` for an edge wholly above N's horizon."""
     td = edge_lambert(N, pa, pb)
     ts, ps = _if(
-        front & has_spec, (R, pa, pb, n1),
-        lambda R, pa, pb, n1: edge_term(R, pa, pb, n1, tol, True, method),
-        lambda R, pa, pb, n1: (mi.Float(0), mi.Float(0)),
+        front & has_spec, (R, pa, pb, n1, p, oa, ob, ss),
+        lambda R, pa, pb, n1, p, oa, ob, ss: _or_lobe(
+            ss, R, n1, p, oa, ob, tol, method,
+            lambda R, pa, pb, n1: edge_term(R, pa, pb, n1, tol, True, method), (R, pa, pb, n1)),
+        lambda R, pa, pb, n1, p, oa, ob, ss: (mi.Float(0), mi.Float(0)),
         label="hintegral_specular_above")
     return td, ts, ps
 
@@ -324,7 +409,8 @@ def _edge_sums(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method
     :func:`_edge_sums_culled`, or by :func:`_edge_sums_unculled` where the edge buffer was made
     with ``edge_topology.CULL_LIGHTS = False``."""
     fn = _edge_sums_culled if edges.get("cull", False) else _edge_sums_unculled
-    return fn(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method)
+    with lobe_frame(not dr.grad_enabled(edges["oa"], edges["ob"], n1, N, R)):
+        return fn(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method)
 
 
 @dr.syntax
@@ -375,7 +461,7 @@ def _edge_sums_culled(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol,
         d = -nf
         # edge terms only on lanes in front of the light (not culled)
         td, ts, ps = _if(
-            front, (R, N, d, pa, pb, n1, p, pn, rho, oa, ob, small_du != 0, small_su != 0, front),
+            front, (R, N, d, pa, pb, n1, p, pn, rho, oa, ob, small_du != 0, small_su, front),
             lambda *a: _edge_form(*a, has_spec, tol, method), _no_edge,
             label="hintegral_edge_front")
         Td += td
@@ -384,8 +470,8 @@ def _edge_sums_culled(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol,
         # (a differentiated render gathers the radiance here: captured by the conditional, its
         # gradient would be lost, docs/design.md §9)
         rad = mi.Color3f(dr.gather(mi.Vector3f, edges["radiance"], i)) if ad else None
-        acc, res = _close_group(last & front, acc, res, rad, Td, Ts, Ps, R, d, kd, ks, has_spec,
-                                i, edges, sb, ad)
+        acc, res = _close_group(last & front, acc, res, rad, Td, *_with_winding(Ts, Ps, small_su),
+                                R, d, kd, ks, has_spec, i, edges, sb, ad)
         Td = dr.select(last, 0, Td)
         Ts = dr.select(last, 0, Ts)
         Ps = dr.select(last, 0, Ps)
@@ -433,7 +519,7 @@ def _group_entry(edges, i, first, shade, state, x, N, R, n1, oa, ad):
         nf = dr.gather(mi.Vector3f, edges["normal"], i)
         p, pn, rho, sd, ss, skip = _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=True)
         u = lambda f: dr.select(f, one, 0)
-        return p, pn, rho, u(sd), u(ss), nf, u(skip)
+        return p, pn, rho, u(sd), ss, nf, u(skip)
 
     with dr.suspend_grad():
         # (see _if: differentiated renders evaluate both branches)
@@ -487,7 +573,7 @@ def _edge_sums_unculled(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, to
         # the plain edge form (one branch per edge)
         td, ts, ps = _if(
             (rho < small_light.RHO_MAX) & front,
-            (R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_du != 0, small_su != 0, front),
+            (R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_du != 0, small_su, front),
             lambda *a: _small_light_edge(*a, has_spec, tol, method),
             lambda *a: _plain_edge(*a, has_spec, tol, method),
             label="hintegral_edge_form")
@@ -495,7 +581,7 @@ def _edge_sums_unculled(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, to
         Ts += ts
         Ps += ps
         rad = mi.Color3f(dr.gather(mi.Vector3f, edges["radiance"], i))
-        Is = dr.select(has_spec, close_polygon(Ts, Ps, R, d), 0)
+        Is = dr.select(has_spec, close_polygon(*_with_winding(Ts, Ps, small_su), R, d), 0)
         contrib = rad * (kd * dr.abs(Td) + ks * Is) * (0.5 / math.pi)
         acc += dr.select(last & front, contrib, 0)
         if dr.hint(res is not None, mode="scalar"):
@@ -526,7 +612,7 @@ def _group_state(edges, i, first, shade, p, pn, rho, small_du, small_su, x, N, R
 
 def _flags_as_uint(g, one):
     p, pn, rho, sd, ss = g
-    return p, pn, rho, dr.select(sd, one, 0), dr.select(ss, one, 0)
+    return p, pn, rho, dr.select(sd, one, 0), ss
 
 
 def define():

@@ -258,8 +258,27 @@ def edge_lobe(A, Axp, p, oa, ob, n1, tol=1e-5, method='arc'):
     No clipping to a second horizon (the light must lie wholly above it). R_e, c_e: see
     :func:`mitsuba_hintegral.render.geometry.arc_terms`.
     """
+    from .geometry import arc_terms
+    s, k, la, delta, ok = _lobe_frame(A, Axp, p, oa, ob)
+    return arc_terms(s, k, la, delta, n1, tol, ok, method, rest=rest)
+
+
+def edge_rest(A, Axp, p, oa, ob, n1, tol=1e-5, method='arc'):
+    """(T_e, R_e) of the edge p + oa -> p + ob in the lobe's frame (as :func:`edge_lobe`) by
+    :func:`mitsuba_hintegral.render.geometry.arc_rest`: R_e by :func:`rest` and T_e = Phi_e - R_e
+    where cos^(n+1) <= REST_C on the edge, else T_e by the kernel and R_e = geometry.NO_REST;
+    per edge only one integral is evaluated. Over a closed boundary wholly above the clip horizon
+    whose sum of R_e is finite, sum_e T_e = 2 pi w - sum_e R_e, 2 pi w = 2 pi round(sum_e (T_e +
+    R_e) / 2 pi) (docs/design.md §10.4)."""
+    from .geometry import arc_rest
+    s, k, la, delta, ok = _lobe_frame(A, Axp, p, oa, ob)
+    return arc_rest(s, k, la, delta, n1, tol, ok, rest, dr.opaque(type(n1), REST_C), method)
+
+
+def _lobe_frame(A, Axp, p, oa, ob):
+    """(s = A.m, k, arc position of the start from the foot, angle, ok) of :func:`edge_lobe`."""
     from ..kernel.arc import atan2
-    from .geometry import _norm, arc_terms
+    from .geometry import _norm
     a = p + oa
     e = ob - oa
     oxo = dr.cross(oa, ob)
@@ -274,4 +293,4 @@ def edge_lobe(A, Axp, p, oa, ob, n1, tol=1e-5, method='arc'):
     la = dr.atan2(dr.dot(m, Axp + dr.cross(A, oa)), dr.dot(a, A))
     dot_ab = dr.squared_norm(p) + dr.dot(p, oa + ob) + dr.dot(oa, ob)
     delta = atan2(sc, dot_ab)
-    return arc_terms(s, k, la, delta, n1, tol, ok, method, rest=rest)
+    return s, k, la, delta, ok

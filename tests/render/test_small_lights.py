@@ -241,3 +241,104 @@ def test_bound_is_infinite_without_a_disc():
     T = dr.llvm.ad.Float64
     lb = small_light.log_bound(T(101.0), T(0.0), T(1.0), T(1e-3), T(1.0))
     assert math.isinf(float(lb[0]))
+
+
+# ---- the renderer's specular term: the lobe's frame and the R-form (docs/design.md §10.4) -------
+def _render_lanes(rng, s, n, kind, lanes):
+    """Shading points, normals and lobe axes (Float64 numpy) around the 1 x 0.7 light of
+    :func:`_light_scene` at size/distance s, as the sweep's cells (tests/helpers/small_lights.py):
+    the light faces the point (<= ~50 deg off its normal) and lies >= 1 deg above the clip
+    horizon; axes ``near`` (within ~3 s of the light), ``lobe`` (0.3 ... 3 lobe widths off it),
+    ``random``."""
+    u = unit(np.array([0.0, 0.0, 1.0]) + 0.6 * unit(rng.normal(size=(lanes, 3))))
+    u = np.where(u[:, 2:3] > 0.6, u, unit(u * [1, 1, 0] + [0, 0, 1.0]))   # x -> light, up
+    x = -u / s                                       # the light's centre at the origin
+    e1 = unit(np.cross(u, rng.normal(size=(lanes, 3))))   # a unit vector normal to u
+    el = np.radians(rng.uniform(1.0, 89.0, lanes)) + 0.7 * s
+    N = np.sin(el)[:, None] * u + np.cos(el)[:, None] * e1   # u at elevation el above N's plane
+    if kind == "near":
+        A = unit(u + s * rng.uniform(0, 3, lanes)[:, None] * unit(rng.normal(size=(lanes, 3))))
+    elif kind == "lobe":
+        A = unit(u + rng.uniform(0.3, 3, lanes)[:, None] / math.sqrt(n) * unit(rng.normal(size=(lanes, 3))))
+    else:
+        A = unit(rng.normal(size=(lanes, 3)))
+    return x, N, A
+
+
+def _light_scene():
+    return mi.load_dict({
+        "type": "scene",
+        "light": {"type": "rectangle",
+                  "to_world": mi.ScalarTransform4f().rotate([1, 0, 0], 180).scale([0.5, 0.35, 1]),
+                  "emitter": {"type": "ttarea", "radiance": {"type": "rgb", "value": 1.0}}}})
+
+
+def _renderer_errors(cases):
+    """|renderer (Float32) - lobe_integral (Float64) on the same inputs| / (I + 2/(n+1) I_1) per
+    lane: the integrator's loop (``integrator._edge_sums``, k_d = 0, k_s = 1, radiance 1, so
+    its value is (n+1) I / (2 pi)) against ``lobe_integral`` in Float64 on the reference point
+    and the corner offsets the loop forms (float32)."""
+    from mitsuba_hintegral.render import edge_topology, integrator
+    from mitsuba_hintegral.render.scene_support import light_shapes
+    scene = _light_scene()
+    edges = edge_topology.gather_edges(light_shapes(scene))
+    edges["log_budget"] = dr.opaque(mi.Float, math.log(0.1 * TOL))
+    x, N, A, n = cases
+    f32 = lambda a: mi.Vector3f(*np.asarray(a, np.float32).T)
+    xv, Nv, Av = mi.Point3f(f32(x)), dr.normalize(f32(N)), dr.normalize(f32(A))
+    n1 = mi.Float(np.asarray(n, np.float32)) + 1
+    L = len(n)
+    acc, _ = integrator._edge_sums(edges, None, None, xv, dr.full(mi.Bool, True, L), Nv, Av, n1,
+                                   mi.Color3f(0), mi.Color3f(1), dr.full(mi.Bool, True, L), TOL, "arc")
+    got = np.array(acc.x, np.float64) * 2 * math.pi / np.asarray(n1, np.float64)
+    # the loop's own float32 inputs: p = (center - x) + center_lo, offsets oa (edges of group 0)
+    i0 = mi.UInt32(np.zeros(L, np.uint32))
+    p = np.array(dr.gather(mi.Vector3f, edges["center"], i0) - xv
+                 + dr.gather(mi.Vector3f, edges["center_lo"], i0), np.float64).T
+    K = edges["E"]
+    O = np.array(edges["oa"], np.float64).T[:K]
+    A64, N64 = np.array(Av, np.float64).T, np.array(Nv, np.float64).T
+    V = lambda a: Array3f64(*np.asarray(a, np.float64).T)
+    offs = [V(np.broadcast_to(O[k], (L, 3))) for k in range(K)]
+    ref = np.array(geometry.lobe_integral(V(A64), dr.llvm.ad.Float64(np.asarray(n, np.float64)), offs,
+                                          tol=TOL, clip_normal=V(N64), center=V(p)), np.float64)
+    I1 = np.array(geometry.lobe_integral(V(unit(p)), 1.0, offs, center=V(p)), np.float64)
+    return np.abs(got - ref) / (ref + 2 / (np.asarray(n) + 1) * I1)
+
+
+@functools.lru_cache(maxsize=1)
+def renderer_cases():
+    """Mid-size lights (s = 2e-3, 2e-2, 2e-1) under narrow lobes (n = 100, 1e3, 1e4), the sweep's
+    axis kinds, 24 lanes each: (x, N, A, n) and labels."""
+    rng = np.random.default_rng(31)
+    parts, labels = [], []
+    for s in (2e-3, 2e-2, 2e-1):
+        for n in (100.0, 1e3, 1e4):
+            for kind in ("near", "lobe", "random"):
+                x, N, A = _render_lanes(rng, s, n, kind, 24)
+                parts.append((x, N, A, np.full(24, n)))
+                labels += [(s, n, kind)] * 24
+    return tuple(np.concatenate([p[k] for p in parts]) for k in range(4)), labels
+
+
+def test_renderer_specular_term_meets_target(clean):
+    """The integrator's edge loop in Float32 (primal: the lobe's frame and the R-form) against
+    lobe_integral in Float64 on the same inputs: within the sweep's target 2e-5."""
+    cases, labels = renderer_cases()
+    e = _renderer_errors(cases)
+    assert e.max() <= TARGET, _worst_lane(e, labels)
+
+
+def _worst_lane(e, labels):
+    i = int(np.argmax(e))
+    return f"max {e[i]:.3g} at (s, n, axis) = {labels[i]}"
+
+
+def test_renderer_specular_term_negative_control(clean, monkeypatch):
+    """The same loop with the lobe's frame switched off (the clipped edge form, as before
+    docs/design.md §10.4): misses the target there."""
+    from mitsuba_hintegral.render import integrator
+    monkeypatch.setattr(integrator, "RHO_FRAME", 0.0)
+    cases, labels = renderer_cases()
+    e = _renderer_errors(cases)
+    assert e.max() > 3 * TARGET, _worst_lane(e, labels)
