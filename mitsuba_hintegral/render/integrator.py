@@ -124,7 +124,7 @@ METHODS = ("arc", "paper")
 # The specular term's form per light group and lane (the loop's UInt32 ``small_su``): the clipped
 # edge form, the fan rule, or the lobe's frame with the R-form (docs/design.md §10.4).
 EDGE, FAN, LOBE = 0, 1, 2
-RHO_FRAME = 0.5               # the lobe's frame only for lights with rho below this ...
+RHO_FRAME = 0.15              # the lobe's frame only for lights with rho below this ...
 N_FRAME = 2.0                 # ... and n + 1 above this (n > 1: the R-form's condition, §10.5)
 
 
@@ -261,12 +261,10 @@ def _plain_edge(R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, fron
     # specular term only where a lane needs it (packets of diffuse-only or back-facing lanes
     # skip it)
     ts, ps = _if(
-        front & has_spec, (R, N, c0, pa, pb, n1, p, oa, ob, small_s),
-        lambda R, N, c0, pa, pb, n1, p, oa, ob, ss: _or_lobe(
-            ss, R, n1, p, oa, ob, tol, method,
-            lambda R, N, c0, pa, pb, n1: clipped_edge_terms(
-                R, N, c0, pa, pb, n1, tol, True, method=method), (R, N, c0, pa, pb, n1)),
-        lambda R, N, c0, pa, pb, n1, p, oa, ob, ss: (mi.Float(0), mi.Float(0)),
+        front & has_spec, (R, N, c0, pa, pb, n1),
+        lambda R, N, c0, pa, pb, n1: clipped_edge_terms(
+            R, N, c0, pa, pb, n1, tol, True, method=method),
+        lambda R, N, c0, pa, pb, n1: (mi.Float(0), mi.Float(0)),
         label="hintegral_specular")
     return td, ts, ps
 
@@ -285,6 +283,14 @@ def _or_lobe(ss, R, n1, p, oa, ob, tol, method, other, args):
     return _if(ss == LOBE, (R, n1, p, oa, ob) + tuple(args),
                lambda R, n1, p, oa, ob, *a: _lobe_edge(R, n1, p, oa, ob, tol, method),
                lambda R, n1, p, oa, ob, *a: other(*a), label="hintegral_specular_lobe")
+
+
+def _small_forms(rho, ss):
+    """Lanes whose group takes :func:`_small_light_edge` (rho < RHO_MAX, or the LOBE specular
+    form: its diffuse term is then the clipped edge form, as :func:`_plain_edge`'s), the others
+    the plain edge form; so packets of large lights test no LOBE branch (docs/design.md §10.4)."""
+    small = rho < small_light.RHO_MAX
+    return (small | (ss == LOBE)) if _FRAME.on else small
 
 
 def _with_winding(Ts, Ps, ss):
@@ -309,8 +315,9 @@ def _with_winding(Ts, Ps, ss):
 
 def _small_light_edge(R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front, has_spec,
                       tol, method):
-    """The same for a light with rho < RHO_MAX: the fan rule where its bound holds (flags from
-    the group's first edge), else the telescoped n = 1 sum or the clipped edge form."""
+    """The same for a light with rho < RHO_MAX or the LOBE specular form: the fan rule where its
+    bound holds (flags from the group's first edge), else the telescoped n = 1 sum or the clipped
+    edge form; the specular term by the group's form (:func:`_specular`)."""
     p_hat = p / pn
     wa, wb = oa / pn, ob / pn
     td = _if(
@@ -360,10 +367,11 @@ def _specular(R, N, c0, pa, pb, n1, p, pn, wa, wb, oa, ob, small_s, tol, method)
 def _edge_form(R, N, d, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front, has_spec, tol,
                method):
     """(diffuse T_e, specular T_e, specular Phi_e) of one edge, by the small-light forms for
-    rho < RHO_MAX, else by the plain edge form (one branch per edge); c0, the horizon point of
+    rho < RHO_MAX or the LOBE form (:func:`_small_forms`), else by the plain edge form (one
+    branch per edge); c0, the horizon point of
     the light's side ``d`` (geometry.horizon_center), is formed only where a form needs it."""
     return _if(
-        rho < small_light.RHO_MAX,
+        _small_forms(rho, small_s),
         (R, N, d, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front),
         lambda R, N, d, *a: _small_light_edge(R, N, horizon_center(N, d), *a, has_spec, tol, method),
         lambda *a: _split_edge(*a, has_spec, tol, method),
@@ -380,20 +388,18 @@ def _split_edge(R, N, d, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front
     return _if(
         above, (R, N, d, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front),
         lambda R, N, d, pa, pb, n1, p, pn, rho, oa, ob, sd, ss, front: _above_edge(
-            R, N, pa, pb, n1, p, oa, ob, ss, front, has_spec, tol, method),
+            R, N, pa, pb, n1, front, has_spec, tol, method),
         lambda R, N, d, *a: _plain_edge(R, N, horizon_center(N, d), *a, has_spec, tol, method),
         label="hintegral_edge_above")
 
 
-def _above_edge(R, N, pa, pb, n1, p, oa, ob, ss, front, has_spec, tol, method):
+def _above_edge(R, N, pa, pb, n1, front, has_spec, tol, method):
     """:func:`_plain_edge` for an edge wholly above N's horizon."""
     td = edge_lambert(N, pa, pb)
     ts, ps = _if(
-        front & has_spec, (R, pa, pb, n1, p, oa, ob, ss),
-        lambda R, pa, pb, n1, p, oa, ob, ss: _or_lobe(
-            ss, R, n1, p, oa, ob, tol, method,
-            lambda R, pa, pb, n1: edge_term(R, pa, pb, n1, tol, True, method), (R, pa, pb, n1)),
-        lambda R, pa, pb, n1, p, oa, ob, ss: (mi.Float(0), mi.Float(0)),
+        front & has_spec, (R, pa, pb, n1),
+        lambda R, pa, pb, n1: edge_term(R, pa, pb, n1, tol, True, method),
+        lambda R, pa, pb, n1: (mi.Float(0), mi.Float(0)),
         label="hintegral_specular_above")
     return td, ts, ps
 
@@ -572,7 +578,7 @@ def _edge_sums_unculled(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, to
         # lights with rho < RHO_MAX (decided per group) take the small-light forms, the others
         # the plain edge form (one branch per edge)
         td, ts, ps = _if(
-            (rho < small_light.RHO_MAX) & front,
+            _small_forms(rho, small_su) & front,
             (R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_du != 0, small_su, front),
             lambda *a: _small_light_edge(*a, has_spec, tol, method),
             lambda *a: _plain_edge(*a, has_spec, tol, method),
