@@ -205,16 +205,8 @@ def arc_terms(s, k, la, delta, n1, tol, ok, method='arc', rest=None):
         second = _piece(method, n1, sigma, k, T(0), q_hi, tol)
     L_in += second
 
-    # Azimuth span of the whole arc and of its inside part; the rest lies below the horizon.
-    sa, ca = dr.sincos(la)
-    sb, cb = dr.sincos(lb)
-    span_all = phi_span(sigma, ca, sa, cb, sb, dr.sin(delta))
-    s1, c1 = dr.sincos(u1)
-    s2, c2 = dr.sincos(u2)
-    span_in = dr.select(inside, phi_span(sigma, c1, s1, c2, s2, dr.sin(u2 - u1)), 0)
-    # No part below the horizon: 0 exactly (span_all - span_in would leave u * span_all).
-    full = (la >= -HALF_PI) & (lb <= HALF_PI)
-    below = dr.select(full, 0, dr.maximum(span_all - span_in, 0))
+    # Azimuth span of the whole arc and of its part below the horizon.
+    span_all, below = _spans(sigma, la, lb, u1, u2, delta, inside)
     sgn = dr.select(ok, dr.sign(s), 0)
     R_e, c_e = T(0), T(0)
     if dr.hint(rest is not None, mode="scalar"):
