@@ -98,7 +98,10 @@ def _time_to(rows, key, target):
             "reference_noise_limited": bool(rows[-1][key] ** 2 < 0.5 * rows[-1][key + "_raw"] ** 2)}
 
 
-def bench_scene(dr, mi, name, cfg):
+def scene_reference(name):
+    """(scene path, reference mean, its variance, penumbra mask) of a shipped occluded scene: the
+    stored ``path`` reference (float64) and :func:`penumbra_mask` from a 256-spp unshadowed
+    analytic render."""
     from mitsuba_hintegral import reference
     from mitsuba_hintegral.io import exrio
     path = os.path.join(_util.ROOT, "scenes", name + ".xml")
@@ -108,7 +111,13 @@ def bench_scene(dr, mi, name, cfg):
     h, w = ref.shape[:2]
     unsh = reference.render(path, integrator={"type": "hintegral", "shadows": "none"}, spp=256,
                             resolution=(w, h), params={"sampler": "stratified"}).mean
-    pen = penumbra_mask(ref, var_ref, unsh)
+    return path, ref, var_ref, penumbra_mask(ref, var_ref, unsh)
+
+
+def bench_scene(dr, mi, name, cfg):
+    from mitsuba_hintegral import reference
+    path, ref, var_ref, pen = scene_reference(name)
+    h, w = ref.shape[:2]
     full = np.ones_like(pen)
     scene = mi.load_file(path, res=w, spp=1)  # the scene's own sampler (multijitter)
     scene_p = mi.load_file(path, res=w, spp=1, sampler="independent")  # path: c/sqrt(spp) holds

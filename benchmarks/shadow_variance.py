@@ -28,16 +28,8 @@ import _util  # noqa: E402
 def rmse(mi, name, spps, seeds):
     """Relative RMSE of the default hintegral against the stored reference (module docstring)."""
     import shadow_bench
-    from mitsuba_hintegral import reference
-    from mitsuba_hintegral.io import exrio
-    path = os.path.join(_util.ROOT, "scenes", name + ".xml")
-    ref, var = exrio.image_arrays(exrio.read_exr(
-        os.path.join(_util.ROOT, "tests", "references", name + ".exr"))[0])
-    ref, var = ref.astype(np.float64), var.astype(np.float64)
-    h, w = ref.shape[:2]
-    unsh = reference.render(path, integrator={"type": "hintegral", "shadows": "none"}, spp=256,
-                            resolution=(w, h), params={"sampler": "stratified"}).mean
-    pen = shadow_bench.penumbra_mask(ref, var, unsh)
+    path, ref, var, pen = shadow_bench.scene_reference(name)
+    w = ref.shape[1]
     scene = mi.load_file(path, res=w, spp=1)
     integ = mi.load_dict({"type": "hintegral"})
     for spp in spps:
