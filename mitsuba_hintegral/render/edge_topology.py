@@ -1,14 +1,23 @@
 """The integrator's edge buffer, gathered at render time from the lights' differentiable buffers.
 
-Only the *topology* is computed on the host: the merged boundary loops of each light mesh
-(:func:`mitsuba_hintegral.polygons.boundary_polygons_cached`) as pairs of vertex indices per edge,
-the ``last`` flag closing each coplanar group, and each group's front normal (used only as a
-reference direction and for the front-face mask, so it carries no gradient). The edge endpoints
-are gathered from ``shape.vertex_positions_buffer()`` and the radiance is read through the
-emitter's own ``eval``, so gradients with respect to a mesh's ``vertex_positions``, a rectangle's
-``to_world`` (which Mitsuba 3.9.1 applies to the rectangle's vertex buffer) and the emitter's
-radiance reach the analytic sum (docs/design.md §9).
+Two halves (docs/design.md §9.7):
+
+* :class:`LightPlan`, the host half, made once per light *topology*: the merged boundary loops of
+  each light mesh (:func:`mitsuba_hintegral.polygons.boundary_polygons_cached`) as pairs of vertex
+  indices per edge, the ``last`` flag closing each coplanar group, the culling loop's jump table,
+  and per group a reference triangle of three corners with the centroid's affine coordinates in
+  it, the normal's orientation and the fan ratio (all invariant under an affine motion of the
+  light). Its device arrays are made here, outside any frozen function.
+* :func:`gather`, the device half, run at every render: endpoints gathered from
+  ``shape.vertex_positions_buffer()``, reference point, normal and radius formed from them, the
+  radiance read through the emitter's own ``eval``. Nothing is read back to the host, so a
+  render can be recorded by ``dr.freeze`` and replayed after the light has moved; gradients with
+  respect to a mesh's ``vertex_positions``, a rectangle's ``to_world`` (which Mitsuba 3.9.1
+  applies to the rectangle's vertex buffer) and the emitter's radiance reach the analytic sum
+  (docs/design.md §9).
 """
+import hashlib
+
 import drjit as dr
 import mitsuba as mi
 import numpy as np
@@ -45,6 +54,16 @@ def light_topology(shape):
     return out
 
 
+def geometry_key(shape):
+    """A digest of a light mesh's vertex positions, faces and vertex normals (host read): the
+    integrator remakes its :class:`LightPlan` when it changes, outside frozen functions."""
+    P, F, Nv = polygons.mesh_arrays(shape)
+    h = hashlib.blake2b(digest_size=16)
+    for A in (P, F, Nv):
+        h.update(b"|" if A is None else np.ascontiguousarray(A).tobytes())
+    return h.digest()
+
+
 def _front_radiance(emitter):
     """The emitter's radiance as a (differentiable) ``mi.Color3f``, read through its ``eval`` on
     the front side (the value :func:`mitsuba_hintegral.emitter.emitted_radiance` checks)."""
@@ -55,69 +74,168 @@ def _front_radiance(emitter):
     return mi.Color3f(v) if dr.size_v(type(v)) == 3 else mi.Color3f(v[0])
 
 
-def gather_edges(lights):
-    """The edge buffer of ``lights``, a list of validated light shapes.
+def _reference_triangle(P, idx_loops, c):
+    """Three corner indices (i0, i1, i2) of a group spanning its plane well (i1 farthest from i0,
+    i2 farthest from the line i0 i1) and the affine coordinates (u, v) of the point ``c`` in it:
+    c = P[i0] + u (P[i1] - P[i0]) + v (P[i2] - P[i0])."""
+    corners = np.concatenate(idx_loops)
+    i0 = int(corners[0])
+    d = np.linalg.norm(P[corners] - P[i0], axis=1)
+    i1 = int(corners[int(np.argmax(d))])
+    e1 = P[i1] - P[i0]
+    h = np.linalg.norm(np.cross(P[corners] - P[i0], e1), axis=1)
+    i2 = int(corners[int(np.argmax(h))])
+    e2 = P[i2] - P[i0]
+    A = np.stack([e1, e2], axis=1)                      # 3 x 2
+    u, v = np.linalg.lstsq(A, c - P[i0], rcond=None)[0]
+    return (i0, i1, i2), (float(u), float(v)), np.cross(e1, e2)
 
-    Returns ``None`` without edges, else a dict of Dr.Jit arrays: ``a``, ``b`` (Vector3f, edge
-    endpoints), ``normal`` (Vector3f, detached), ``radiance`` (Vector3f), ``last`` (Bool),
-    ``center``, ``center_lo`` (Vector3f, each edge's group reference point as two float32
-    parts), ``oa``, ``ob`` (Vector3f, the endpoints as offsets from it; ``oa_detached``, a copy
-    without derivatives for the culling test), ``radius``, ``fan``
-    (Float, the group's radius and fan ratio), ``count`` (opaque UInt32), ``E`` (the edge count as a Python int) and ``last_host`` (the
-    ``last`` flags as a numpy array, for host-side buffers built in the same group order),
-    ``group_radiance`` (Vector3f, one per group, in the same order), ``next`` (UInt32, per edge:
-    the index of the first edge of the next group, i.e. one past its group's last edge: the
-    culling loop's jump table) and ``cull`` (:data:`CULL_LIGHTS` when the buffer was made).
+
+class LightPlan:
+    """The host half of the edge buffer for ``lights`` (a list of validated light shapes), made
+    once per topology (module docstring).
+
+    ``E`` (edge count), ``G`` (group count), ``last_host`` (numpy, the groups' last edges),
+    ``lights`` (the shapes), ``key`` (the geometry it was made from) and ``device``: a dict of
+    Dr.Jit arrays, per edge ``ia``, ``ib`` (vertex indices of the endpoints), ``lid`` (light),
+    ``last``, ``next`` (jump table: one past the group's last edge), ``gstart`` (the group's
+    first edge), ``r0``, ``r1``, ``r2`` (reference triangle), ``uv`` (centroid in it), ``sign``
+    (+-1: the normal's side against cross(P[r1] - P[r0], P[r2] - P[r0])), ``fan`` (fan ratio),
+    and per group ``glight``; ``shadow`` (per light triangle of each group, for the shadow term:
+    ``t0``, ``t1``, ``t2`` vertex indices, ``tlight``, and per group ``first``, ``count``, plus
+    ``gid`` per edge) when ``with_triangles``.
     """
-    ia, ib, light, groups = [], [], [], []
-    for j, shape in enumerate(lights):
-        for normal, idx_loops, loops in light_topology(shape):
-            groups.append((normal, loops, (0.0, 0.0, 0.0)))   # radiance: gathered below
-            for idx in idx_loops:                            # in edge_buffer's edge order
-                ia.extend(idx)
-                ib.extend(np.roll(idx, -1))
-                light.extend([j] * len(idx))
-    E = len(ia)
-    if E == 0:
-        return None
-    # the host part: group ends, normals, reference points, radii, fan ratios
-    buf = polygons.edge_buffer(groups)
-    last_host = buf["last"]
-    UInt = mi.UInt32
-    ia, ib, lid = UInt(np.array(ia, np.uint32)), UInt(np.array(ib, np.uint32)), UInt(np.array(light, np.uint32))
-    a = dr.zeros(mi.Vector3f, E)
-    b = dr.zeros(mi.Vector3f, E)
-    rad = dr.zeros(mi.Vector3f, E)
+
+    def __init__(self, lights, key=None, with_triangles=False):
+        from .integrator import _owned  # Dr.Jit-allocated copies: no alignment-dependent kernels
+        self.lights, self.key = list(lights), key
+        ia, ib, light, last, gstart, ref, uv, sign, fan, glight, tris = ([] for _ in range(11))
+        for j, shape in enumerate(self.lights):
+            P, F, Nv = polygons.mesh_arrays(shape)
+            topo = light_topology(shape)
+            if with_triangles:
+                from .shadows import group_triangle_faces
+                faces = group_triangle_faces(P, F, [(nrm, loops) for nrm, _, loops in topo])
+            for g, (normal, idx_loops, loops) in enumerate(topo):
+                c, _, fr = polygons.reference_point(normal, loops)
+                (i0, i1, i2), (u, v), cr = _reference_triangle(P, idx_loops, c)
+                first = len(ia)
+                for idx in idx_loops:                            # in edge_buffer's edge order
+                    ia.extend(idx)
+                    ib.extend(np.roll(idx, -1))
+                n_e = len(ia) - first
+                light.extend([j] * n_e)
+                last.extend([False] * (n_e - 1) + [True])
+                gstart.extend([first] * n_e)
+                ref.extend([(i0, i1, i2)] * n_e)
+                uv.extend([(u, v)] * n_e)
+                sign.extend([1.0 if float(cr @ normal) >= 0 else -1.0] * n_e)
+                fan.extend([fr] * n_e)
+                glight.append(j)
+                if with_triangles:
+                    tris.append(F[faces[g]])
+        self.E, self.G = len(ia), len(glight)
+        self.last_host = np.asarray(last, dtype=bool)
+        if self.E == 0:
+            self.device = None
+            return
+        U = lambda x: _owned(mi.UInt32, np.asarray(x, dtype=np.uint32))
+        Fl = lambda x: _owned(mi.Float, np.asarray(x, dtype=np.float64))
+        ends = np.flatnonzero(self.last_host)
+        ref, uv = np.asarray(ref), np.asarray(uv)
+        d = dict(ia=U(ia), ib=U(ib), lid=U(light), last=_owned(mi.Bool, self.last_host),
+                 next=U(ends[np.searchsorted(ends, np.arange(self.E))] + 1), gstart=U(gstart),
+                 r0=U(ref[:, 0]), r1=U(ref[:, 1]), r2=U(ref[:, 2]),
+                 uv=mi.Vector2f(Fl(uv[:, 0]), Fl(uv[:, 1])), sign=Fl(sign), fan=Fl(fan),
+                 glight=U(glight))
+        if with_triangles:
+            if any(len(t) == 0 for t in tris):
+                raise RuntimeError("hintegral: a light group without triangles")
+            counts = np.array([len(t) for t in tris], dtype=np.uint32)
+            T = np.concatenate(tris, axis=0)
+            tl = np.concatenate([[glight[g]] * len(t) for g, t in enumerate(tris)])
+            d["shadow"] = dict(t0=U(T[:, 0]), t1=U(T[:, 1]), t2=U(T[:, 2]), tlight=U(tl),
+                               first=U(np.concatenate([[0], np.cumsum(counts)[:-1]])),
+                               count=U(counts),
+                               gid=U(np.concatenate([[0], np.cumsum(self.last_host)[:-1]])))
+            self.max_count = int(counts.max())
+        dr.eval(d)
+        self.device = d
+
+
+def _per_light(lights, lid, fn, T):
+    """``fn(j, shape, mask)`` on the lanes of light ``j``, for every light, merged by ``lid``."""
+    out = None
     for j, shape in enumerate(lights):
         mine = lid == j
-        P = dr.unravel(mi.Vector3f, shape.vertex_positions_buffer())
-        a = dr.select(mine, dr.gather(mi.Vector3f, P, ia, mine), a)
-        b = dr.select(mine, dr.gather(mi.Vector3f, P, ib, mine), b)
-        rad = dr.select(mine, mi.Vector3f(_front_radiance(shape.emitter())), rad)
+        v = fn(j, shape, mine)
+        out = v if out is None else dr.select(mine, v, out)
+    return out
+
+
+@dr.syntax
+def _group_radius(oa, gstart, nxt):
+    """Per edge: the largest |offset| of a corner of its group from the reference point (every
+    corner starts an edge), one loop over the group's edges."""
+    k = mi.UInt32(gstart)
+    r = mi.Float(0)
+    while k < nxt:
+        r = dr.maximum(r, dr.norm(dr.gather(mi.Vector3f, oa, k)))
+        k += 1
+    return r
+
+
+def gather(plan):
+    """The edge buffer of ``plan`` (a :class:`LightPlan`) from the lights' current buffers: device
+    operations only (module docstring). Returns ``None`` without edges, else a dict of Dr.Jit
+    arrays: ``a``, ``b`` (Vector3f, edge endpoints), ``normal`` (Vector3f, detached),
+    ``radiance`` (Vector3f), ``last`` (Bool), ``center``, ``center_lo`` (Vector3f, each edge's
+    group reference point as two float32 parts: a corner and the offset of the group's area
+    centroid from it, detached), ``oa``, ``ob`` (Vector3f, the endpoints as offsets from it;
+    ``oa_detached``, a copy without derivatives for the culling test), ``radius``, ``fan``
+    (Float, the group's radius and fan ratio), ``count`` (opaque UInt32), ``E`` (the edge count
+    as a Python int) and ``last_host`` (the ``last`` flags as a numpy array, for host-side
+    buffers built in the same group order), ``group_radiance`` (Vector3f, one per group, in the
+    same order), ``next`` (UInt32, per edge: the index of the first edge of the next group, i.e.
+    one past its group's last edge: the culling loop's jump table) and ``cull``
+    (:data:`CULL_LIGHTS` when the buffer was made).
+    """
+    d, lights = plan.device, plan.lights
+    if d is None:
+        return None
+    verts = [dr.unravel(mi.Vector3f, s.vertex_positions_buffer()) for s in lights]
+    at = lambda idx: _per_light(lights, d["lid"], lambda j, s, m: dr.gather(mi.Vector3f, verts[j], idx, m),
+                                mi.Vector3f)
+    a, b = at(d["ia"]), at(d["ib"])
+    rad = _per_light(lights, d["lid"], lambda j, s, m: mi.Vector3f(_front_radiance(s.emitter())),
+                     mi.Vector3f)
     # each group's radiance, evaluated apart from the per-edge copy above (for the shadow term;
     # sharing the per-edge array lost part of the shadow term's reverse-mode gradient, Dr.Jit 1.5)
-    group_light = UInt(np.array(light, np.uint32)[last_host])
-    group_rad = dr.zeros(mi.Vector3f, int(np.sum(last_host)))
-    for j, shape in enumerate(lights):
-        group_rad = dr.select(group_light == j, mi.Vector3f(_front_radiance(shape.emitter())), group_rad)
-    from .integrator import _owned  # Dr.Jit-allocated copies: no alignment-dependent kernels
-    V = lambda A: mi.Vector3f(*(_owned(mi.Float, A[:, k]) for k in range(3)))
-    normal = V(buf["normal"])
-    # each group's reference point c as two float32 parts (center + center_lo), and the edge
-    # endpoints as offsets from it, formed on the device from the (differentiable) endpoints:
-    # a - center is one rounding of a small difference, so the offsets keep float32 precision
-    # relative to the light's size, not its position (docs/design.md §10)
-    center, center_lo = V(buf["center"]), V(buf["center_lo"])
+    group_rad = _per_light(lights, d["glight"],
+                           lambda j, s, m: mi.Vector3f(_front_radiance(s.emitter())), mi.Vector3f)
+    with dr.suspend_grad():
+        # the reference point c as two float32 parts: a corner (center) and the offset of the
+        # area centroid from it (center_lo), both small roundings, so that p = c - x keeps float32
+        # precision relative to |p| and the offsets a - c relative to the light's size, not its
+        # position (docs/design.md §10); the normal from the same reference triangle
+        p0, p1, p2 = at(d["r0"]), at(d["r1"]), at(d["r2"])
+        e1, e2 = p1 - p0, p2 - p0
+        center = mi.Vector3f(p0)
+        center_lo = d["uv"].x * e1 + d["uv"].y * e2
+        normal = d["sign"] * dr.normalize(dr.cross(e1, e2))
     oa = (a - center) - center_lo
     ob = (b - center) - center_lo
-    radius = _owned(mi.Float, buf["radius"])
-    fan = _owned(mi.Float, buf["fan"])
-    last = _owned(mi.Bool, last_host)
-    # jump table: for each edge, one past its group's last edge (host: a reverse cumulative scan)
-    ends = np.flatnonzero(last_host)
-    nxt = _owned(UInt, (ends[np.searchsorted(ends, np.arange(E))] + 1).astype(np.uint32))
-    dr.eval(a, b, oa, ob, rad, normal, last, group_rad, nxt)
-    return dict(a=a, b=b, center=center, center_lo=center_lo, oa=oa, ob=ob, radius=radius, fan=fan,
-                oa_detached=dr.detach(oa),
-                normal=normal, radiance=rad, last=last, count=dr.opaque(UInt, E), E=E,
-                last_host=last_host, group_radiance=group_rad, next=nxt, cull=bool(CULL_LIGHTS))
+    oa_det = dr.detach(oa)
+    dr.eval(oa_det)
+    radius = _group_radius(oa_det, d["gstart"], d["next"]) * (1 + 1e-6)
+    dr.eval(a, b, oa, ob, rad, normal, center, center_lo, radius, group_rad)
+    return dict(a=a, b=b, center=center, center_lo=center_lo, oa=oa, ob=ob, radius=radius,
+                fan=d["fan"], oa_detached=oa_det, normal=normal, radiance=rad, last=d["last"],
+                count=dr.opaque(mi.UInt32, plan.E), E=plan.E, last_host=plan.last_host,
+                group_radiance=group_rad, next=d["next"], cull=bool(CULL_LIGHTS))
+
+
+def gather_edges(lights):
+    """The edge buffer of ``lights`` (a list of validated light shapes): :func:`gather` of a new
+    :class:`LightPlan` (what the tests and benchmarks call; the integrator keeps its plan)."""
+    return gather(LightPlan(lights))

@@ -32,7 +32,7 @@ import numpy as np
 
 from .scene_support import check_bsdfs
 
-__all__ = ["lanes", "direct", "emitter_term", "bsdf_term", "power_heuristic"]
+__all__ = ["table", "lanes", "direct", "emitter_term", "bsdf_term", "power_heuristic"]
 
 
 def _table(ids, flagged):
@@ -52,14 +52,23 @@ def _registry_id(b):
     return int(dr.reinterpret_array(mi.UInt32, mi.BSDFPtr(b))[0])
 
 
-def lanes(scene, bsdf, active):
-    """Mask of the lanes in ``active`` whose BSDF (``bsdf = si.bsdf(ray)``) is shaded by Monte
-    Carlo, or ``None`` when every BSDF of the scene is analytic (then nothing changes)."""
+def table(scene):
+    """The host half of :func:`lanes`, made once per scene (outside any frozen function): a
+    UInt32 array indexed by BSDF registry id, 1 for the BSDFs shaded by Monte Carlo, or ``None``
+    when every BSDF of the scene is analytic."""
     other = check_bsdfs(scene)
     if not other:
         return None
     ids = [_registry_id(s.bsdf()) for s in scene.shapes() if s.bsdf() is not None]
-    table = _table(ids, {_registry_id(b) for b in other})
+    return _table(ids, {_registry_id(b) for b in other})
+
+
+def lanes(table, bsdf, active):
+    """Mask of the lanes in ``active`` whose BSDF (``bsdf = si.bsdf(ray)``) is shaded by Monte
+    Carlo (``table`` from :func:`table`), or ``None`` when ``table`` is (every BSDF of the scene
+    analytic: then nothing changes)."""
+    if table is None:
+        return None
     idx = dr.reinterpret_array(mi.UInt32, bsdf)
     return active & (dr.gather(mi.UInt32, table, idx, active) != 0)
 

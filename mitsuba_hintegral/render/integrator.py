@@ -89,6 +89,18 @@ On the Monte Carlo (non-analytic BSDF) lanes the derivatives are whatever Mitsub
 emitter plugins give through their ``sample``/``eval`` (nothing detached, sampled directions not
 reparameterised); they are not validated against finite differences.
 
+**Frozen functions.** A render, and a render with its backward pass, can be recorded by
+``dr.freeze`` and replayed: the integrator reads the scene on the host (which lights, their
+boundary loops, which BSDFs are analytic) only outside a frozen function and keeps it; inside
+one, everything is gathered on the device from the scene's current buffers, so a replay after
+``params.update()`` renders the new materials, radiance and light positions. Two rules: render
+the scene once outside the frozen function first (else a ``SceneError`` says so), and pass the
+integrator to the frozen function as an argument (or use the scene's own integrator), so that
+``dr.freeze`` sees its arrays. A replay keeps the recording's light topology (which faces merge
+into which polygon), exact for any affine motion of a light; after changing a light's faces,
+render once outside the frozen function again. A ``seed`` that changes between calls should be
+an ``mi.UInt32`` (a Python int re-records). docs/design.md §9.7.
+
 .. tabs::
 
     .. code-tab:: xml
@@ -112,12 +124,13 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from ..errors import ParameterError
+from ..errors import ParameterError, SceneError
+from ..kernel import gauss
 from ..kernel.arc import level
 from . import adjoint, edge_topology, fallback, shadows, small_light
 from .geometry import (NO_REST, clipped_edge_terms, close_polygon, edge_lambert, edge_term,
                        horizon_center)
-from .scene_support import check_bsdfs, light_shapes
+from .scene_support import light_shapes
 
 METHODS = ("arc", "paper")
 
@@ -790,6 +803,10 @@ def define():
             self.hide_emitters = bool(props.get("hide_emitters", False))
             self.shadows, self.shadow_samples = shadows.check_params(
                 props.get("shadows", "residual"), props.get("shadow_samples", 1))
+            # the kernel's node tables, made here (never inside a frozen function) and held so
+            # that dr.freeze, which traverses the integrator, sees them as inputs
+            self._kernel_tables = (gauss.pairs(mi.Float), gauss.tables(mi.Float))
+            self._plan, self._plan_arrays = None, None
 
         def aov_names(self):
             return []
@@ -799,15 +816,40 @@ def define():
                     f"hide_emitters={self.hide_emitters}, shadows={self.shadows}, "
                     f"shadow_samples={self.shadow_samples}]")
 
-        def _edges(self, scene):
+        def _scene_plan(self, scene):
+            """What the integrator reads from ``scene`` on the host: the lights' plan
+            (:class:`edge_topology.LightPlan`) and the Monte Carlo lanes' table. Remade outside a
+            frozen function when the scene or its lights' geometry changed; inside one (recording
+            by ``dr.freeze``, which forbids reads back to the host) the last one is used."""
+            plan = self.__dict__.get("_plan")
+            if dr.flag(dr.JitFlag.FreezingScope):
+                if plan is None or plan["scene"] != id(scene):
+                    raise SceneError(
+                        "hintegral: inside dr.freeze, the scene must have been rendered once with "
+                        "this integrator outside the frozen function (the light topology and the "
+                        "BSDF table are read on the host, which a frozen function cannot do)")
+                return plan
             # validation on the host; the endpoints and radiance are gathered from the shapes'
             # and emitters' (differentiable) parameters, only the topology comes from the host
-            check_bsdfs(scene)
-            edges = edge_topology.gather_edges(light_shapes(scene))
+            table = fallback.table(scene)
+            lights = light_shapes(scene)
+            key = (id(scene), self.shadows != "none",
+                   tuple((id(s), s.has_flipped_normals(), edge_topology.geometry_key(s)) for s in lights))
+            if plan is None or plan["key"] != key:
+                plan = {"key": key, "scene": id(scene),
+                        "lights": edge_topology.LightPlan(lights, key, self.shadows != "none")}
+            plan["fallback"] = table
+            self._plan = plan
+            # what dr.freeze must see as the integrator's inputs (it traverses __dict__)
+            self._plan_arrays = {"lights": plan["lights"].device, "fallback": table}
+            return plan
+
+        def _edges(self, plan):
+            edges = edge_topology.gather(plan["lights"])
             if edges is not None:  # the fan rule's error budget (docs/design.md §10)
                 edges["log_budget"] = dr.opaque(mi.Float, math.log(0.1 * self.tol))
             if edges is not None and self.shadows != "none":
-                edges["shadow"] = shadows.shadow_buffers(scene, edges, _owned)
+                edges["shadow"] = shadows.shadow_buffers(plan["lights"], edges)
             return edges
 
         def render_forward(self, scene, params, sensor=0, seed=0, spp=0):
@@ -817,7 +859,8 @@ def define():
             adjoint.render_backward(self, scene, params, grad_in, sensor, seed, spp)
 
         def sample(self, scene, sampler, ray, medium=None, active=True):
-            edges = self._edges(scene)
+            plan = self._scene_plan(scene)
+            edges = self._edges(plan)
             ray = mi.Ray3f(ray)
             si = scene.ray_intersect(ray, active)
             valid = active & si.is_valid()
@@ -835,7 +878,7 @@ def define():
             bsdf = si.bsdf(ray)
             # lanes whose BSDF has no analytic form: Monte Carlo direct lighting (fallback.py);
             # None where the scene has none (then nothing of it is traced)
-            mc = fallback.lanes(scene, bsdf, valid)
+            mc = fallback.lanes(plan["fallback"], bsdf, valid)
             # one-sided BSDFs shade the front only; 'twosided' ones mirror the frame for the back
             cos_o = mi.Frame3f.cos_theta(si.wi)
             back = valid & (cos_o < 0) & mi.has_flag(bsdf.flags(), mi.BSDFFlags.BackSide)

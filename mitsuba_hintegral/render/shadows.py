@@ -41,16 +41,13 @@ With c the lobe technique's share (the light's analytic specular share, at most 
 and a sample's weight is g / p (the balance heuristic of the one-sample model), so any share
 keeps the estimate unbiased.
 """
-import hashlib
 import math
-from collections import OrderedDict
 
 import drjit as dr
 import mitsuba as mi
 import numpy as np
 
 from ..errors import ParameterError
-from . import polygons, scene_support
 from .spherical_sampling import (cosine_power_pdf, ray_triangle, sample_cosine_power,
                                  sample_spherical_triangle, solid_angle)
 
@@ -99,10 +96,10 @@ def _inside_loops(pt, normal, loops):
     return inside
 
 
-def group_triangles(P, F, groups, dist_tol=1e-6):
-    """For each group ``(normal, loops)`` of :func:`polygons.boundary_polygons` (P, F), the (T, 3, 3)
-    array of the mesh's own triangles that make it up (a face belongs to the group whose plane
-    it lies in and whose loops contain its centroid)."""
+def group_triangle_faces(P, F, groups, dist_tol=1e-6):
+    """For each group ``(normal, loops)`` of :func:`polygons.boundary_polygons` (P, F), the indices
+    of the mesh's own faces that make it up (a face belongs to the group whose plane it lies in
+    and whose loops contain its centroid)."""
     P = np.asarray(P, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
     tri = P[F]                                   # (F, 3, 3)
@@ -119,57 +116,33 @@ def group_triangles(P, F, groups, dist_tol=1e-6):
         cand = (~used) & (np.abs(nf @ normal) > 1 - 1e-4) & (np.abs(cen @ normal - off) <= dist_tol * scale)
         mine = [f for f in np.nonzero(cand)[0] if _inside_loops(cen[f], normal, loops)]
         used[mine] = True
-        out.append(tri[mine])
+        out.append(np.asarray(mine, dtype=np.int64))
     return out
 
 
-_cache = OrderedDict()
-_CACHE_SIZE = 32
+def group_triangles(P, F, groups, dist_tol=1e-6):
+    """For each group of :func:`group_triangle_faces`, the (T, 3, 3) array of its triangles."""
+    P, F = np.asarray(P, dtype=np.float64), np.asarray(F, dtype=np.int64)
+    return [P[F[f]] for f in group_triangle_faces(P, F, groups, dist_tol)]
 
 
-def light_triangles(scene):
-    """Triangles of every light group, in the group order of the integrator's edge buffer
-    (:func:`mitsuba_hintegral.render.edge_topology.gather_edges`; counts are checked). Remembered per mesh geometry, like
-    :func:`polygons.boundary_polygons_cached` (the integrator calls this at every render)."""
-    out = []
-    for shape in scene_support.emitting_shapes(scene):
-        P, F, Nv = polygons.mesh_arrays(shape)
-        P = np.ascontiguousarray(P, dtype=np.float64)
-        F = np.ascontiguousarray(F, dtype=np.int64)
-        key = hashlib.blake2b(P.tobytes() + b"|" + F.tobytes() + b"|"
-                              + (b"" if Nv is None else np.ascontiguousarray(Nv).tobytes()),
-                              digest_size=16).digest()
-        if key not in _cache:
-            _cache[key] = group_triangles(P, F, polygons.boundary_polygons_cached(P, F, Nv))
-            if len(_cache) > _CACHE_SIZE:
-                _cache.popitem(last=False)
-        _cache.move_to_end(key)
-        out.extend(_cache[key])
-    return out
-
-
-def shadow_buffers(scene, edges, owned):
-    """Kernel-side arrays for :func:`shadow_correction`: the triangles of all groups (flat), each
-    group's first triangle, count and radiance, and each edge's group. ``edges`` is the
-    integrator's edge buffer (:func:`mitsuba_hintegral.render.edge_topology.gather_edges`; each
-    group's radiance is gathered from it, so it stays differentiable), ``owned(T, numpy)`` its way
-    of making Dr.Jit arrays."""
-    tris = light_triangles(scene)
-    last = np.asarray(edges["last_host"], dtype=bool)
-    if len(tris) != int(last.sum()):
-        raise RuntimeError(f"hintegral: {len(tris)} light triangle groups for {int(last.sum())} "
-                           "edge-buffer groups")
-    if any(len(t) == 0 for t in tris):
-        raise RuntimeError("hintegral: a light group without triangles")
-    counts = np.array([len(t) for t in tris], dtype=np.uint32)
-    first = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.uint32)
-    T = np.concatenate(tris, axis=0)
-    gid = np.concatenate([[0], np.cumsum(last)[:-1]]).astype(np.uint32)
-    rad = edges["group_radiance"]
-    V = lambda A: mi.Vector3f(*(owned(mi.Float, A[:, j]) for j in range(3)))
-    return dict(p0=V(T[:, 0]), p1=V(T[:, 1]), p2=V(T[:, 2]), first=owned(mi.UInt32, first),
-                count=owned(mi.UInt32, counts), radiance=rad, gid=owned(mi.UInt32, gid),
-                max_count=int(counts.max()))
+def shadow_buffers(plan, edges):
+    """Kernel-side arrays for :func:`shadow_correction`: the triangles of all groups (flat,
+    gathered from the lights' current vertex buffers, detached), each group's first triangle,
+    count and radiance, and each edge's group. ``plan`` is the integrator's
+    :class:`~mitsuba_hintegral.render.edge_topology.LightPlan` (made with triangles), ``edges``
+    its edge buffer (each group's radiance is gathered from it, so it stays differentiable)."""
+    from .edge_topology import _per_light
+    sd = plan.device["shadow"]
+    with dr.suspend_grad():
+        verts = [dr.unravel(mi.Vector3f, s.vertex_positions_buffer()) for s in plan.lights]
+        at = lambda idx: _per_light(plan.lights, sd["tlight"],
+                                    lambda j, s, m: dr.gather(mi.Vector3f, verts[j], idx, m),
+                                    mi.Vector3f)
+        p0, p1, p2 = at(sd["t0"]), at(sd["t1"]), at(sd["t2"])
+        dr.eval(p0, p1, p2)
+    return dict(p0=p0, p1=p1, p2=p2, first=sd["first"], count=sd["count"],
+                radiance=edges["group_radiance"], gid=sd["gid"], max_count=plan.max_count)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -43,10 +43,10 @@ def test_lanes_follow_the_hit_bsdf(clean):
     k = len(bsdfs) + 1  # the last ray misses
     ray = mi.Ray3f(mi.Point3f(3.0 * dr.arange(mi.Float, k), -5, 0), mi.Vector3f(0, 1, 0))
     si = scene.ray_intersect(ray)
-    mc = fallback.lanes(scene, si.bsdf(ray), si.is_valid())
+    mc = fallback.lanes(fallback.table(scene), si.bsdf(ray), si.is_valid())
     assert np.array(mc).tolist() == [f for _, f in bsdfs] + [False]
     analytic = mi.load_dict(_row_of_spheres([b for b, f in bsdfs if not f]))
-    assert check_bsdfs(analytic) == [] and fallback.lanes(analytic, si.bsdf(ray), True) is None
+    assert check_bsdfs(analytic) == [] and fallback.lanes(fallback.table(analytic), si.bsdf(ray), True) is None
     del scene, analytic, si, mc
 
 
