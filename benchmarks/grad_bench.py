@@ -10,7 +10,12 @@ Rows:
   ``geometry`` (a translation of the light rectangle's ``to_world``, which Mitsuba applies to its
   vertex buffer: the integrator's light-vertex path), ``all`` (those three, the
   specular_reflectance and the ttarea radiance at once);
-* ``forward``: the same render, then ``dr.forward`` of the translation.
+* ``forward``: the same render, then ``dr.forward`` of the translation;
+* ``frozen:primal``, ``frozen:backward:<set>``: the primal and the backward rows with the render
+  (and the loss and ``dr.backward``) inside one ``dr.freeze`` function, recorded in the warm-up
+  and replayed (parameters set and ``params.update()`` outside it, as in Mitsuba's frozen
+  optimisation loops). A replay skips Python and Dr.Jit's tracing, which for the backward rows
+  is most of the wall time; the kernels are the same, so these rows compare wall times.
 
 Times are Dr.Jit kernel execution times (``dr.kernel_history()``, compilation excluded, after a
 warm-up), minimum over ``reps``. Each row runs in its own process, the rows interleaved
@@ -44,7 +49,8 @@ SETS = {"exponent": ("bsdf.exponent",), "diffuse": ("diffuse_reflectance.value",
         "geometry": (),
         "all": ("bsdf.exponent", "diffuse_reflectance.value", "specular_reflectance.value",
                 "emitter.radiance")}
-MODES = ["primal"] + [f"backward:{k}" for k in SETS] + ["forward"]
+MODES = (["primal"] + [f"backward:{k}" for k in SETS] + ["forward"]
+         + ["frozen:primal"] + [f"frozen:backward:{k}" for k in SETS])
 
 
 def row(mode, res, reps, package_root=None):
@@ -55,6 +61,9 @@ def row(mode, res, reps, package_root=None):
     import numpy as np
     scene = mi.load_file(SCENE, res=res, spp=1)
     params = mi.traverse(scene)
+    frozen = mode.startswith("frozen:")
+    if frozen:
+        mode = mode[len("frozen:"):]
     mode, _, which = mode.partition(":")
     suffixes = SETS[which] if which else ()
     keys = [k for k in params.keys() if k.endswith(suffixes)] if suffixes else []
@@ -66,8 +75,22 @@ def row(mode, res, reps, package_root=None):
     dr.eval(W)
     base = _rss_mb()
 
+    def render_backward(scene, W):
+        img = mi.render(scene, params, spp=1, seed=1, seed_grad=2)
+        loss = dr.sum((img * W).array)
+        dr.backward(loss)
+        return loss
+
+    if frozen:
+        mi.render(scene, params, spp=1, seed=1)   # hintegral reads its plan outside dr.freeze
+        render_frozen = dr.freeze(lambda scene: mi.render(scene, params, spp=1, seed=1),
+                                  auto_opaque=False)
+        backward_frozen = dr.freeze(render_backward, auto_opaque=False)
+
     def step():
         if mode == "primal":
+            if frozen:
+                return render_frozen(scene), None
             return mi.render(scene, params, spp=1, seed=1), None
         theta = mi.Float(0.0)
         dr.enable_grad(theta)
@@ -76,6 +99,9 @@ def row(mode, res, reps, package_root=None):
         if moves:
             params[light] = mi.Transform4f().translate(mi.Vector3f(0.3, 0.5, 0.2) * theta) @ T0
         params.update()
+        if frozen:
+            loss = backward_frozen(scene, W)
+            return [dr.grad(theta)] + [dr.grad(params[k]) for k in keys], loss
         img = mi.render(scene, params, spp=1, seed=1, seed_grad=2)
         loss = dr.sum((img * W).array)
         dr.eval(loss)
@@ -127,10 +153,14 @@ def main():
     codes = {"this": None}
     if args.baseline:
         codes["baseline"] = os.path.abspath(args.baseline)
-    results = {c: {m: [] for m in MODES} for c in codes}
+    # the baseline (an older package) cannot be frozen: its frozen rows are left out
+    modes = {c: [m for m in MODES if c == "this" or not m.startswith("frozen:")] for c in codes}
+    results = {c: {m: [] for m in modes[c]} for c in codes}
     for _ in range(args.rounds):
         for m in MODES:
             for c, root in codes.items():
+                if m not in modes[c]:
+                    continue
                 cmd = [sys.executable, __file__, "--row", m, "--res", str(args.res), "--reps", str(args.reps)]
                 r = subprocess.run(cmd + (["--package-root", root] if root else []),
                                    capture_output=True, text=True, check=True)
@@ -140,18 +170,23 @@ def main():
     for c in codes:
         best = {m: {k: min(x[k] for x in v) for k in v[0]} for m, v in results[c].items()}
         p = best["primal"]
+        fp = best["frozen:primal"]["wall_s_min"] if "frozen:primal" in best else None
         out["codes"][c] = {"rows": best,
-                           "ratio_over_primal_kernel": {m: best[m]["kernel_s_min"] / p["kernel_s_min"] for m in MODES},
+                           "frozen_wall_ratio_over_frozen_primal": {
+                               m: best[m]["wall_s_min"] / fp for m in modes[c] if m.startswith("frozen:")},
+                           "wall_ratio_over_primal": {
+                               m: best[m]["wall_s_min"] / p["wall_s_min"] for m in modes[c]},
+                           "ratio_over_primal_kernel": {m: best[m]["kernel_s_min"] / p["kernel_s_min"] for m in modes[c]},
                            "ratio_derivative_over_primal_kernel": {
-                               m: best[m]["derivative_kernel_s_min"] / p["kernel_s_min"] for m in MODES},
-                           "peak_mb": {m: best[m]["peak_mb"] for m in MODES}}
+                               m: best[m]["derivative_kernel_s_min"] / p["kernel_s_min"] for m in modes[c]},
+                           "peak_mb": {m: best[m]["peak_mb"] for m in modes[c]}}
     _util.write_json(os.path.join(_util.RESULTS, "grad.json"), out)
     for c in codes:
         print(f"[{c}]")
         d = out["codes"][c]
-        for m in MODES:
+        for m in modes[c]:
             b = d["rows"][m]
-            print(f"  {m:18s} kernel {b['kernel_s_min'] * 1e3:8.1f} ms (derivative part "
+            print(f"  {m:26s} kernel {b['kernel_s_min'] * 1e3:8.1f} ms (derivative part "
                   f"{b['derivative_kernel_s_min'] * 1e3:8.1f} ms)  {d['ratio_over_primal_kernel'][m]:5.2f}x primal  "
                   f"wall {b['wall_s_min']:6.2f} s  peak +{b['peak_mb']:7.1f} MB")
 

@@ -194,20 +194,35 @@ def parameter_error(n, ks, off):
 
 
 def optimise(mi, scene, target, integrator, spp, iterations, seed0=0, log=None, lr_end=LR_END,
-             grad_sign=1.0):
+             grad_sign=1.0, freeze=False):
     """Adam from INIT; per iteration: loss, parameter error, the three values, wall seconds.
-    ``grad_sign = -1`` ascends the loss instead (the tests' negative control)."""
+    ``grad_sign = -1`` ascends the loss instead (the tests' negative control). ``freeze``: the
+    render, the loss and ``dr.backward`` run as one ``dr.freeze`` function (recorded once in the
+    untimed warm-up iteration, then replayed; the parameters are set and Adam steps outside it,
+    as Mitsuba's own frozen optimisation loops do)."""
     import drjit as dr
     params = mi.traverse(scene)
     unk = Unknowns(mi, params)
     target_t = mi.TensorXf(np.asarray(target, dtype=np.float32))
 
-    def step(opt, it, do_step=True):
-        unk.apply(opt)
-        img = mi.render(scene, params, integrator=integrator, spp=spp, seed=seed0 + 2 * (it + 1),
-                        seed_grad=seed0 + 2 * (it + 1) + 1)
+    def render_loss(scene, integrator, target_t, seed):
+        # seed: an mi.UInt32 (a Python int that changes would make dr.freeze record again);
+        # seed_grad left to mi.render, which derives it from seed
+        img = mi.render(scene, params, integrator=integrator, spp=spp, seed=seed)
         loss = dr.mean(dr.square(img[..., :3] - target_t).array)
         dr.backward(loss * grad_sign)
+        return loss
+
+    frozen = dr.freeze(render_loss, auto_opaque=False) if freeze else None
+
+    def step(opt, it, do_step=True):
+        unk.apply(opt)
+        if frozen is not None:
+            loss = frozen(scene, integrator, target_t, mi.UInt32(seed0 + 2 * (it + 1)))
+        else:
+            img = mi.render(scene, params, integrator=integrator, spp=spp, seed=seed0 + 2 * (it + 1))
+            loss = dr.mean(dr.square(img[..., :3] - target_t).array)
+            dr.backward(loss * grad_sign)
         if do_step:
             f = lr_end ** (it / max(iterations - 1, 1))
             opt.set_learning_rate({k: v * f for k, v in LR.items()})
@@ -223,6 +238,11 @@ def optimise(mi, scene, target, integrator, spp, iterations, seed0=0, log=None, 
     # Warm-up (JIT compilation): an untimed iteration whose gradients are thrown away.
     warm = unk.optimizer(INIT)
     t0 = time.perf_counter()
+    if frozen is not None:
+        # hintegral reads the scene's light topology on the host at its first render, which a
+        # frozen function cannot do: one plain render first (its integrator docstring)
+        unk.apply(warm)
+        mi.render(scene, params, integrator=integrator, spp=spp)
     step(warm, -1, do_step=False)
     compile_s = time.perf_counter() - t0
     del warm
@@ -249,7 +269,10 @@ def optimise(mi, scene, target, integrator, spp, iterations, seed0=0, log=None, 
     # Restore the true parameters (the scene is shared by both runs).
     opt_true = unk.optimizer(TRUE)
     unk.apply(opt_true)
-    return {"rows": rows, "compile_s": compile_s, "spp": spp}
+    out = {"rows": rows, "compile_s": compile_s, "spp": spp}
+    if frozen is not None:
+        out["recordings"] = frozen.n_recordings
+    return out
 
 
 def time_to(rows, threshold=THRESHOLD):
@@ -357,6 +380,13 @@ def write_table(summary, meta, path):
     for name, m in summary.items():
         if name == "hintegral":
             continue
+        if name.startswith("hintegral"):   # the same gradients without dr.freeze
+            ratio = m.get("speedup_to_1pct")
+            lines.append(f"{m['label']}: time per iteration frozen / plain "
+                         f"{m['per_iteration_ratio_hintegral_over_this']:.2f}"
+                         + (f"; dr.freeze reaches 1 % {ratio:.1f}× sooner." if ratio else "."))
+            lines.append("")
+            continue
         head = (f"{m['label']}, {m['spp']} spp: time per iteration hintegral / this "
                 f"{m['per_iteration_ratio_hintegral_over_this']:.2f}; ")
         if "speedup_to_1pct" in m:
@@ -427,15 +457,17 @@ def main(argv=None):
                          "the comparison would be meaningless")
 
     runs = {}
-    specs = [("hintegral", mi.load_dict({"type": "hintegral", "shadows": "none"}), args.spp,
-              "hintegral (analytic)")]
+    hint = lambda: mi.load_dict({"type": "hintegral", "shadows": "none"})
+    # hintegral with its render + backward frozen (dr.freeze), and as a plain loop
+    specs = [("hintegral", hint(), args.spp, "hintegral (analytic, dr.freeze)", True),
+             ("hintegral_plain", hint(), args.spp, "hintegral (analytic, not frozen)", False)]
     for spp in args.mc_spp:
         specs.append((f"{args.mc_integrator}_{spp}spp", mc_integrator(mi, args.mc_integrator), spp,
-                      f"{args.mc_integrator} {spp} spp (Monte Carlo)"))
-    for name, integ, spp, label in specs:
+                      f"{args.mc_integrator} {spp} spp (Monte Carlo)", False))
+    for name, integ, spp, label, freeze in specs:
         log(f"{label}, {spp} spp, {args.iterations} iterations")
         runs[name] = optimise(mi, scene, target, integ, spp, args.iterations, log=log,
-                              lr_end=args.lr_end)
+                              lr_end=args.lr_end, freeze=freeze)
         runs[name]["label"] = label
     summary = summarise(runs)
     import platform

@@ -40,8 +40,25 @@ def test_files_written(quick_run, clean):
         assert (out / name).stat().st_size > 0, name
     data = json.loads((out / "inverse_rendering.json").read_text())
     assert data["meta"]["check_ok"] is True
-    assert set(data["runs"]) == {"hintegral", "prb_4spp"}
-    assert "| hintegral (analytic) |" in (out / "inverse_rendering.md").read_text()
+    assert set(data["runs"]) == {"hintegral", "hintegral_plain", "prb_4spp"}
+    assert "| hintegral (analytic, dr.freeze) |" in (out / "inverse_rendering.md").read_text()
+    assert data["summary"]["hintegral"]["spp"] == 1
+
+
+def test_frozen_run_follows_the_plain_run(quick_run, clean):
+    """The frozen loop (render + backward replayed by dr.freeze) takes the same steps as the
+    plain one: same seeds, same gradients, so the same parameters after every iteration (a
+    replay that kept the recording's light position or material would drift away)."""
+    _, out, _ = quick_run
+    runs = json.loads((out / "inverse_rendering.json").read_text())["runs"]
+    frozen, plain = runs["hintegral"]["rows"], runs["hintegral_plain"]["rows"]
+    assert len(frozen) == len(plain) > 10
+    moved = abs(frozen[-1]["exponent"] - frozen[0]["exponent"])
+    assert moved > 1.0
+    for a, b in zip(frozen, plain):
+        assert abs(a["exponent"] - b["exponent"]) <= 1e-3 * moved
+        assert abs(a["ks"] - b["ks"]) <= 1e-4
+        assert max(abs(x - y) for x, y in zip(a["offset"], b["offset"])) <= 1e-4
 
 
 def test_hintegral_descends(quick_run, clean):

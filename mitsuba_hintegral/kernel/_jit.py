@@ -10,7 +10,31 @@ evaluates (docs/design.md §2.10): polynomials after integer range reduction on 
 no division where the general function has one; values only (bit operations do not
 differentiate). For Float64 they return the general functions.
 """
+import contextlib
+import threading
+
 import drjit as dr
+
+_shared = threading.local()
+
+
+@contextlib.contextmanager
+def shared_opaques():
+    """Within the block, :func:`opaque` returns one variable per (type, value) instead of a new
+    one at each call. Each ``dr.opaque`` is a one-element buffer, filled by a kernel launch (a
+    memset) every time the traced code runs, replays of ``dr.freeze`` included; the kernel's
+    entry points make the same few dozen constants (thresholds, log delta, ...) at each of the
+    hundreds of calls the integrator's edge loop traces, which cost a render ~1 200 and its
+    backward pass ~5 900 such launches (docs/design.md §9.7). Nesting reuses the outer cache;
+    the cache ends with the outermost block (its variables never outlive a trace)."""
+    if getattr(_shared, "cache", None) is not None:
+        yield
+        return
+    _shared.cache = {}
+    try:
+        yield
+    finally:
+        _shared.cache = None
 
 
 def float_type(*args, default=None):
@@ -39,8 +63,16 @@ def array2_t(T):
 
 
 def opaque(T, value):
-    """A scalar ``T`` that is a kernel input, not a literal (changing it does not recompile)."""
-    return dr.opaque(T, value)
+    """A scalar ``T`` that is a kernel input, not a literal (changing it does not recompile);
+    one per (T, value) inside :func:`shared_opaques`."""
+    cache = getattr(_shared, "cache", None)
+    if cache is None:
+        return dr.opaque(T, value)
+    key = (T, type(value), value)
+    v = cache.get(key)
+    if v is None:
+        v = cache[key] = dr.opaque(T, value)
+    return v
 
 
 def log1p(x):

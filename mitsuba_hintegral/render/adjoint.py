@@ -28,6 +28,7 @@ import drjit as dr
 import mitsuba as mi
 
 from ..errors import ParameterError
+from ..kernel._jit import shared_opaques
 
 _state = threading.local()
 
@@ -167,6 +168,11 @@ def _check_differentiable(integrator):
 
 def render_forward(integrator, scene, params, sensor=0, seed=0, spp=0):
     """Tangent image of ``integrator``'s render for the gradients set on the scene parameters."""
+    with shared_opaques():   # the kernel's constants, one each for the whole pass
+        return _render_forward(integrator, scene, params, sensor, seed, spp)
+
+
+def _render_forward(integrator, scene, params, sensor, seed, spp):
     _check_differentiable(integrator)
     film, sampler, spp, ray, weight, pos = _camera_samples(scene, sensor, seed, spp)
     with dr.resume_grad():
@@ -180,6 +186,11 @@ def render_forward(integrator, scene, params, sensor=0, seed=0, spp=0):
 
 def render_backward(integrator, scene, params, grad_in, sensor=0, seed=0, spp=0):
     """Accumulate the image gradient ``grad_in`` into the gradients of the scene parameters."""
+    with shared_opaques():   # the kernel's constants, one each for the whole pass
+        _render_backward(integrator, scene, params, grad_in, sensor, seed, spp)
+
+
+def _render_backward(integrator, scene, params, grad_in, sensor, seed, spp):
     _check_differentiable(integrator)
     film, sampler, spp, ray, weight, pos = _camera_samples(scene, sensor, seed, spp)
     with dr.suspend_grad():

@@ -126,6 +126,7 @@ import numpy as np
 
 from ..errors import ParameterError, SceneError
 from ..kernel import gauss
+from ..kernel._jit import shared_opaques
 from ..kernel.arc import level
 from . import adjoint, edge_topology, fallback, shadows, small_light
 from .geometry import (NO_REST, clipped_edge_terms, close_polygon, edge_lambert, edge_term,
@@ -859,6 +860,10 @@ def define():
             adjoint.render_backward(self, scene, params, grad_in, sensor, seed, spp)
 
         def sample(self, scene, sampler, ray, medium=None, active=True):
+            with shared_opaques():
+                return self._sample(scene, sampler, ray, active)
+
+        def _sample(self, scene, sampler, ray, active):
             plan = self._scene_plan(scene)
             edges = self._edges(plan)
             ray = mi.Ray3f(ray)
