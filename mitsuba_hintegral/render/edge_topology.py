@@ -91,6 +91,15 @@ def _reference_triangle(P, idx_loops, c):
     return (i0, i1, i2), (float(u), float(v)), np.cross(e1, e2)
 
 
+#: "no group" in the plan's face tables
+NO_GROUP = 0xFFFFFFFF
+
+
+def _registry_id(shape):
+    """The shape's Dr.Jit registry id (what a ``ShapePtr`` of it holds; host read)."""
+    return int(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(shape))[0])
+
+
 class LightPlan:
     """The host half of the edge buffer for ``lights`` (a list of validated light shapes), made
     once per topology (module docstring).
@@ -103,15 +112,19 @@ class LightPlan:
     (+-1: the normal's side against cross(P[r1] - P[r0], P[r2] - P[r0])), ``fan`` (fan ratio),
     and per group ``glight``; ``shadow`` (per light triangle of each group, for the shadow term:
     ``t0``, ``t1``, ``t2`` vertex indices, ``tlight``, and per group ``first``, ``count``, plus
-    ``gid`` per edge) when ``with_triangles``.
+    ``gid`` per edge, and ``face_offset`` (by shape registry id: the start of its faces in
+    ``face_group``, :data:`NO_GROUP` for shapes that are no light) and ``face_group`` (each
+    light face's group)) when ``with_triangles``.
     """
 
     def __init__(self, lights, key=None, with_triangles=False):
         from .integrator import _owned  # Dr.Jit-allocated copies: no alignment-dependent kernels
         self.lights, self.key = list(lights), key
         ia, ib, light, last, gstart, ref, uv, sign, fan, glight, tris = ([] for _ in range(11))
+        face_group = []       # per light: the group of each face (NO_GROUP: in none)
         for j, shape in enumerate(self.lights):
             P, F, Nv = polygons.mesh_arrays(shape)
+            face_group.append(np.full(len(F), NO_GROUP, dtype=np.int64))
             topo = light_topology(shape)
             if with_triangles:
                 from .shadows import group_triangle_faces
@@ -134,6 +147,7 @@ class LightPlan:
                 glight.append(j)
                 if with_triangles:
                     tris.append(F[faces[g]])
+                    face_group[j][faces[g]] = len(glight) - 1
         self.E, self.G = len(ia), len(glight)
         self.last_host = np.asarray(last, dtype=bool)
         if self.E == 0:
@@ -154,10 +168,19 @@ class LightPlan:
             counts = np.array([len(t) for t in tris], dtype=np.uint32)
             T = np.concatenate(tris, axis=0)
             tl = np.concatenate([[glight[g]] * len(t) for g, t in enumerate(tris)])
+            # which group a shadow ray's hit belongs to: the shape's registry id -> its light's
+            # offset into the concatenated face -> group tables (docs/design.md §8: a ray that
+            # reaches the sampled group itself is not occluded)
+            ids = [_registry_id(s) for s in self.lights]
+            offset = np.full(max(max(ids) + 1, 2), NO_GROUP, dtype=np.int64)
+            starts = np.concatenate([[0], np.cumsum([len(f) for f in face_group])[:-1]])
+            offset[ids] = starts
             d["shadow"] = dict(t0=U(T[:, 0]), t1=U(T[:, 1]), t2=U(T[:, 2]), tlight=U(tl),
                                first=U(np.concatenate([[0], np.cumsum(counts)[:-1]])),
                                count=U(counts),
-                               gid=U(np.concatenate([[0], np.cumsum(self.last_host)[:-1]])))
+                               gid=U(np.concatenate([[0], np.cumsum(self.last_host)[:-1]])),
+                               face_offset=U(offset),
+                               face_group=U(np.concatenate(face_group + [[NO_GROUP]])))
             self.max_count = int(counts.max())
         dr.eval(d)
         self.device = d

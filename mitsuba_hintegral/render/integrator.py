@@ -61,7 +61,7 @@ analytic pixels are unchanged, and a scene without such BSDFs renders as before
 With ``shadows="residual"`` (the default) the integrator picks one light per sample by its
 analytic value (probability :math:`P_j = U_j / U`), draws ``shadow_samples`` directions
 :math:`\omega_k` towards it (a mixture of uniform solid-angle sampling of its triangles and the
-Phong lobe, density :math:`p`) and traces shadow rays with ``scene.ray_test``:
+Phong lobe, density :math:`p`) and traces shadow rays (``scene.ray_intersect_preliminary``; a hit on the sampled light itself does not count):
 
 .. math::
 

@@ -142,7 +142,31 @@ def shadow_buffers(plan, edges):
         p0, p1, p2 = at(sd["t0"]), at(sd["t1"]), at(sd["t2"])
         dr.eval(p0, p1, p2)
     return dict(p0=p0, p1=p1, p2=p2, first=sd["first"], count=sd["count"],
-                radiance=edges["group_radiance"], gid=sd["gid"], max_count=plan.max_count)
+                radiance=edges["group_radiance"], gid=sd["gid"], max_count=plan.max_count,
+                face_offset=sd["face_offset"], face_group=sd["face_group"])
+
+
+def hit_group(pi, sb, active):
+    """The light group whose face the preliminary intersection ``pi`` hit (UInt32), or
+    ``NO_GROUP`` where it hit no light face (or nothing)."""
+    from .edge_topology import NO_GROUP
+    valid = active & pi.is_valid()
+    sid = dr.reinterpret_array(mi.UInt32, pi.shape)
+    valid &= sid < dr.width(sb["face_offset"])      # shapes registered after the lights: no light
+    start = dr.gather(mi.UInt32, sb["face_offset"], sid, valid)
+    on_light = valid & (start != NO_GROUP)
+    return dr.select(on_light, dr.gather(mi.UInt32, sb["face_group"], start + pi.prim_index, on_light),
+                     NO_GROUP)
+
+
+def occluded(scene, si, target, g, sb, active):
+    """Whether the segment from ``si`` to ``target`` (a point on light group ``g``) is blocked.
+    The nearest hit counts unless it is a face of group ``g`` itself: a flat group cannot occlude
+    itself, and ``spawn_ray_to``'s shortened segment still reaches the light where it is seen
+    nearly edge-on (Embree's hit distance is then uncertain by more than the shortening; found on
+    ``scenes/grazing_n2000.xml``, docs/design.md §8)."""
+    pi = scene.ray_intersect_preliminary(si.spawn_ray_to(target), active=active)
+    return active & pi.is_valid() & (hit_group(pi, sb, active) != g)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -346,7 +370,7 @@ def shadow_sums(scene, sampler, si, N, R, n, kd, ks, res, K, sb, active):
         inv_p = dr.select(hit, 1 / dr.select(hit, pdf, 1), 0)
         Gd, Gs = Gd * inv_p, Gs * inv_p
         Gl = Gs * dr.log(dr.maximum(dr.dot(R, w), 1e-30))
-        blocked = scene.ray_test(si.spawn_ray_to(x + t * w), hit)
+        blocked = occluded(scene, si, x + t * w, g, sb, hit)
         nd += dr.select(blocked, Gd, 0)
         ns += dr.select(blocked, Gs, 0)
         nl += dr.select(blocked, Gl, 0)

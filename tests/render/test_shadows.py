@@ -154,3 +154,46 @@ def test_penumbra_bias_check_detects_a_biased_estimator(clean):
     ref, se_ref, mean, se = _penumbra_crop_means("ball_over_floor", "multijitter", 1, seeds=4,
                                                  shadows="none")
     assert abs(mean - ref) > 4 * math.hypot(se, se_ref), (mean, ref, se, se_ref)
+
+
+def test_shadow_ray_ignores_its_own_light_group_only():
+    """``occluded``: a segment ending on the sampled group is not blocked by that group (even
+    when the segment is extended past it, as an edge-on view's uncertain hit distance does), but
+    it is blocked by another group of the same light mesh and by any other shape in between."""
+    import mitsuba as mi
+    import drjit as dr
+    from mitsuba_hintegral.render import edge_topology, scene_support
+    from mitsuba_hintegral.render.shadows import occluded, shadow_buffers
+    # one mesh light of two groups: a horizontal quad A (z = 1) and a vertical quad B (x = 0.5)
+    props = mi.Properties()
+    props["emitter"] = mi.load_dict({"type": "area"})
+    m = mi.Mesh("two", 8, 4, has_vertex_normals=False, has_vertex_texcoords=False, props=props)
+    p = mi.traverse(m)
+    p["vertex_positions"] = dr.ravel(mi.Point3f(
+        [-0.5, 0.5, 0.5, -0.5, 0.5, 0.5, 0.5, 0.5], [-0.5, -0.5, 0.5, 0.5, -0.5, 0.5, 0.5, -0.5],
+        [1, 1, 1, 1, 0.2, 0.2, 0.9, 0.9]))
+    p["faces"] = dr.ravel(mi.Vector3u([0, 0, 4, 4], [2, 3, 5, 6], [1, 2, 6, 7]))
+    p.update()
+    scene = mi.load_dict({"type": "scene", "light": m,
+                          "floor": {"type": "rectangle", "to_world": mi.ScalarTransform4f().scale(3)},
+                          "blocker": {"type": "disk", "to_world":
+                                      mi.ScalarTransform4f().translate([-0.3, 0, 0.5]).scale(0.1)}})
+    plan = edge_topology.LightPlan(scene_support.light_shapes(scene), with_triangles=True)
+    edges = edge_topology.gather(plan)
+    sb = shadow_buffers(plan, edges)
+    # which group is A: the one whose triangles lie at z = 1
+    z = np.array(sb["p0"].z)
+    first = np.array(sb["first"])
+    gA = int(np.argmax([z[f] for f in first]))
+    gB = 1 - gA
+    si = dr.zeros(mi.SurfaceInteraction3f, 3)
+    si.p = mi.Point3f([0.2, 0.9, -0.3], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    si.n = si.sh_frame.n = mi.Normal3f(0, 0, 1)
+    # 0: straight up to A, extended 1 % past it; 1: from x = 0.9 to A at x = 0.1, through B;
+    # 2: from (-0.3, 0, 0) to A above it, through the blocker disk
+    target = mi.Point3f([0.2, 0.1, -0.3], [0.0, 0.0, 0.0], [1.01, 1.0, 1.0])
+    got = occluded(scene, si, target, mi.UInt32(gA), sb, mi.Bool(True))
+    assert list(np.array(got)) == [False, True, True]
+    # negative control: attributing the hits to the other group makes the first one blocked
+    got = occluded(scene, si, target, mi.UInt32(gB), sb, mi.Bool(True))
+    assert bool(np.array(got)[0])
