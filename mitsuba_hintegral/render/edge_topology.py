@@ -30,6 +30,13 @@ from . import polygons
 #: ``benchmarks/lights_bench.py``, which time both in one run).
 CULL_LIGHTS = True
 
+#: Error-bounded specular cull in the culled edge loop (docs/design.md §4.4.3): per lane and light
+#: group, the specular H-integrals are skipped (the diffuse ones kept) where an upper bound of the
+#: group's normalised lobe mass q (``integrator.specular_log_bound``) is at most 0.1 tol, i.e. the
+#: dropped value is at most 0.1 tol k_s L_e. ``False`` restores the culled loop's images bit for
+#: bit. Only with :data:`CULL_LIGHTS` (the loop that visits every edge never drops anything).
+CULL_SPECULAR = True
+
 
 def _indices(P, loop):
     """Vertex indices of a loop's corners (rows of ``P``, matched exactly)."""
@@ -197,8 +204,8 @@ def gather(plan):
     as a Python int) and ``last_host`` (the ``last`` flags as a numpy array, for host-side
     buffers built in the same group order), ``group_radiance`` (Vector3f, one per group, in the
     same order), ``next`` (UInt32, per edge: the index of the first edge of the next group, i.e.
-    one past its group's last edge: the culling loop's jump table) and ``cull``
-    (:data:`CULL_LIGHTS` when the buffer was made).
+    one past its group's last edge: the culling loop's jump table), ``cull``
+    (:data:`CULL_LIGHTS` when the buffer was made) and ``spec_cull`` (:data:`CULL_SPECULAR` then).
     """
     d, lights = plan.device, plan.lights
     if d is None:
@@ -232,7 +239,8 @@ def gather(plan):
     return dict(a=a, b=b, center=center, center_lo=center_lo, oa=oa, ob=ob, radius=radius,
                 fan=d["fan"], oa_detached=oa_det, normal=normal, radiance=rad, last=d["last"],
                 count=dr.opaque(mi.UInt32, plan.E), E=plan.E, last_host=plan.last_host,
-                group_radiance=group_rad, next=d["next"], cull=bool(CULL_LIGHTS))
+                group_radiance=group_rad, next=d["next"], cull=bool(CULL_LIGHTS),
+                spec_cull=bool(CULL_SPECULAR))
 
 
 def gather_edges(lights):

@@ -137,8 +137,14 @@ METHODS = ("arc", "paper")
 # The specular term's form per light group and lane (the loop's UInt32 ``small_su``): the clipped
 # edge form, the fan rule, or the lobe's frame with the R-form (docs/design.md §10.4).
 EDGE, FAN, LOBE = 0, 1, 2
+# ... or, where the specular cull drops the group's specular term on the lane (its lobe mass is
+# provably below the budget: specular_log_bound, docs/design.md §4.4.3), SKIP: no specular edge term
+SKIP = 3
 RHO_FRAME = 0.15              # the lobe's frame only for lights with rho below this ...
 N_FRAME = 2.0                 # ... and n + 1 above this (n > 1: the R-form's condition, §10.5)
+# the specular cull's float32 allowance on cos(psi_min) (specular_log_bound): well above the
+# rounding of the dot and cross products that form it (a few ulp of 1)
+COS_MARGIN = 2e-6
 
 
 class _Frame(threading.local):
@@ -205,7 +211,7 @@ def _if(cond, args, true_fn, false_fn, label, both=None):
     return dr.if_stmt(args=args, cond=cond, true_fn=true_fn, false_fn=false_fn, label=label)
 
 
-def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False):
+def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False, spec_cull=False):
     """(p, |p|, rho, fan rule for the diffuse term, the specular term's form) of the light group
     starting at edge ``i``: p = c - x from c = center + center_lo (rounded about once, however
     large |x| is), rho = radius / |p|; with ``cull``, also whether the group cannot reach the
@@ -214,7 +220,9 @@ def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False):
     The specular form (UInt32): :data:`FAN` (the fan rule), :data:`LOBE` (the lobe's frame and
     the R-form, docs/design.md §10.4: primal renders only, see :func:`lobe_frame`; where no clip
     horizon cuts the light, rho < RHO_FRAME and n > N_FRAME - 1), else :data:`EDGE` (the
-    clipped edge form)."""
+    clipped edge form); with ``spec_cull``, :data:`SKIP` where :func:`specular_log_bound` is
+    within ``edges["log_budget"]`` = log(0.1 tol) (the loop then forms no specular edge term of
+    the group on that lane: its value 0 is within 0.1 tol k_s L_e of the true one)."""
     p = (dr.gather(mi.Vector3f, edges["center"], i) - x
          + dr.gather(mi.Vector3f, edges["center_lo"], i))
     pn = dr.norm(p)
@@ -234,10 +242,47 @@ def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False):
         lobe = (front & ~skip & ~small_s & (rho < RHO_FRAME) & (n1 > N_FRAME)
                 & (dr.dot(N, p) > (rho * 1.001 + 1e-6) * pn))
         form = dr.select(lobe, mi.UInt32(LOBE), form)
+    if spec_cull:
+        drop = ~skip & (specular_log_bound(R, n1, p, pn, rho) <= edges["log_budget"])
+        form = dr.select(drop, mi.UInt32(SKIP), form)
     small_s = form
     if not cull:
         return p, pn, rho, small_d, small_s
     return p, pn, rho, small_d, small_s, skip
+
+
+def specular_log_bound(R, n1, p, pn, rho):
+    """log of an upper bound on the normalised lobe mass of a light group at a lane,
+
+        q = (n + 1)/(2 pi) int_{P, N.w >= 0, R.w >= 0} (R.w)^n dw   (= I_s / (2 pi)),
+
+    the very quantity whose k_s L_e q the group's specular term adds (:func:`_group_value_parts`:
+    rad k_s I_s / (2 pi)); q <= 1 (the whole normalised lobe). From the group's bounding sphere
+    (centre c, p = c - x, |p| = d, radius r, rho = r / d): for d > r every direction w to the light
+    is within delta = asin(rho) of p^ = p / d, so by the triangle inequality on the sphere
+    angle(R, w) >= psi_min = max(0, theta_c - delta), theta_c = angle(R, p^), and the light's
+    solid angle is at most the cap's, 2 pi (1 - cos delta) (a plane region seen from one side
+    projects one-to-one into the cap). Hence
+
+        q <= (n + 1)/(2 pi) max(cos psi_min, 0)^n 2 pi (1 - cos delta)
+           = (n + 1) max(cos psi_min, 0)^n (1 - cos delta)        (docs/design.md §4.4.3),
+
+    and 0 where psi_min >= pi/2 (the lobe's own horizon). Formed in log space (no underflow for
+    large n): log(n + 1) + n log(cos psi_min + COS_MARGIN) + 2 log(rho) - log(1 + cos delta), with
+    cos psi_min = cos theta_c cos delta + sin theta_c sin delta (1 where theta_c <= delta) and
+    1 - cos delta = rho^2 / (1 + cos delta) (no cancellation for small rho); ``COS_MARGIN`` covers
+    the float32 rounding of cos psi_min. +inf (no bound) where d <= r. ``n1`` = n + 1."""
+    inside = rho < 1
+    s_d = dr.minimum(rho, 1)                                   # sin delta
+    c_d = dr.sqrt(dr.maximum(1 - s_d * s_d, 0))                # cos delta
+    inv = 1 / dr.select(pn > 0, pn, 1)
+    c_t = dr.dot(R, p) * inv                                   # cos theta_c
+    s_t = dr.norm(dr.cross(R, p)) * inv                        # sin theta_c
+    c_psi = dr.select(c_t >= c_d, 1, c_t * c_d + s_t * s_d)
+    c_psi = dr.minimum(c_psi + COS_MARGIN, 1)
+    log_lobe = dr.select(c_psi > 0, (n1 - 1) * dr.log(dr.maximum(c_psi, 1e-30)), -math.inf)
+    log_cap = 2 * dr.log(s_d) - dr.log(1 + c_d)                # log(1 - cos delta)
+    return dr.select(inside, dr.log(n1) + log_lobe + log_cap, math.inf)
 
 
 def _culled(edges, i, shade, N, p, pn, nf):
@@ -417,6 +462,22 @@ def _above_edge(R, N, pa, pb, n1, front, has_spec, tol, method):
     return td, ts, ps
 
 
+def _spec_kept(has_spec, small_su, edges):
+    """(the lanes that form the current group's specular term, the lanes on which the specular
+    cull dropped it): ``has_spec`` without the lanes whose group form is :data:`SKIP`, and those
+    lanes; ``(has_spec, None)`` (the same variable, so the same kernel) where the edge buffer was
+    made with ``edge_topology.CULL_SPECULAR = False``. A dropped group contributes k_d |Td|
+    alone: no specular edge term is formed (the conditionals on it skip), its I_s is 0
+    (:func:`_close_group`, masked by it), and the shadow reservoir is offered the value with
+    I_s = 0, q = 0 and the flag that the group's specular part is not in its analytic value
+    (shadows.reservoir_step), so that the shadow estimator leaves the specular integrand out
+    for it as well (docs/design.md §4.4.3)."""
+    if not edges.get("spec_cull", False):
+        return has_spec, None
+    dropped = has_spec & (small_su == SKIP)
+    return has_spec & ~dropped, dropped
+
+
 def _no_edge(*args):
     """The edge terms of a lane behind the light or culled: 0 (what the masked forms give)."""
     return mi.Float(0), mi.Float(0), mi.Float(0)
@@ -517,16 +578,17 @@ def _adjoint_totals(edges, sb, res, x, N, R, n1, kd, ks, shade, has_spec, tol, m
         pa, pb = p + oa, p + ob
         front = go & shade & (dr.dot(-pa, nf) > 0)
         d = -nf
+        hs, dropped = _spec_kept(has_spec, small_su, edges)    # as in _edge_sums_culled
         td, ts, ps, dts = _edge_terms_tangent_n(
             front, (R, N, d, pa, pb, n1, p, pn, rho, oa, ob, small_du != 0, small_su != 0, front),
-            has_spec, tol, method)
+            hs, tol, method)
         Td += td
         Ts += ts
         Ps += ps
         Sn += dts
         acc, res, gkd, gks, gn1 = _adjoint_close(
-            last & front, acc, res, gkd, gks, gn1, Td, Ts, Ps, Sn, R, d, kd, ks, has_spec, i,
-            edges, sb, dacc, grad_rad)
+            last & front, acc, res, gkd, gks, gn1, Td, Ts, Ps, Sn, R, d, kd, ks, hs, i,
+            edges, sb, dacc, grad_rad, dropped)
         Td = dr.select(last, 0, Td)
         Ts = dr.select(last, 0, Ts)
         Ps = dr.select(last, 0, Ps)
@@ -552,18 +614,20 @@ def _edge_terms_tangent_n(front, args, has_spec, tol, method):
 
 
 def _adjoint_close(done, acc, res, gkd, gks, gn1, Td, Ts, Ps, Sn, R, d, kd, ks, has_spec, i,
-                   edges, sb, dacc, grad_rad):
+                   edges, sb, dacc, grad_rad, dropped=None):
     """:func:`_close_group` of :func:`_adjoint_totals`, with the adjoint's parts of the group
     (its docstring) added on lanes ``done``."""
     has_res, has_rad = res is not None, grad_rad is not None
+    has_drop = dropped is not None
 
-    def close(acc, res, gkd, gks, gn1, Td, Ts, Ps, Sn, R, d, kd, ks, has_spec, i, dacc):
+    def close(acc, res, gkd, gks, gn1, Td, Ts, Ps, Sn, R, d, kd, ks, has_spec, i, dacc, dropped):
         rad = mi.Color3f(dr.gather(mi.Vector3f, edges["radiance"], i))
         aTd, Is, contrib = _group_value_parts(rad, kd, ks, Td, Ts, Ps, R, d, has_spec)
         if has_res:
             res = shadows.reservoir_step(
                 res, mi.Bool(True), dr.gather(mi.UInt32, sb["gid"], i),
-                contrib, rad * kd * aTd, rad * ks * Is, Is * (0.5 / math.pi))
+                contrib, rad * kd * aTd, rad * ks * Is, Is * (0.5 / math.pi),
+                dropped=dropped if has_drop else None)
         w = dacc * rad * (0.5 / math.pi)
         if has_rad:
             dr.scatter_add(grad_rad, mi.Vector3f(dacc * (kd * aTd + ks * Is) * (0.5 / math.pi)), i)
@@ -576,7 +640,7 @@ def _adjoint_close(done, acc, res, gkd, gks, gn1, Td, Ts, Ps, Sn, R, d, kd, ks, 
     # (no None among a conditional's arguments: an absent res enters as ())
     acc, res, gkd, gks, gn1 = _if(
         done, (acc, res if has_res else (), gkd, gks, gn1, Td, Ts, Ps, Sn, R, d, kd, ks, has_spec,
-               i, dacc),
+               i, dacc, dropped if has_drop else ()),
         close, lambda acc, res, gkd, gks, gn1, *a: (acc, res, gkd, gks, gn1),
         label="hintegral_close_adjoint", both=False)
     return acc, res if has_res else None, gkd, gks, gn1
@@ -628,10 +692,12 @@ def _edge_sums_culled(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol,
         pa, pb = p + oa, p + ob
         front = go & shade & (dr.dot(-pa, nf) > 0)
         d = -nf
+        # the lanes that form the group's specular term (not where the specular cull drops it)
+        hs, dropped = _spec_kept(has_spec, small_su, edges)
         # edge terms only on lanes in front of the light (not culled)
         td, ts, ps = _if(
             front, (R, N, d, pa, pb, n1, p, pn, rho, oa, ob, small_du != 0, small_su, front),
-            lambda *a: _edge_form(*a, has_spec, tol, method), _no_edge,
+            lambda *a: _edge_form(*a, hs, tol, method), _no_edge,
             label="hintegral_edge_front")
         Td += td
         Ts += ts
@@ -640,7 +706,7 @@ def _edge_sums_culled(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol,
         # gradient would be lost, docs/design.md §9)
         rad = mi.Color3f(dr.gather(mi.Vector3f, edges["radiance"], i)) if ad else None
         acc, res = _close_group(last & front, acc, res, rad, Td, *_with_winding(Ts, Ps, small_su),
-                                R, d, kd, ks, has_spec, i, edges, sb, ad)
+                                R, d, kd, ks, hs, i, edges, sb, ad, dropped)
         Td = dr.select(last, 0, Td)
         Ts = dr.select(last, 0, Ts)
         Ps = dr.select(last, 0, Ps)
@@ -650,15 +716,17 @@ def _edge_sums_culled(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol,
     return acc, res
 
 
-def _close_group(done, acc, res, rad, Td, Ts, Ps, R, d, kd, ks, has_spec, i, edges, sb, ad):
+def _close_group(done, acc, res, rad, Td, Ts, Ps, R, d, kd, ks, has_spec, i, edges, sb, ad,
+                 dropped=None):
     """(acc, res) after the group whose last edge is ``i`` on lanes ``done``: its value
     rad (k_d |Td| + k_s I_s) / (2 pi) added to ``acc`` and offered to the shadow reservoir ``res``
     (None without shadows). Elsewhere both are kept, which is what adding 0 and offering a weight
     of 0 would give (shadows.reservoir_step leaves a reservoir as it is for w = 0). ``rad``: the
-    radiance at ``i``, or None to gather it here (primal renders)."""
-    has_res, has_rad = res is not None, rad is not None
+    radiance at ``i``, or None to gather it here (primal renders). ``dropped``: where the
+    specular cull dropped the group's specular term (None without it; :func:`_spec_kept`)."""
+    has_res, has_rad, has_drop = res is not None, rad is not None, dropped is not None
 
-    def close(acc, res, rad, Td, Ts, Ps, R, d, kd, ks, has_spec, i):
+    def close(acc, res, rad, Td, Ts, Ps, R, d, kd, ks, has_spec, i, dropped):
         if not has_rad:
             rad = mi.Color3f(dr.gather(mi.Vector3f, edges["radiance"], i))
         Is = dr.select(has_spec, close_polygon(Ts, Ps, R, d), 0)
@@ -667,26 +735,30 @@ def _close_group(done, acc, res, rad, Td, Ts, Ps, R, d, kd, ks, has_spec, i, edg
             # (detached: the light choice is part of the sampling, not differentiated)
             res = shadows.reservoir_step(
                 res, mi.Bool(True), dr.gather(mi.UInt32, sb["gid"], i),
-                *dr.detach((contrib, rad * kd * dr.abs(Td), rad * ks * Is, Is * (0.5 / math.pi))))
+                *dr.detach((contrib, rad * kd * dr.abs(Td), rad * ks * Is, Is * (0.5 / math.pi))),
+                dropped=dropped if has_drop else None)
         return acc + contrib, res
 
     # (no None among a conditional's arguments: an absent res or rad enters as ())
     both = ad or dr.grad_enabled(acc, Td, Ts, kd, ks)
     acc, res = _if(done, (acc, res if has_res else (), rad if has_rad else (),
-                          Td, Ts, Ps, R, d, kd, ks, has_spec, i),
+                          Td, Ts, Ps, R, d, kd, ks, has_spec, i, dropped if has_drop else ()),
                    close, lambda acc, res, *a: (acc, res), label="hintegral_close", both=both)
     return acc, res if has_res else None
 
 
 def _group_entry(edges, i, first, shade, state, x, N, R, n1, oa, ad):
     """(p, |p|, rho, diffuse flag, specular flag, normal, culled) of the group that edge ``i``
-    belongs to: computed on the group's first edge (:func:`_group_start`), else ``state`` kept
-    (detached); ``culled`` (UInt32) is nonzero on a first edge the lane skips."""
+    belongs to: computed on the group's first edge (:func:`_group_start`, with the specular cull
+    where ``edges["spec_cull"]``), else ``state`` kept (detached); ``culled`` (UInt32) is nonzero
+    on a first edge the lane skips."""
     one = mi.UInt32(1)
+    spec_cull = edges.get("spec_cull", False)
 
     def enter(p, pn, rho, sd, ss, nf, i, oa, x, N, R, n1):
         nf = dr.gather(mi.Vector3f, edges["normal"], i)
-        p, pn, rho, sd, ss, skip = _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=True)
+        p, pn, rho, sd, ss, skip = _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=True,
+                                                spec_cull=spec_cull)
         u = lambda f: dr.select(f, one, 0)
         return p, pn, rho, u(sd), ss, nf, u(skip)
 
@@ -899,7 +971,11 @@ def define():
             tol, method = self.tol, self.method
             sb = edges.get("shadow")
             # shadows: a reservoir picks one light by its analytic value as the loop produces it
-            res = shadows.reservoir_init(sampler.next_1d(shade)) if sb is not None else None
+            # (with the specular cull, it also keeps whether the chosen group's specular part was
+            # kept: integrator._spec_kept)
+            res = (shadows.reservoir_init(sampler.next_1d(shade),
+                                          spec_flag=edges["cull"] and edges["spec_cull"])
+                   if sb is not None else None)
 
             # --- Sum over the light edges (one symbolic loop over a flat edge buffer) ------------
             acc, res = _edge_sums(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method)

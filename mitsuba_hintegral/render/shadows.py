@@ -149,19 +149,27 @@ def shadow_buffers(plan, edges):
 #  Kernel side
 # ----------------------------------------------------------------------------------------------
 
-def reservoir_init(u):
+def reservoir_init(u, spec_flag=False):
     """Reservoir state ``(u, W, g, U, c_lobe, q)`` before the first light: the uniform ``u``, the
     running weight sum, the chosen group, its analytic value, its lobe-sampling share and the
-    lobe's mass on it."""
-    return (mi.Float(u), mi.Float(0), mi.UInt32(0), mi.Color3f(0), mi.Float(0), mi.Float(0))
+    lobe's mass on it. With ``spec_flag`` (the edge loop's specular cull,
+    ``edge_topology.CULL_SPECULAR``) a seventh entry: 1 (Float) where the chosen group's specular
+    term was dropped from its analytic value U, else 0."""
+    res = (mi.Float(u), mi.Float(0), mi.UInt32(0), mi.Color3f(0), mi.Float(0), mi.Float(0))
+    return res + (mi.Float(0),) if spec_flag else res
 
 
-def reservoir_step(res, take, g, U, diffuse, specular, q):
+def reservoir_step(res, take, g, U, diffuse, specular, q, dropped=None):
     """Offer light group ``g`` (analytic value ``U``, a Color3f, made of ``diffuse`` + ``specular``;
     ``q`` the Phong lobe's mass on it) to the reservoir on lanes ``take``; keeps it with
     probability w / (W + w), w = mean(U), and rescales the uniform so that one uniform serves
-    every light (streaming inverse CDF)."""
-    u, W, g_sel, U_sel, c_sel, q_sel = res
+    every light (streaming inverse CDF). ``dropped`` (a mask, for a reservoir made with
+    ``spec_flag``): where the specular cull left the group's specular part out of ``U`` (then
+    ``specular`` and ``q`` are 0)."""
+    if len(res) == 7:
+        u, W, g_sel, U_sel, c_sel, q_sel, s_sel = res
+    else:
+        u, W, g_sel, U_sel, c_sel, q_sel = res
     w = dr.select(take, dr.mean(U), 0)
     w = dr.maximum(w, 0)
     W1 = W + w
@@ -173,8 +181,12 @@ def reservoir_step(res, take, g, U, diffuse, specular, q):
     c = ss / dr.select(sd + ss > 0, sd + ss, 1)
     c = dr.select(ss > 0, dr.minimum(c, 1 - MIN_SOLID_ANGLE_SHARE), 0)
     q = dr.clip(q, 0, 1)
-    return (u, W1, dr.select(keep, g, g_sel), dr.select(keep, U, U_sel), dr.select(keep, c, c_sel),
-            dr.select(keep, q, q_sel))
+    out = (u, W1, dr.select(keep, g, g_sel), dr.select(keep, U, U_sel), dr.select(keep, c, c_sel),
+           dr.select(keep, q, q_sel))
+    if len(res) == 7:
+        s = mi.Float(0) if dropped is None else dr.select(dropped, mi.Float(1), mi.Float(0))
+        out += (dr.select(keep, s, s_sel),)
+    return out
 
 
 @dr.syntax
@@ -319,7 +331,7 @@ def shadow_sums(scene, sampler, si, N, R, n, kd, ks, res, K, sb, active):
     unbiased, while the K samples of one call spread over the light. The lobe's further tries
     and fallback draw from the PCG32 stream (independent of uv_k, so the tries still succeed
     with probability q each)."""
-    _, W, g, U, c_lobe, q = res
+    _, W, g, U, c_lobe, q = res[:6]
     rad = mi.Color3f(dr.gather(mi.Vector3f, sb["radiance"], g, active))
     x = si.p
     uv_pix = sampler.next_2d(active)
@@ -372,8 +384,15 @@ def shadow_correction(mode, scene, sampler, si, N, R, n, kd, ks, res, K, sb, act
 
     Differentiable with respect to the shading parameters (kd, ks, n) and the chosen light's
     radiance through the integrand g; the sampling (directions, densities, light choice) and the
-    ratio estimator's factor U_j are held fixed (docs/design.md §9)."""
-    _, W, g, U, _, _ = res
+    ratio estimator's factor U_j are held fixed (docs/design.md §9).
+
+    Where the specular cull dropped the chosen group's specular term from U_j (the reservoir's
+    seventh entry, :func:`reservoir_init`), k_s is taken as 0 for it here too: the estimate is
+    then of the occluded part of the diffuse integrand alone, unbiased for the value U_j that
+    the analytic sum actually used (docs/design.md §4.4.3)."""
+    _, W, g, U, _, _ = res[:6]
+    if len(res) == 7:
+        ks = dr.select(res[6] > 0, 0, ks)
     w = dr.mean(U)
     active = active & (W > 0) & (w > 0)
     with dr.suspend_grad():
