@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 
 from mitsuba_hintegral.kernel import grad as kgrad
+from mitsuba_hintegral.render import edge_topology
 
 from helpers import paths
 
@@ -247,9 +248,23 @@ def test_vertex_gradient_with_sphere_unshadowed_pixels(clean, p):
     _assert_close(p, ad, fd1, fd2)
 
 
+@pytest.mark.parametrize("p", SPHERE_VERTEX[:1], ids=repr)
+def test_vertex_gradient_with_sphere_without_specular_cull(clean, monkeypatch, p):
+    """The same without the specular cull (docs/design.md §4.4.3): the specular terms it drops
+    (lights far outside the sphere's lobe, many of them cut by R's horizon) are differentiated
+    too; the negative control below fails this very check."""
+    monkeypatch.setattr(edge_topology, "CULL_SPECULAR", False)
+    ad, fd1, fd2 = image_gradient_check(p, "reverse", shadows="none")
+    print(f"\n{p} reverse (shadows none, no specular cull): AD {ad:.6g}, FD {fd2:.6g} (h) / {fd1:.6g} (2h)")
+    _assert_close(p, ad, fd1, fd2)
+
+
 def test_negative_control_empty_piece_at_horizon(clean, monkeypatch):
     """The former defect put back (an empty arc piece's end pinned to the horizon, so it gets a
-    lambda1-derivative): the sphere's vertex gradient no longer matches central differences."""
+    lambda1-derivative): the sphere's vertex gradient no longer matches central differences.
+    Without the specular cull: the pieces at R's horizon belong to lights far outside the lobe,
+    whose specular terms the cull drops (no derivative of them is formed)."""
+    monkeypatch.setattr(edge_topology, "CULL_SPECULAR", False)
     true_fn = kgrad.arc_partials
 
     def pinned(n1, sigma, k, lam1, dlam, horizon, *rest):

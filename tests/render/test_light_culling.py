@@ -29,14 +29,18 @@ RES = 40
 
 
 def _pair(scene, seed=5):
-    """(culled, unculled) images of ``scene`` (numpy)."""
+    """(culled, unculled) images of ``scene`` (numpy), without the specular cull (§4.4.3, which
+    changes values within its budget: tests/render/test_specular_cull.py), so that the exactness
+    of the light cull alone is what is compared."""
     out = []
     try:
+        edge_topology.CULL_SPECULAR = False
         for cull in (True, False):
             edge_topology.CULL_LIGHTS = cull
             out.append(np.array(mi.render(scene, seed=seed, spp=1)))
     finally:
         edge_topology.CULL_LIGHTS = True
+        edge_topology.CULL_SPECULAR = True
     return out
 
 
