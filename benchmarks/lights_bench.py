@@ -20,8 +20,9 @@ minimum over the rounds, each round one frame of each back to back):
   dropped, §4.4.3).
 
 Their images are compared with the ``all_edges`` one (``identical``: culled equal bit for bit;
-``max_abs_diff``, ``spec_max_abs_diff``: the largest pixel difference, and ``spec_budget``, the
-specular cull's proven bound on it: 0.1 tol max(k_s) L_e per light, summed over the lights). The
+``max_abs_diff``, ``spec_max_abs_diff``: the largest pixel difference, and ``spec_budget``, a
+bound on it that the specular cull guarantees: 0.1 tol max(k_s) L_e Y per light, summed over the
+lights, with its yardstick Y <= 1 taken as 1 here, docs/design.md §4.4.3). The
 speed-ups are the medians over the rounds of each round's ratios (on a shared machine the load
 moves between rounds).
 
@@ -77,8 +78,9 @@ def run(quick=False):
                 s_ratios = [b / a for a, b in zip(ks["all_edges"], ks["spec_culled"])]
                 s_c_ratios = [b / a for a, b in zip(ks["culled"], ks["spec_culled"])]
                 a, b, c = (np.array(outs[k]) for k in variants)
-                # the specular cull's proven bound on a pixel's change: 0.1 tol k_s L_e per light
-                # (the room's largest k_s, each light's radiance; tol: the integrator's default)
+                # a bound on a pixel's change that the specular cull guarantees: 0.1 tol k_s L_e Y
+                # per light with Y <= 1 (the room's largest k_s, each light's radiance; tol: the
+                # integrator's default)
                 tol = getattr(scene.integrator(), "tol", 1e-5)
                 ks_max = max(v["bsdf"]["specular_reflectance"] for v in d.values()
                              if isinstance(v, dict) and v.get("bsdf", {}).get("type") == "ttphong")
@@ -135,8 +137,8 @@ def markdown(res):
              "after a warm-up): the loop that visits every edge (before), the culled loop (culled) and "
              "the culled loop with the specular cull (spec), timed back to back in each round; ratios: "
              "the medians of the rounds' ratios; `identical`: the culled image equal to before bit for "
-             "bit; spec diff: the specular cull's largest pixel change against before, and its proven "
-             "bound (0.1 tol k_s L_e per light). Load average before → after each row.", "",
+             "bit; spec diff: the specular cull's largest pixel change against before, and a bound it "
+             "guarantees (0.1 tol k_s L_e per light). Load average before → after each row.", "",
              "| res | lights | before | per light | culled | per light | spec | per light "
              "| culled/before | spec/before | spec/culled | identical | spec diff (bound) | load |",
              "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---:|---:|---:|"]

@@ -76,7 +76,10 @@ light is fully visible from every point that faces it (bit-identical to earlier 
 
 Lights that subtend little (a bulb across a room, a lamp down a street) are integrated over
 their area by a fan rule with a proven error bound where it holds, so that their float32 error
-does not grow as they shrink (docs/design.md §10); all others by the edge sum.
+does not grow as they shrink (docs/design.md §10); all others by the edge sum. A light's specular
+term is left out where a bound from its bounding sphere proves its lobe mass below 0.1 ``tol``
+(the value dropped is then at most 0.1 ``tol`` k_s L_e, docs/design.md §4.4.3;
+``edge_topology.CULL_SPECULAR = False`` keeps every term).
 
 **Differentiable** in forward and reverse mode (``mi.render`` + ``dr.backward`` / ``dr.forward``)
 with respect to the ttphong ``exponent``, ``diffuse_reflectance`` and ``specular_reflectance``, the
@@ -138,7 +141,8 @@ METHODS = ("arc", "paper")
 # edge form, the fan rule, or the lobe's frame with the R-form (docs/design.md §10.4).
 EDGE, FAN, LOBE = 0, 1, 2
 # ... or, where the specular cull drops the group's specular term on the lane (its lobe mass is
-# provably below the budget: specular_log_bound, docs/design.md §4.4.3), SKIP: no specular edge term
+# provably below the budget: specular_log_bound, specular_log_yardstick, docs/design.md §4.4.3), SKIP:
+# no specular edge term
 SKIP = 3
 RHO_FRAME = 0.15              # the lobe's frame only for lights with rho below this ...
 N_FRAME = 2.0                 # ... and n + 1 above this (n > 1: the R-form's condition, §10.5)
@@ -221,8 +225,10 @@ def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False, spec_cull=Fal
     the R-form, docs/design.md §10.4: primal renders only, see :func:`lobe_frame`; where no clip
     horizon cuts the light, rho < RHO_FRAME and n > N_FRAME - 1), else :data:`EDGE` (the
     clipped edge form); with ``spec_cull``, :data:`SKIP` where :func:`specular_log_bound` is
-    within ``edges["log_budget"]`` = log(0.1 tol) (the loop then forms no specular edge term of
-    the group on that lane: its value 0 is within 0.1 tol k_s L_e of the true one)."""
+    within ``edges["log_budget"]`` = log(0.1 tol) of the yardstick
+    (:func:`specular_log_yardstick`): the loop then forms no specular edge term of the group on
+    that lane, and its value 0 is within 0.1 tol k_s L_e min(1, 2 (1 - cos delta)) of the true
+    one (docs/design.md §4.4.3)."""
     p = (dr.gather(mi.Vector3f, edges["center"], i) - x
          + dr.gather(mi.Vector3f, edges["center_lo"], i))
     pn = dr.norm(p)
@@ -243,7 +249,8 @@ def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False, spec_cull=Fal
                 & (dr.dot(N, p) > (rho * 1.001 + 1e-6) * pn))
         form = dr.select(lobe, mi.UInt32(LOBE), form)
     if spec_cull:
-        drop = ~skip & (specular_log_bound(R, n1, p, pn, rho) <= edges["log_budget"])
+        drop = ~skip & (specular_log_bound(R, n1, p, pn, rho)
+                        <= edges["log_budget"] + specular_log_yardstick(rho))
         form = dr.select(drop, mi.UInt32(SKIP), form)
     small_s = form
     if not cull:
@@ -283,6 +290,19 @@ def specular_log_bound(R, n1, p, pn, rho):
     log_lobe = dr.select(c_psi > 0, (n1 - 1) * dr.log(dr.maximum(c_psi, 1e-30)), -math.inf)
     log_cap = 2 * dr.log(s_d) - dr.log(1 + c_d)                # log(1 - cos delta)
     return dr.select(inside, dr.log(n1) + log_lobe + log_cap, math.inf)
+
+
+def specular_log_yardstick(rho):
+    """log of the specular cull's yardstick Y = min(1, 2 (1 - cos delta)), delta = asin(rho): the
+    group is dropped where q <= 0.1 tol Y (:func:`specular_log_bound`), so that the value dropped,
+    k_s L_e q, is at most 0.1 tol k_s L_e (the largest a normalised lobe can give) and at most
+    0.1 tol k_s L_e Omega_cap / pi, a tenth of tol of what the light would give a cosine lobe of
+    albedo k_s if it filled its bounding cap (Omega_cap = 2 pi (1 - cos delta)): relative to the
+    light's size, so that a small bright light (L_e large, Omega small) keeps its highlight
+    (docs/design.md §4.4.3). 0 (Y = 1) where rho >= 1."""
+    s_d = dr.minimum(rho, 1)
+    c_d = dr.sqrt(dr.maximum(1 - s_d * s_d, 0))
+    return dr.minimum(0, math.log(2) + 2 * dr.log(s_d) - dr.log(1 + c_d))
 
 
 def _culled(edges, i, shade, N, p, pn, nf):

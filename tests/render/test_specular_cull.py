@@ -3,7 +3,9 @@
 Per lane and light group, the culled loop drops the group's specular H-integrals (keeps the
 diffuse ones) where ``integrator.specular_log_bound`` -- an upper bound of the group's normalised
 lobe mass q = (n+1)/(2 pi) int_{P, N.w >= 0, R.w >= 0} (R.w)^n dw from its bounding sphere -- is
-within log(0.1 tol). The value dropped, k_s L_e q, is then at most 0.1 tol k_s L_e.
+within 0.1 tol of the yardstick Y = min(1, 2 (1 - cos delta)) (``specular_log_yardstick``, delta
+the half-angle of the sphere's cap). The value dropped, k_s L_e q, is then at most
+0.1 tol k_s L_e Y <= 0.1 tol k_s L_e.
 
 * the bound is an upper bound: random convex and non-convex polygons, shading normals, mirror
   directions (many just outside the light's cap, where the bound is tight) and exponents
@@ -11,9 +13,11 @@ within log(0.1 tol). The value dropped, k_s L_e q, is then at most 0.1 tol k_s L
   its error bound added); negative controls: the same bound without the cap's half-angle in
   psi_min, or without the lobe's normalisation n + 1, fails somewhere;
 * where the loop's group entry drops a group on the many-light room, brute force finds
-  q <= 0.1 tol, and it drops a fair share of the (lane, group) pairs;
-* images: culled and unculled renders differ by at most 0.1 tol max(k_s) sum_j L_e,j per pixel
-  (plus float32 rounding) on the 16-light room and two shipped scenes, and the cull does change
+  q <= 0.1 tol Y, and it drops a fair share of the (lane, group) pairs;
+* images: culled and unculled renders differ by at most 0.1 tol max(k_s) sum_j L_e,j Y_j per
+  pixel (Y_j from light j's distance to the nearest other surface; plus float32 rounding) on the
+  16-light room and three shipped scenes (small_light.xml: tiny lights of radiance 1e8, where a
+  budget of 0.1 tol k_s L_e alone would drop their whole highlight), and the cull does change
   them; a cull with a budget 1e4 times too large exceeds that (negative control); the shipped
   scenes still pass their path-traced reference comparisons with the cull on;
 * shadows: the shadow estimator leaves the specular integrand out for a chosen group whose
@@ -44,7 +48,7 @@ from helpers.paths import ROOT
 TOL = 1e-5                      # the integrator's default tol (the renders below use it)
 BUDGET = 0.1 * TOL              # the cull's budget on q
 RES = 40
-SCENES = ("coloured_lights", "star_mesh")
+SCENES = ("coloured_lights", "star_mesh", "small_light")
 OFF_REFERENCE = os.path.join(ROOT, "tests", "data", "spec_cull_off.npz")
 
 
@@ -213,6 +217,18 @@ def test_negative_control_a_weaker_bound_fails(variant_llvm_ad_rgb, bound_cases,
     assert np.sum(lb < _log(q) - 1e-6) >= 3
 
 
+def _yardstick(rho):
+    """Y = min(1, 2 (1 - cos asin(rho))) in float64."""
+    rho = min(float(rho), 1.0)
+    return min(1.0, 2 * rho * rho / (1 + math.sqrt(1 - rho * rho)))
+
+
+def test_yardstick_is_the_formula(variant_llvm_ad_rgb):
+    rho = np.array([1e-6, 1e-3, 0.05, 0.3, 0.7, 0.99, 1.0, 3.0])
+    y = np.exp(np.array(integrator.specular_log_yardstick(mi.Float(rho)), dtype=np.float64))
+    assert np.allclose(y, [_yardstick(r) for r in rho], rtol=1e-5)
+
+
 def _room_edges(n_lights):
     scene = mi.load_dict(light_rooms.room(mi, n_lights, res=8))
     edges = edge_topology.gather_edges(light_shapes(scene))
@@ -253,9 +269,10 @@ def test_group_entry_drops_only_negligible_groups(clean):
         assert not np.any(drop & skip)                   # a culled light is not also dropped
         # elsewhere the form is the unculled one
         assert np.array_equal(form[~drop], np.array(out[False][4])[~drop])
+        rho = np.array(out[True][2], dtype=np.float64)
         for k in np.flatnonzero(drop)[:12]:
             q = _bruteforce_q(dict(V=A[s:e] - X[k], R=Rn[k], N=Nn[k], n=n[k]), rtol=1e-4)
-            assert q <= BUDGET, (s, k, q)
+            assert q <= BUDGET * _yardstick(rho[k]), (s, k, q)
             checked += 1
         dropped += int(drop.sum())
         live += int((~skip).sum())
@@ -280,15 +297,32 @@ def _rounding(a, b):
     return 8 * np.finfo(np.float32).eps * np.maximum(np.abs(a), np.abs(b)) + 1e-30
 
 
+def _box_distance(c, lo, hi):
+    """Distance from the point c to the box [lo, hi]."""
+    return float(np.linalg.norm(np.maximum(0, np.maximum(lo - c, c - hi))))
+
+
 def _budget(scene):
-    """0.1 tol max(k_s) sum_j max(L_e,j): the proven bound on a pixel's change (per channel)."""
-    params = mi.traverse(scene)
-    ks = max(float(np.max(np.array(params[k]))) for k in params.keys()
-             if k.endswith("specular_reflectance.value"))
-    le = sum(float(np.max(np.array(params[k]))) for k in params.keys()
-             if k.endswith("emitter.radiance") or k.endswith("emitter.radiance.value"))
-    assert ks > 0 and le > 0
-    return BUDGET * ks * le
+    """0.1 tol max(k_s) sum_j max(L_e,j) Y_j: the proven bound on a pixel's change (per channel),
+    with Y_j = min(1, 2 (1 - cos delta_j)) at light group j's smallest possible distance d_j to a
+    glossy shading point (its reference point c_j to the nearest bounding box of a shape with a
+    lobe; only those can lose a specular term): rho_j <= r_j / d_j wherever the cull acts."""
+    edges = edge_topology.gather_edges(light_shapes(scene))
+    C = np.array(edges["center"], dtype=np.float64).reshape(3, -1).T + \
+        np.array(edges["center_lo"], dtype=np.float64).reshape(3, -1).T
+    r = np.array(edges["radius"], dtype=np.float64)
+    rad = np.array(edges["radiance"], dtype=np.float64).reshape(3, -1).T
+    glossy = [o for o in scene.shapes() if o.bsdf() is not None and o.bsdf().has_attribute("exponent")]
+    ks = max(float(np.max(np.array(o.bsdf().eval_attribute_3(
+        "specular_reflectance", dr.zeros(mi.SurfaceInteraction3f))))) for o in glossy)
+    assert glossy and ks > 0
+    boxes = [(np.array(o.bbox().min), np.array(o.bbox().max)) for o in glossy]
+    total = 0.0
+    for s in np.flatnonzero(np.r_[True, edges["last_host"][:-1]]):
+        d = min(_box_distance(C[s], lo, hi) for lo, hi in boxes)
+        total += float(np.max(rad[s])) * (1.0 if d <= r[s] else _yardstick(r[s] / d))
+    assert total > 0
+    return BUDGET * ks * total
 
 
 def _scenes():
