@@ -78,7 +78,8 @@ Lights that subtend little (a bulb across a room, a lamp down a street) are inte
 their area by a fan rule with a proven error bound where it holds, so that their float32 error
 does not grow as they shrink (docs/design.md §10); all others by the edge sum. A light's specular
 term is left out where a bound from its bounding sphere proves its lobe mass below 0.1 ``tol``
-(the value dropped is then at most 0.1 ``tol`` k_s L_e, docs/design.md §4.4.3;
+times min(1, Omega_cap / pi), Omega_cap the solid angle of the sphere's cap (the value dropped is
+then at most 0.1 ``tol`` k_s L_e min(1, Omega_cap / pi), docs/design.md §4.4.3;
 ``edge_topology.CULL_SPECULAR = False`` keeps every term).
 
 **Differentiable** in forward and reverse mode (``mi.render`` + ``dr.backward`` / ``dr.forward``)

@@ -18,7 +18,8 @@ the half-angle of the sphere's cap). The value dropped, k_s L_e q, is then at mo
   pixel (Y_j from light j's distance to the nearest other surface; plus float32 rounding) on the
   16-light room and three shipped scenes (small_light.xml: tiny lights of radiance 1e8, where a
   budget of 0.1 tol k_s L_e alone would drop their whole highlight), and the cull does change
-  them; a cull with a budget 1e4 times too large exceeds that (negative control); the shipped
+  them; a cull with a budget 1e4 times too large exceeds that, and so does the absolute budget
+  0.1 tol k_s L_e without Y on small_light.xml (negative controls); the shipped
   scenes still pass their path-traced reference comparisons with the cull on;
 * shadows: the shadow estimator leaves the specular integrand out for a chosen group whose
   specular term was dropped (it is unbiased for the analytic value actually used), and the
@@ -353,6 +354,17 @@ def test_negative_control_a_too_large_budget_exceeds_it(clean, monkeypatch):
     scene = mi.load_dict(light_rooms.room(mi, 16, res=RES))
     a, b = _render(scene, integ, True), _render(scene, integ, False)
     assert np.max(np.abs(a - b) - _rounding(a, b)) > _budget(scene)
+
+
+def test_negative_control_an_absolute_budget_loses_small_highlights(clean, monkeypatch):
+    """The budget 0.1 tol k_s L_e without the cap's yardstick (Y = 1): on small_light.xml (tiny
+    lights of radiance 1e8) it drops most of the highlights, far beyond the proven budget."""
+    monkeypatch.setattr(integrator, "specular_log_yardstick", lambda rho: mi.Float(0) * rho)
+    integ = mi.load_dict({"type": "hintegral", "shadows": "none", "tol": TOL})
+    scene = reference.load_scene(paths.scene("small_light"), resolution=(RES, RES))
+    a, b = _render(scene, integ, True), _render(scene, integ, False)
+    assert np.max(np.abs(a - b)) > 1e3 * _budget(scene)
+    assert np.mean(a) < 0.9 * np.mean(b)
 
 
 def test_room_with_shadows_renders_with_the_cull(clean):
