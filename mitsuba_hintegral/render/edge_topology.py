@@ -30,6 +30,14 @@ from . import polygons
 #: ``benchmarks/lights_bench.py``, which time both in one run).
 CULL_LIGHTS = True
 
+#: Error-bounded specular cull in the culled edge loop (docs/design.md §4.4.3): per lane and light
+#: group, the specular H-integrals are skipped (the diffuse ones kept) where an upper bound of the
+#: group's normalised lobe mass q (``integrator.specular_log_bound``) is at most 0.1 tol Y,
+#: Y = min(1, 2 (1 - cos delta)) from the group's bounding cap (``specular_log_yardstick``), i.e.
+#: the dropped value is at most 0.1 tol k_s L_e Y. ``False`` restores the culled loop's images bit
+#: for bit. Only with :data:`CULL_LIGHTS` (the loop that visits every edge never drops anything).
+CULL_SPECULAR = True
+
 
 def _indices(P, loop):
     """Vertex indices of a loop's corners (rows of ``P``, matched exactly)."""
@@ -220,8 +228,8 @@ def gather(plan):
     as a Python int) and ``last_host`` (the ``last`` flags as a numpy array, for host-side
     buffers built in the same group order), ``group_radiance`` (Vector3f, one per group, in the
     same order), ``next`` (UInt32, per edge: the index of the first edge of the next group, i.e.
-    one past its group's last edge: the culling loop's jump table) and ``cull``
-    (:data:`CULL_LIGHTS` when the buffer was made).
+    one past its group's last edge: the culling loop's jump table), ``cull``
+    (:data:`CULL_LIGHTS` when the buffer was made) and ``spec_cull`` (:data:`CULL_SPECULAR` then).
     """
     d, lights = plan.device, plan.lights
     if d is None:
@@ -255,7 +263,8 @@ def gather(plan):
     return dict(a=a, b=b, center=center, center_lo=center_lo, oa=oa, ob=ob, radius=radius,
                 fan=d["fan"], oa_detached=oa_det, normal=normal, radiance=rad, last=d["last"],
                 count=dr.opaque(mi.UInt32, plan.E), E=plan.E, last_host=plan.last_host,
-                group_radiance=group_rad, next=d["next"], cull=bool(CULL_LIGHTS))
+                group_radiance=group_rad, next=d["next"], cull=bool(CULL_LIGHTS),
+                spec_cull=bool(CULL_SPECULAR))
 
 
 def gather_edges(lights):
