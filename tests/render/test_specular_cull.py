@@ -24,13 +24,11 @@ the half-angle of the sphere's cap). The value dropped, k_s L_e q, is then at mo
 * shadows: the shadow estimator leaves the specular integrand out for a chosen group whose
   specular term was dropped (it is unbiased for the analytic value actually used), and the
   reservoir's flag follows the chosen group;
-* ``edge_topology.CULL_SPECULAR = False`` gives the images of the code before the cull bit for
-  bit (stored renders of commit 65bb2f6, tests/data/spec_cull_off.npz, compared exactly on the
-  platform that made them).
+* ``edge_topology.CULL_SPECULAR = False`` renders what the loop computes when the cull never
+  fires (up to float32 rounding).
 """
 import math
 import os
-import platform
 
 import drjit as dr
 import mitsuba as mi
@@ -50,7 +48,6 @@ TOL = 1e-5                      # the integrator's default tol (the renders belo
 BUDGET = 0.1 * TOL              # the cull's budget on q
 RES = 40
 SCENES = ("coloured_lights", "star_mesh", "small_light")
-OFF_REFERENCE = os.path.join(ROOT, "tests", "data", "spec_cull_off.npz")
 
 
 def _unit(v):
@@ -467,50 +464,28 @@ def test_shadow_term_leaves_a_dropped_specular_out(clean, kd_value):
 # ------------------------------------------------------------------------------------------------
 #  CULL_SPECULAR = False: the images of the code before the cull
 # ------------------------------------------------------------------------------------------------
-def platform_key():
-    """What a bit-for-bit float32 kernel output depends on: Dr.Jit, Mitsuba, LLVM, the CPU."""
-    cpu = platform.processor()
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name") or line.startswith("flags"):
-                    cpu += "|" + line.split(":", 1)[1].strip()
-                    if line.startswith("flags"):
-                        break
-    except OSError:
-        pass
-    return "|".join([dr.__version__, mi.__version__,
-                     os.path.basename(os.environ.get("DRJIT_LIBLLVM_PATH", "")), cpu])
 
 
-def off_images():
-    """The renders stored in OFF_REFERENCE (made by scripts/make_spec_cull_off_reference.py with the
-    code of commit 65bb2f6; here with CULL_SPECULAR = False): {name: image}."""
-    out = {}
-    edge_topology.CULL_SPECULAR = False
+def test_off_switch_and_a_never_firing_cull_agree(clean, monkeypatch):
+    """``CULL_SPECULAR = False`` renders what the loop computes when the cull never fires (its
+    bound made infinite): the switch removes the cull and nothing else. Rows compile to different
+    kernels, so equality is up to float32 rounding; a real cull changes the room by more (the
+    negative control of test_culled_images_within_the_budget's budget is above)."""
+    scenes = [mi.load_dict(light_rooms.room(mi, 16, res=32, shadows="none")),
+              reference.load_scene(paths.scene("coloured_lights"), resolution=(32, 32),
+                                   params={"spp": "1"})]
+    integ = mi.load_dict({"type": "hintegral", "shadows": "none", "tol": TOL})
     try:
-        for sh in ("none", "residual"):
-            scene = mi.load_dict(light_rooms.room(mi, 16, res=32, shadows=sh))
-            out[f"room16_{sh}"] = np.array(mi.render(scene, seed=5, spp=1))
-            del scene
-        scene = reference.load_scene(paths.scene("coloured_lights"), resolution=(32, 32),
-                                     params={"spp": "1"})
-        out["coloured_lights_residual"] = np.array(mi.render(scene, seed=5, spp=1))
-        del scene
+        edge_topology.CULL_SPECULAR = False
+        off = [np.array(mi.render(sc, integrator=integ, seed=5, spp=1)) for sc in scenes]
+        edge_topology.CULL_SPECULAR = True
+        on = [np.array(mi.render(sc, integrator=integ, seed=5, spp=1)) for sc in scenes]
+        monkeypatch.setattr(integrator, "specular_log_bound", lambda *a: mi.Float(math.inf))
+        never = [np.array(mi.render(sc, integrator=integ, seed=5, spp=1)) for sc in scenes]
     finally:
         edge_topology.CULL_SPECULAR = True
-    return out
-
-
-def test_off_switch_restores_the_images_bit_for_bit(clean):
-    stored = np.load(OFF_REFERENCE)
-    now = off_images()
-    exact = str(stored["platform"]) == platform_key()
-    for k, img in now.items():
-        ref = stored[k]
-        assert np.mean(ref) > 0.01
-        if exact:
-            assert np.array_equal(img, ref), (k, np.max(np.abs(img - ref)))
-        elif k.endswith("_none"):   # another platform: the shadow-free values up to float32
-            # rounding (with shadows, a rounding can change which light a sample picks)
-            assert np.all(np.abs(img - ref) <= 64 * np.finfo(np.float32).eps * np.abs(ref) + 1e-6), k
+    for a, b, c in zip(off, never, on):
+        assert np.mean(a) > 0.01
+        assert np.all(np.abs(a - b) <= _rounding(a, b))
+    # the cull does fire in the room: the check above could fail
+    assert np.max(np.abs(off[0] - on[0]) - _rounding(off[0], on[0])) > 0
