@@ -7,6 +7,8 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
+from mitsuba_hintegral.render.edge_topology import NO_GROUP
+
 from mitsuba_hintegral import lobe_integral
 from mitsuba_hintegral.render import shadows
 from mitsuba_hintegral.render.integrator import _owned
@@ -18,7 +20,8 @@ def _sb(tris, rgb=(1.0, 1.0, 1.0)):
     V = lambda A: mi.Vector3f(*(_owned(mi.Float, A[:, j]) for j in range(3)))
     return dict(p0=V(T[:, 0]), p1=V(T[:, 1]), p2=V(T[:, 2]), first=mi.UInt32([0]),
                 count=mi.UInt32([len(T)]), radiance=V(np.array([rgb])), gid=mi.UInt32([0]),
-                max_count=len(T))
+                max_count=len(T), face_offset=mi.UInt32([NO_GROUP, NO_GROUP]),
+                face_group=mi.UInt32([NO_GROUP, NO_GROUP]))   # no light face in a scene: every hit occludes
 
 
 # An L-shaped light in the plane z = 1 (4 triangles, non-convex), facing down.

@@ -35,6 +35,8 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
+from mitsuba_hintegral.render.edge_topology import NO_GROUP
+
 from mitsuba_hintegral import reference
 from mitsuba_hintegral.analysis import compare
 from mitsuba_hintegral.io import exrio
@@ -424,7 +426,9 @@ def _shadow_setup():
     Vf = lambda A: mi.Vector3f(*(_owned(mi.Float, A[:, j]) for j in range(3)))
     sb = dict(p0=Vf(L_TRIS[:, 0]), p1=Vf(L_TRIS[:, 1]), p2=Vf(L_TRIS[:, 2]), first=mi.UInt32([0]),
               count=mi.UInt32([len(L_TRIS)]), radiance=Vf(np.array([[2.0, 2.0, 2.0]])),
-              gid=mi.UInt32([0]), max_count=len(L_TRIS))
+              gid=mi.UInt32([0]), max_count=len(L_TRIS),
+              # no light face in the scene: every hit occludes
+              face_offset=mi.UInt32([NO_GROUP, NO_GROUP]), face_group=mi.UInt32([NO_GROUP, NO_GROUP]))
     W = 1024
     rng = np.random.default_rng(2)
     xy = rng.uniform(-0.3, 1.0, size=(W, 2))
