@@ -194,7 +194,7 @@ class LightPlan:
         self.device = d
 
 
-def _per_light(lights, lid, fn):
+def _per_light(lights, lid, fn, T):
     """``fn(j, shape, mask)`` on the lanes of light ``j``, for every light, merged by ``lid``."""
     out = None
     for j, shape in enumerate(lights):
@@ -202,12 +202,6 @@ def _per_light(lights, lid, fn):
         v = fn(j, shape, mine)
         out = v if out is None else dr.select(mine, v, out)
     return out
-
-
-def gather_vertices(lights, lid, idx):
-    """Vertex ``idx[k]`` of light ``lid[k]`` (Vector3f), from the lights' current vertex buffers."""
-    verts = [dr.unravel(mi.Vector3f, s.vertex_positions_buffer()) for s in lights]
-    return _per_light(lights, lid, lambda j, s, m: dr.gather(mi.Vector3f, verts[j], idx, m))
 
 
 @dr.syntax
@@ -240,13 +234,16 @@ def gather(plan):
     d, lights = plan.device, plan.lights
     if d is None:
         return None
-    at = lambda idx: gather_vertices(lights, d["lid"], idx)
+    verts = [dr.unravel(mi.Vector3f, s.vertex_positions_buffer()) for s in lights]
+    at = lambda idx: _per_light(lights, d["lid"], lambda j, s, m: dr.gather(mi.Vector3f, verts[j], idx, m),
+                                mi.Vector3f)
     a, b = at(d["ia"]), at(d["ib"])
-    rad = _per_light(lights, d["lid"], lambda j, s, m: mi.Vector3f(_front_radiance(s.emitter())))
+    rad = _per_light(lights, d["lid"], lambda j, s, m: mi.Vector3f(_front_radiance(s.emitter())),
+                     mi.Vector3f)
     # each group's radiance, evaluated apart from the per-edge copy above (for the shadow term;
     # sharing the per-edge array lost part of the shadow term's reverse-mode gradient, Dr.Jit 1.5)
     group_rad = _per_light(lights, d["glight"],
-                           lambda j, s, m: mi.Vector3f(_front_radiance(s.emitter())))
+                           lambda j, s, m: mi.Vector3f(_front_radiance(s.emitter())), mi.Vector3f)
     with dr.suspend_grad():
         # the reference point c as two float32 parts: a corner (center) and the offset of the
         # area centroid from it (center_lo), both small roundings, so that p = c - x keeps float32

@@ -132,10 +132,13 @@ def shadow_buffers(plan, edges):
     count and radiance, and each edge's group. ``plan`` is the integrator's
     :class:`~mitsuba_hintegral.render.edge_topology.LightPlan` (made with triangles), ``edges``
     its edge buffer (each group's radiance is gathered from it, so it stays differentiable)."""
-    from .edge_topology import gather_vertices
+    from .edge_topology import _per_light
     sd = plan.device["shadow"]
     with dr.suspend_grad():
-        at = lambda idx: gather_vertices(plan.lights, sd["tlight"], idx)
+        verts = [dr.unravel(mi.Vector3f, s.vertex_positions_buffer()) for s in plan.lights]
+        at = lambda idx: _per_light(plan.lights, sd["tlight"],
+                                    lambda j, s, m: dr.gather(mi.Vector3f, verts[j], idx, m),
+                                    mi.Vector3f)
         p0, p1, p2 = at(sd["t0"]), at(sd["t1"]), at(sd["t2"])
         dr.eval(p0, p1, p2)
     return dict(p0=p0, p1=p1, p2=p2, first=sd["first"], count=sd["count"],
