@@ -56,8 +56,14 @@ MODES = (["primal"] + [f"backward:{k}" for k in SETS] + ["forward"]
 def row(mode, res, reps, package_root=None):
     """One row in this process: {kernel_s_min, wall_s_min, adjoint_s_min, peak_mb}."""
     if package_root:
+        # ahead of the checkout, which _util.setup() puts on the path where it is missing
+        sys.path.insert(0, _util.ROOT)
         sys.path.insert(0, package_root)
     dr, mi, mh = _util.setup()
+    where = os.path.dirname(os.path.dirname(os.path.abspath(mh.__file__)))
+    if where != os.path.abspath(package_root or _util.ROOT):
+        raise RuntimeError(f"grad_bench: imported mitsuba_hintegral from {where}, "
+                           f"not {package_root or _util.ROOT}")
     import numpy as np
     scene = mi.load_file(SCENE, res=res, spp=1)
     params = mi.traverse(scene)

@@ -12,8 +12,8 @@ Mitsuba's radiative-backpropagation integrators instead (docs/design.md §9):
   symbolic loop that Dr.Jit replays in reverse (its ``max_iterations`` hint), and the H-integrals
   inside it are custom ops with exact partials (:mod:`.kernel.grad`); where only n varies inside
   the loop (exponent, reflectance and radiance passes), the integrator's own adjoint of the loop
-  runs instead (:data:`EDGE_ADJOINT`, ``integrator._edge_sums_adjoint``: one detached loop, its
-  gradients handed back as scalars for ``backward_from``). There is no path state to carry from
+  runs instead (:data:`EDGE_ADJOINT`, ``integrator._edge_sums_adjoint``: one detached loop, the
+  adjoints of its inputs handed back and traversed from with the radiance's). There is no path state to carry from
   a primal pass (one bounce, no sampling), so the primal is not re-rendered.
 * forward: ``sample()`` with AD enabled, splatted, and ``dr.forward_to`` the developed image.
 
@@ -45,6 +45,11 @@ def symbolic_branches():
 # Dr.Jit's reverse-mode replay of the loop, as before (kept for comparison, docs/design.md §9.4)
 EDGE_ADJOINT = True
 
+# with EDGE_ADJOINT: also the passes in which the light geometry, N or R carry derivatives take the
+# integrator's adjoint (one loop, a local reverse pass per edge: integrator._edge_sums_adjoint);
+# False: Dr.Jit's reverse-mode replay of the loop for them (kept for comparison, design §9.4)
+EDGE_ADJOINT_GEOMETRY = True
+
 
 def edge_adjoint_weight():
     """Inside :func:`render_backward` with :data:`EDGE_ADJOINT`: the adjoint of the integrator's
@@ -52,10 +57,14 @@ def edge_adjoint_weight():
     return getattr(_state, "dacc", None)
 
 
-def add_surrogate(s):
-    """Register a scalar whose gradient the reverse pass adds to the parameters' (the edge loop's
-    hand-written adjoint, integrator._edge_sums_adjoint)."""
-    _state.surrogates.append(s)
+def add_gradient(v, g):
+    """Register the adjoint ``g`` (detached) of the AD variable ``v`` (an input of the edge loop:
+    a BSDF parameter per lane, the edge buffer's radiance, a light's vertex buffer): the reverse
+    pass accumulates it into v's gradient and traverses from v with the radiance's adjoint, in one
+    traversal (integrator._edge_sums_adjoint). No product with v and no reduction is formed, so
+    nothing of the frame is evaluated for it (a scalar surrogate sum(g * v) made Dr.Jit evaluate
+    v, and the radiance's sum the whole radiance with its shadow rays, before the traversal)."""
+    _state.surrogates.append((v, g))
 
 
 @contextlib.contextmanager
@@ -209,8 +218,12 @@ def _render_backward(integrator, scene, params, grad_in, sensor, seed, spp):
         adj = _edge_adjoint(dL) if EDGE_ADJOINT else contextlib.nullcontext([])
         with dr.resume_grad(), _symbolic_branches(), adj as surrogates:
             L, _, _ = integrator.sample(scene, sampler, ray, None, mi.Bool(True))
-            if surrogates:   # the edge loop's own adjoint (detached acc, plus these scalars)
-                dr.backward_from(dr.sum(dr.sum(mi.Spectrum(dL) * L), axis=None) + sum(surrogates))
+            if surrogates:   # the edge loop's own adjoint (detached acc, plus these adjoints)
+                for v, g in [(L, mi.Spectrum(dL))] + surrogates:
+                    if dr.grad_enabled(v):
+                        dr.accum_grad(v, g)
+                        dr.enqueue(dr.ADMode.Backward, v)
+                dr.traverse(dr.ADMode.Backward)
             else:
                 dr.backward_from(mi.Spectrum(dL) * L)
         del L, dL, ray, weight, pos, sampler

@@ -264,6 +264,7 @@ def gather(plan):
                 fan=d["fan"], oa_detached=oa_det, normal=normal, radiance=rad, last=d["last"],
                 count=dr.opaque(mi.UInt32, plan.E), E=plan.E, last_host=plan.last_host,
                 group_radiance=group_rad, next=d["next"], cull=bool(CULL_LIGHTS),
+                lights=lights, ia=d["ia"], ib=d["ib"], lid=d["lid"],
                 spec_cull=bool(CULL_SPECULAR))
 
 

@@ -1,53 +1,192 @@
-"""The edge loop's hand-written adjoint (integrator._edge_sums_adjoint, docs/design.md §9.2)
-against Dr.Jit's reverse-mode loop replay (``adjoint.EDGE_ADJOINT = False``): the same parameter
-gradients for the exponent with both reflectances and the radiance at once, and the hand-written
-path is the one taken. Its agreement with central differences is tests/render/test_image_grad.py's
-(the exponent rows, and the wrong-n-partial negative control, run through it)."""
+"""The edge loop's hand-written adjoints (integrator._edge_sums_adjoint, docs/design.md §9.4)
+against Dr.Jit's reverse-mode loop replay, which they replace in ``render_backward``:
+
+* the tangent form (``adjoint.EDGE_ADJOINT = False`` for the replay): the same parameter
+  gradients for the exponent with both reflectances and the radiance at once;
+* the local-reverse form, for passes in which the light geometry carries derivatives
+  (``adjoint.EDGE_ADJOINT_GEOMETRY = False`` for the replay): the same gradients for a
+  rectangle's translation, alone and with every material and radiance parameter, and for an
+  L-shaped mesh light's vertices next to a glossy sphere (shadows on);
+* its premise, that a light group's signed sums Td and Ts - winding have the sign
+  ``integrator.ORIENTATION`` on every lane in front of it, counted on every closed (lane, group)
+  pair of four scenes (one, one mesh and sixteen lights, and a small light);
+* negative control: the opposite sign makes the geometry gradients disagree with the replay.
+
+Their agreement with central differences is tests/render/test_image_grad.py's (the exponent rows
+and light-vertex rows run through them)."""
 import pathlib
 
 import drjit as dr
 import mitsuba as mi
 import numpy as np
+import pytest
 
 from mitsuba_hintegral.render import adjoint, integrator
 
-from helpers import paths
+from helpers import light_rooms, paths
 
 ROOT = pathlib.Path(paths.ROOT)
 SUFFIXES = ("exponent", "diffuse_reflectance.value", "specular_reflectance.value",
             "emitter.radiance")
 
 
-def _grads(hand):
-    scene = mi.load_file(str(ROOT / "scenes" / "plane_rect.xml"), res=24, spp=1)
-    params = mi.traverse(scene)
-    # (in SUFFIXES' order: the keys' object-id prefixes differ between loads)
-    keys = [k for suffix in SUFFIXES for k in params.keys() if k.endswith(suffix)]
+def _keys(params, suffixes):
+    # (in the suffixes' order: the keys' object-id prefixes differ between loads)
+    return [k for suffix in suffixes for k in params.keys() if k.endswith(suffix)]
+
+
+_INTEGRATOR = {}   # id(scene) -> the integrator of a scene made without one
+
+
+def _backward(scene, params, keys, flags, move=None):
+    """Gradients of a weighted image sum for ``keys`` (and the translation theta of the light
+    ``move``, a to_world or vertex_positions key), with the adjoint flags ``flags`` set."""
+    theta = mi.Float(0.0)
+    dr.enable_grad(theta)
     for k in keys:
         dr.enable_grad(params[k])
+    if move is not None:
+        x0 = type(params[move])(params[move])
+        if move.endswith("to_world"):
+            params[move] = mi.Transform4f().translate(mi.Vector3f(0.3, 0.5, 0.2) * theta) @ x0
+        else:
+            P = dr.unravel(mi.Point3f, x0)
+            params[move] = dr.ravel(P + mi.Vector3f(0.3, -0.2, 0.4) * theta)
     params.update()
-    old = adjoint.EDGE_ADJOINT
-    adjoint.EDGE_ADJOINT = hand
+    old = adjoint.EDGE_ADJOINT, adjoint.EDGE_ADJOINT_GEOMETRY
+    adjoint.EDGE_ADJOINT, adjoint.EDGE_ADJOINT_GEOMETRY = flags
     try:
-        img = mi.render(scene, params, seed=3, seed_grad=7)
+        img = mi.render(scene, params, seed=3, seed_grad=7, integrator=_INTEGRATOR.get(id(scene)))
         W = dr.linspace(mi.Float, 0.5, 1.5, dr.width(img.array))
         dr.backward(dr.sum(img.array * W, axis=None))
     finally:
-        adjoint.EDGE_ADJOINT = old
-    return [np.ravel(np.array(dr.grad(params[k]), dtype=np.float64)) for k in keys]
+        adjoint.EDGE_ADJOINT, adjoint.EDGE_ADJOINT_GEOMETRY = old
+    out = [np.ravel(np.array(dr.grad(params[k]), dtype=np.float64)) for k in keys]
+    if move is not None:
+        out.append(np.array([dr.grad(theta)[0]], dtype=np.float64))
+        params[move] = x0
+    for k in keys:
+        dr.disable_grad(params[k])
+    params.update()
+    return out
 
 
-def test_hand_adjoint_matches_loop_replay(clean, monkeypatch):
+def _plane_rect():
+    scene = mi.load_file(str(ROOT / "scenes" / "plane_rect.xml"), res=24, spp=1)
+    return scene, mi.traverse(scene)
+
+
+def _light_key(params, suffix):
+    light = [k.split("emitter.radiance")[0] for k in params.keys() if "emitter.radiance" in k]
+    return light[0] + suffix
+
+
+def _counting(monkeypatch):
     calls = []
     real = integrator._edge_sums_adjoint
     monkeypatch.setattr(integrator, "_edge_sums_adjoint",
-                        lambda *a: calls.append(1) or real(*a))
-    hand = _grads(True)
-    assert calls, "the hand-written adjoint was not used"
+                        lambda *a, **kw: calls.append(kw.get("local_reverse", False)) or real(*a, **kw))
+    return calls
+
+
+def test_hand_adjoint_matches_loop_replay(clean, monkeypatch):
+    calls = _counting(monkeypatch)
+    scene, params = _plane_rect()
+    keys = _keys(params, SUFFIXES)
+    hand = _backward(scene, params, keys, (True, True))
+    assert calls == [False], "the tangent form of the hand-written adjoint was not used"
     calls.clear()
-    replay = _grads(False)
+    replay = _backward(scene, params, keys, (False, True))
     assert not calls
     assert len(hand) == len(SUFFIXES)
     for h, r in zip(hand, replay):
         assert np.all(np.abs(r) > 0)
         np.testing.assert_allclose(h, r, rtol=2e-5)
+
+
+def _mesh_scene():
+    from test_image_grad import _integrator, _mesh_scene as make  # the gradient tests' scene
+    scene = make()
+    _INTEGRATOR[id(scene)] = _integrator()
+    return scene, mi.traverse(scene)
+
+
+@pytest.mark.parametrize("case", ["rect_translation", "rect_all", "mesh_vertices"])
+def test_local_reverse_matches_loop_replay(clean, monkeypatch, case):
+    calls = _counting(monkeypatch)
+    if case.startswith("rect"):
+        scene, params = _plane_rect()
+        keys = _keys(params, SUFFIXES) if case == "rect_all" else []
+        move = _light_key(params, "to_world")
+    else:
+        scene, params = _mesh_scene()
+        keys = [k for k in _keys(params, ("exponent", "reflectance.value", "radiance.value"))
+                if not k.startswith("light.bsdf")]   # (the light's own BSDF is never seen)
+        move = [k for k in params.keys() if k.endswith("vertex_positions") and "light" in k][0]
+    hand = _backward(scene, params, keys, (True, True), move)
+    assert calls == [True], "the local-reverse adjoint was not used"
+    calls.clear()
+    replay = _backward(scene, params, keys, (True, False), move)
+    assert not any(calls)
+    assert len(hand) == len(keys) + 1
+    for k, h, r in zip(keys + [move], hand, replay):
+        assert np.all(np.abs(r) > 0), (k, r)
+        # the exponent's gradient is a small difference of pixels' contributions of both signs
+        # (on plane_rect their absolute sum is 86x the result): its float32 rounding, which the
+        # two loops accumulate in different orders, is relative to that sum
+        atol = 3e-5 * _abs_sum(scene, params, k) if k.endswith("exponent") else 0
+        np.testing.assert_allclose(h, r, rtol=3e-5, atol=atol)
+
+
+def _abs_sum(scene, params, key):
+    """sum over pixels of |W d(image)/d(key)| (forward mode, a scalar key): the scale of the
+    float32 rounding of the loss gradient of :func:`_backward`."""
+    dr.enable_grad(params[key])
+    params.update()
+    img = mi.render(scene, params, seed=3, seed_grad=7, integrator=_INTEGRATOR.get(id(scene)))
+    dr.forward(params[key])
+    W = dr.linspace(mi.Float, 0.5, 1.5, dr.width(img.array))
+    out = float(dr.sum(dr.abs(dr.grad(img).array * W), axis=None)[0])
+    dr.disable_grad(params[key])
+    params.update()
+    return out
+
+
+def test_negative_control_wrong_orientation(clean, monkeypatch):
+    scene, params = _plane_rect()
+    move = _light_key(params, "to_world")
+    replay = _backward(scene, params, [], (True, False), move)[0]
+    monkeypatch.setattr(integrator, "ORIENTATION", -integrator.ORIENTATION)
+    wrong = _backward(scene, params, [], (True, True), move)[0]
+    assert not np.allclose(wrong, replay, rtol=0.1)
+
+
+def _room():
+    scene = mi.load_dict(light_rooms.room(mi, 16, res=24, shadows="residual"))
+    return scene, mi.traverse(scene)
+
+
+def _small_light():
+    scene = mi.load_file(str(ROOT / "scenes" / "small_light.xml"), res=24, spp=1)
+    return scene, mi.traverse(scene)
+
+
+def _first_light(params):
+    """A key that moves a light: its to_world or its vertex_positions."""
+    for suffix in ("to_world", "vertex_positions"):
+        ks = [k for k in params.keys() if k.endswith(suffix)
+              and _light_key(params, "").split(".")[0] in k]
+        if ks:
+            return ks[0]
+    raise AssertionError(list(params.keys()))
+
+
+@pytest.mark.parametrize("make", [_plane_rect, _mesh_scene, _room, _small_light],
+                         ids=["plane_rect", "mesh", "room16", "small_light"])
+def test_orientation_of_every_closed_group(clean, monkeypatch, make):
+    scene, params = make()
+    check = {"floor": 1e-6}
+    monkeypatch.setattr(integrator, "SIGN_CHECK", check)
+    _backward(scene, params, [], (True, True), _first_light(params))
+    assert check["lanes"] > 100
+    assert check["wrong"] == 0, check
