@@ -33,8 +33,8 @@ tol = 1e-8 (K: dL/dalpha, J: dL/dn; the J row is set by n = 1 at the horizon):
 
 ORDER = 20 leaves a factor 28 to the 1e-6 target (used for tol < 1e-7); coarser kernel
 tolerances use fewer nodes and a larger cut (``RULES``: 6, 8, 12 nodes), each within 10 tol. For short intervals (dlambda sqrt(n+1) <= 1)
-dL/dsigma's end terms nearly cancel, and it is integrated directly instead (8 nodes,
-:func:`_dsigma_direct`). Every loop here runs on detached values, so AD never sees it.
+dL/dsigma's end terms nearly cancel, and it is integrated directly instead (4, 5 or 8 nodes by
+tol, ``DIRECT_RULES``, :func:`_dsigma_direct`; K is then not integrated on those lanes). Every loop here runs on detached values, so AD never sees it.
 
 Two ways of attaching the partials: :func:`linear_op`, a ``dr.CustomOp`` (used by ``L`` and
 ``L_arc``), and :func:`linear_attach`, plain arithmetic with detached partials (used inside the
@@ -55,6 +55,20 @@ CUT = 1e-13         # relative cut of y^(n+1) on the interval (tol < 1e-7)
 RULES = ((1e-4, 6, 1e-5), (1e-6, 8, 1e-6), (1e-7, 12, 1e-8), (0.0, ORDER, CUT))
 
 
+# (smallest tol, nodes) of the direct dL/dsigma rule on short intervals (:func:`_dsigma_direct`):
+# its worst error over the short rows of the Float64 reference is 4.2e-5, 5.9e-7, 1.3e-7, 5.7e-9
+# for 3, 4, 5, 8 nodes (measured), i.e. <= tol / 1.7 at every level (the partials' bound is 10 tol)
+DIRECT_RULES = ((1e-6, 4), (1e-7, 5), (0.0, 8))
+
+
+def direct_order(tol):
+    """Nodes of :func:`_dsigma_direct` for kernel tolerance ``tol``."""
+    for t, order in DIRECT_RULES:
+        if tol >= t * (1 - 1e-9):
+            return order
+    return DIRECT_RULES[-1][1]
+
+
 def rule(tol):
     """(nodes, cut) of the moment quadrature for kernel tolerance ``tol``."""
     for t, order, cut in RULES:
@@ -69,10 +83,10 @@ def _safe_pow(base_log, e):
     return dr.select(ok, dr.exp(e * dr.select(ok, base_log, 0)), 0)
 
 
-def moments(n1, sigma, k, lam1, dlam, order=ORDER, cut=CUT):
+def moments(n1, sigma, k, lam1, dlam, order=ORDER, cut=CUT, want_J=True, active=True):
     """(K, J): K = int y^(n+1) dlambda and J = (sigma/2) int y^(n+1) ell(D) dlambda over
     [lam1, lam1 + dlam] (see the module docstring). Detached inputs; a symbolic loop of ``order``
-    iterations."""
+    iterations on the lanes ``active``; without ``want_J``, J is 0 (not integrated)."""
     T = type(sigma)
     UInt = dr.uint32_array_t(T)
     m = n1 * 0.5
@@ -85,7 +99,7 @@ def moments(n1, sigma, k, lam1, dlam, order=ORDER, cut=CUT):
     hi = 2 * dr.asin(dr.sqrt(dr.clip(one_minus * 0.5, 0, 1)))
     h = dr.clip(hi - lam1, 0, dlam)
     h = dr.select(dlam <= hi - lam1, dlam, h)   # keep a tiny dlam exact
-    active = h > 0
+    active = (h > 0) & active
     M = dr.select(active, UInt(order), UInt(0))   # idle lanes skip the loop
     base = gauss.offset(UInt(order), False)
     nodes, weights = gauss.tables(T)
@@ -97,6 +111,8 @@ def moments(n1, sigma, k, lam1, dlam, order=ORDER, cut=CUT):
         sl, cl = dr.sincos(lam1 + h * t)
         D, lp = _D_log(sig2, k2, k, sl, cl)
         yn = _safe_pow(lp, m)                # y^(n+1) = (1 - D)^m
+        if not want_J:
+            return i + 1, dr.fma(w, yn, K), J
         tiny = D > 1e-30
         ellD = dr.select(tiny, -lp / dr.select(tiny, D, 1), 1)
         ellD = dr.select(yn > 0, ellD, 0)    # 0 * inf at y = 0
@@ -181,15 +197,18 @@ def arc_partials(n1, sigma, k, lam1, dlam, horizon, tol=1e-8, need=(True, True, 
     S2, sc2, _ = _S_end(m, sigma, k, lam1 + dlam, horizon)
     if not (need_n or need_sigma):
         return zero, zero, -sigma * S1, sigma * S2
-    K, J = moments(n1, sigma, k, lam1, dlam, *rule(tol))
+    # short intervals: dL/dsigma's end terms nearly cancel; its own integrand is integrated
+    # instead (and K, which serves nothing else there, is not, unless n needs J)
+    short = dlam * dr.sqrt(n1) <= 1
+    K, J = moments(n1, sigma, k, lam1, dlam, *rule(tol), want_J=need_n,
+                   active=True if (need_n or not need_sigma) else ~short)
     if not need_sigma:
         return J, zero, -sigma * S1, sigma * S2
     d_sigma = _over_k(n1, K, k, 2) + S1 * sc1 - S2 * sc2
     # k = 0 (sigma = 1): K / k^2 -> int cos^2 for n = 1 only, where L = sigma (lambda2 - lambda1)
     d_sigma = dr.select((k <= 0) & (n1 == 2), dlam, d_sigma)
-    # short intervals: the end terms nearly cancel; integrate dL/dsigma's own integrand instead
-    short = dlam * dr.sqrt(n1) <= 1
-    d_sigma = dr.select(short, _dsigma_direct(n1, sigma, k, lam1, dlam, short), d_sigma)
+    d_sigma = dr.select(short, _dsigma_direct(n1, sigma, k, lam1, dlam, short, direct_order(tol)),
+                        d_sigma)
     return J, d_sigma, -sigma * S1, sigma * S2
 
 
