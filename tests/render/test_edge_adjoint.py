@@ -5,8 +5,9 @@ against Dr.Jit's reverse-mode loop replay, which they replace in ``render_backwa
   gradients for the exponent with both reflectances and the radiance at once;
 * the local-reverse form, for passes in which the light geometry carries derivatives
   (``adjoint.EDGE_ADJOINT_GEOMETRY = False`` for the replay): the same gradients for a
-  rectangle's translation, alone and with every material and radiance parameter, and for an
-  L-shaped mesh light's vertices next to a glossy sphere (shadows on);
+  rectangle's translation, alone and with every material and radiance parameter, for an
+  L-shaped mesh light's vertices next to a glossy sphere (shadows on), and for one light of a
+  room with sixteen;
 * its premise, that a light group's signed sums Td and Ts - winding have the sign
   ``integrator.ORIENTATION`` on every lane in front of it, counted on every closed (lane, group)
   pair of four scenes (one, one mesh and sixteen lights, and a small light);
@@ -111,10 +112,14 @@ def _mesh_scene():
     return scene, mi.traverse(scene)
 
 
-@pytest.mark.parametrize("case", ["rect_translation", "rect_all", "mesh_vertices"])
+@pytest.mark.parametrize("case", ["rect_translation", "rect_all", "mesh_vertices", "room_light"])
 def test_local_reverse_matches_loop_replay(clean, monkeypatch, case):
     calls = _counting(monkeypatch)
-    if case.startswith("rect"):
+    if case == "room_light":   # one light of sixteen: the vertex gradient of that light only
+        scene, params = _room()
+        keys = []
+        move = "light5.to_world"
+    elif case.startswith("rect"):
         scene, params = _plane_rect()
         keys = _keys(params, SUFFIXES) if case == "rect_all" else []
         move = _light_key(params, "to_world")
