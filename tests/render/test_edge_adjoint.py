@@ -10,7 +10,8 @@ against Dr.Jit's reverse-mode loop replay, which they replace in ``render_backwa
   room with sixteen;
 * its premise, that a light group's signed sums Td and Ts - winding have the sign
   ``integrator.ORIENTATION`` on every lane in front of it, counted on every closed (lane, group)
-  pair of four scenes (one, one mesh and sixteen lights, and a small light);
+  pair of six scenes (one, one mesh and sixteen lights, a small light, a mesh light with
+  ``flip_normals`` and a mirrored rectangle, whose emitting sides are not their windings');
 * negative control: the opposite sign makes the geometry gradients disagree with the replay.
 
 Their agreement with central differences is tests/render/test_image_grad.py's (the exponent rows
@@ -176,6 +177,33 @@ def _small_light():
     return scene, mi.traverse(scene)
 
 
+def _turned(kind):
+    """A glossy floor under a light whose emitting side is not its winding's: a star mesh with
+    ``flip_normals`` (its winding faces up, it emits down) or a rectangle mirrored by a negative
+    scale (its normal turned down, its winding not)."""
+    T = mi.ScalarTransform4f
+    if kind == "star_flipped":
+        light = {"type": "ply", "filename": str(ROOT / "scenes" / "meshes" / "star.ply"),
+                 "face_normals": True, "flip_normals": True,
+                 "to_world": T().translate([0.1, 0.2, 1.5]).scale(0.5)}
+    else:
+        light = {"type": "rectangle", "to_world": T().translate([0.1, 0.2, 1.5]).scale([0.5, 0.4, -1])}
+    light["emitter"] = {"type": "ttarea", "radiance": 3.0}
+    scene = mi.load_dict({
+        "type": "scene",
+        "integrator": {"type": "hintegral", "shadows": "residual"},
+        "sensor": {"type": "perspective", "fov": 50,
+                   "to_world": T().look_at(origin=[0, -3, 2.5], target=[0, 0, 0], up=[0, 0, 1]),
+                   "film": {"type": "hdrfilm", "width": 24, "height": 24,
+                            "rfilter": {"type": "box"}},
+                   "sampler": {"type": "independent", "sample_count": 1}},
+        "floor": {"type": "rectangle", "to_world": T().scale(3),
+                  "bsdf": {"type": "ttphong", "exponent": 30.0, "specular_reflectance": 0.3,
+                           "diffuse_reflectance": {"type": "rgb", "value": [0.5, 0.4, 0.3]}}},
+        "light": light})
+    return scene, mi.traverse(scene)
+
+
 def _first_light(params):
     """A key that moves a light: its to_world or its vertex_positions."""
     for suffix in ("to_world", "vertex_positions"):
@@ -186,8 +214,10 @@ def _first_light(params):
     raise AssertionError(list(params.keys()))
 
 
-@pytest.mark.parametrize("make", [_plane_rect, _mesh_scene, _room, _small_light],
-                         ids=["plane_rect", "mesh", "room16", "small_light"])
+@pytest.mark.parametrize("make", [_plane_rect, _mesh_scene, _room, _small_light,
+                                  lambda: _turned("star_flipped"), lambda: _turned("rect_mirrored")],
+                         ids=["plane_rect", "mesh", "room16", "small_light", "star_flipped",
+                              "rect_mirrored"])
 def test_orientation_of_every_closed_group(clean, monkeypatch, make):
     scene, params = make()
     check = {"floor": 1e-6}
