@@ -7,14 +7,18 @@ Mitsuba's radiative-backpropagation integrators instead (docs/design.md §9):
 
 * reverse: the adjoint radiance per camera sample, dL = d(loss)/d(L), is obtained by
   differentiating only the splatting step (film block + develop) against the image gradient;
-  then ``sample()`` runs once more with AD enabled and ``dr.backward_from(dL * L)`` pushes dL into
-  the scene parameters. The AD graph is one sample's worth of kernel per lane: the edge loop is a
-  symbolic loop that Dr.Jit replays in reverse (its ``max_iterations`` hint), and the H-integrals
-  inside it are custom ops with exact partials (:mod:`.kernel.grad`); where only n varies inside
-  the loop (exponent, reflectance and radiance passes), the integrator's own adjoint of the loop
-  runs instead (:data:`EDGE_ADJOINT`, ``integrator._edge_sums_adjoint``: one detached loop, the
-  adjoints of its inputs handed back and traversed from with the radiance's). There is no path state to carry from
-  a primal pass (one bounce, no sampling), so the primal is not re-rendered.
+  then ``sample()`` runs once more with AD enabled and the traversal from its radiance with
+  gradient dL pushes dL into the scene parameters. Inside ``sample()`` the edge loop runs the
+  integrator's own adjoint (:data:`EDGE_ADJOINT`, ``integrator._edge_sums_adjoint``): one detached
+  loop that forms the values and the adjoints of the loop's inputs (BSDF parameters, radiance,
+  the lights' vertex buffers, N, R), which it hands back (:func:`add_gradient`) to be traversed
+  from with the radiance's; the edge terms' derivatives come from a forward tangent in n
+  (passes where only n varies inside the loop) or a reverse pass of each edge alone (light
+  geometry, N, R), through the H-integrals' exact partials (:mod:`.kernel.grad`). No loop
+  trajectory is recorded and replayed (:data:`EDGE_ADJOINT_GEOMETRY` = False keeps Dr.Jit's
+  reverse-mode replay of the symbolic loop, with its ``max_iterations`` hint, for the geometry
+  passes). There is no path state to carry from a primal pass (one bounce, no sampling), so the
+  primal is not re-rendered.
 * forward: ``sample()`` with AD enabled, splatted, and ``dr.forward_to`` the developed image.
 
 The rays are generated exactly as Mitsuba's ``SamplingIntegrator::render`` generates them (same
