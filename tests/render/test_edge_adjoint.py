@@ -5,7 +5,7 @@ against Dr.Jit's reverse-mode loop replay, which they replace in ``render_backwa
   gradients for the exponent with both reflectances and the radiance at once;
 * the local-reverse form, for passes in which the light geometry carries derivatives
   (``adjoint.EDGE_ADJOINT_GEOMETRY = False`` for the replay): the same gradients for a
-  rectangle's translation, alone and with every material and radiance parameter, for an
+  rectangle's translation with every material and radiance parameter, for an
   L-shaped mesh light's vertices next to a glossy sphere (shadows on), and for one light of a
   room with sixteen;
 * its premise, that a light group's signed sums Td and Ts - winding have the sign
@@ -113,8 +113,10 @@ def _mesh_scene():
     return scene, mi.traverse(scene)
 
 
-@pytest.mark.parametrize("case", ["rect_translation", "rect_all", "mesh_vertices", "room_light"])
+@pytest.mark.parametrize("case", ["rect_all", "mesh_vertices", "room_light"])
 def test_local_reverse_matches_loop_replay(clean, monkeypatch, case):
+    """The local reverse against the replay; its orientation premise counted on the same pass
+    (:func:`test_orientation_of_every_closed_group` for other scenes)."""
     calls = _counting(monkeypatch)
     if case == "room_light":   # one light of sixteen: the vertex gradient of that light only
         scene, params = _room()
@@ -129,8 +131,12 @@ def test_local_reverse_matches_loop_replay(clean, monkeypatch, case):
         keys = [k for k in _keys(params, ("exponent", "reflectance.value", "radiance.value"))
                 if not k.startswith("light.bsdf")]   # (the light's own BSDF is never seen)
         move = [k for k in params.keys() if k.endswith("vertex_positions") and "light" in k][0]
+    check = {"floor": 1e-6}
+    monkeypatch.setattr(integrator, "SIGN_CHECK", check)
     hand = _backward(scene, params, keys, (True, True), move)
+    monkeypatch.setattr(integrator, "SIGN_CHECK", None)
     assert calls == [True], "the local-reverse adjoint was not used"
+    assert check["lanes"] > 100 and check["wrong"] == 0, check
     calls.clear()
     replay = _backward(scene, params, keys, (True, False), move)
     assert not any(calls)
@@ -144,18 +150,21 @@ def test_local_reverse_matches_loop_replay(clean, monkeypatch, case):
         np.testing.assert_allclose(h, r, rtol=3e-5, atol=atol)
 
 
-def _abs_sum(scene, params, key):
-    """sum over pixels of |W d(image)/d(key)| (forward mode, a scalar key): the scale of the
-    float32 rounding of the loss gradient of :func:`_backward`."""
-    dr.enable_grad(params[key])
+def _abs_sum(scene, params, key, h=0.5):
+    """sum over pixels of |W d(image)/d(key)| (a scalar key), by central differences of two
+    primal renders: the scale of the float32 rounding of the loss gradient of :func:`_backward`
+    (a tolerance's scale, so the differences' own error, a few per cent, does not matter)."""
+    x0 = type(params[key])(params[key])
+    imgs = []
+    for d in (h, -h):
+        params[key] = x0 + d
+        params.update()
+        imgs.append(np.array(mi.render(scene, params, seed=7,
+                                       integrator=_INTEGRATOR.get(id(scene))), dtype=np.float64))
+    params[key] = x0
     params.update()
-    img = mi.render(scene, params, seed=3, seed_grad=7, integrator=_INTEGRATOR.get(id(scene)))
-    dr.forward(params[key])
-    W = dr.linspace(mi.Float, 0.5, 1.5, dr.width(img.array))
-    out = float(dr.sum(dr.abs(dr.grad(img).array * W), axis=None)[0])
-    dr.disable_grad(params[key])
-    params.update()
-    return out
+    W = np.linspace(0.5, 1.5, imgs[0].size).reshape(imgs[0].shape)
+    return float(np.sum(np.abs(W * (imgs[0] - imgs[1]) / (2 * h))))
 
 
 def test_negative_control_wrong_orientation(clean, monkeypatch):
@@ -214,10 +223,9 @@ def _first_light(params):
     raise AssertionError(list(params.keys()))
 
 
-@pytest.mark.parametrize("make", [_plane_rect, _mesh_scene, _room, _small_light,
-                                  lambda: _turned("star_flipped"), lambda: _turned("rect_mirrored")],
-                         ids=["plane_rect", "mesh", "room16", "small_light", "star_flipped",
-                              "rect_mirrored"])
+@pytest.mark.parametrize("make", [_small_light, lambda: _turned("star_flipped"),
+                                  lambda: _turned("rect_mirrored")],
+                         ids=["small_light", "star_flipped", "rect_mirrored"])
 def test_orientation_of_every_closed_group(clean, monkeypatch, make):
     scene, params = make()
     check = {"floor": 1e-6}
