@@ -229,7 +229,9 @@ def gather(plan):
     buffers built in the same group order), ``group_radiance`` (Vector3f, one per group, in the
     same order), ``next`` (UInt32, per edge: the index of the first edge of the next group, i.e.
     one past its group's last edge: the culling loop's jump table), ``cull``
-    (:data:`CULL_LIGHTS` when the buffer was made) and ``spec_cull`` (:data:`CULL_SPECULAR` then).
+    (:data:`CULL_LIGHTS` when the buffer was made), ``spec_cull`` (:data:`CULL_SPECULAR` then),
+    ``lights`` (the shapes) and, per edge, ``ia``, ``ib``, ``lid`` (the endpoints' vertex indices and
+    the light: where the reverse-mode adjoint puts the endpoints' gradients).
     """
     d, lights = plan.device, plan.lights
     if d is None:

@@ -219,15 +219,22 @@ def arc_terms(s, k, la, delta, n1, tol, ok, method='arc', rest=None):
     return sgn * (L_in + below), sgn * span_all, R_e, c_e
 
 
+def closed_sum(T_sum, Phi_sum, A, d):
+    """The signed sum whose magnitude :func:`close_polygon` returns: T_sum less the winding where
+    the polygon contains -A (its sign is the boundary's orientation about A)."""
+    winding = dr.round(Phi_sum * (0.5 / math.pi)) * (2 * math.pi)
+    return T_sum - dr.select(dr.dot(d, A) < 0, winding, 0)
+
+
 def close_polygon(T_sum, Phi_sum, A, d):
     """(n+1) * lobe integral from the sums of T_e and Phi_e over a closed boundary.
 
     The edge sum integrates from each boundary point outward in polar coordinates about A; a
     polygon containing -A (the azimuth sum is +-2 pi and the polygon lies on -A's side of the
-    origin, d.A < 0) needs its winding subtracted. ``d``: a direction with P inside d.w > 0.
+    origin, d.A < 0) needs its winding subtracted (:func:`closed_sum`). ``d``: a direction with P
+    inside d.w > 0.
     """
-    winding = dr.round(Phi_sum * (0.5 / math.pi)) * (2 * math.pi)
-    return dr.abs(T_sum - dr.select(dr.dot(d, A) < 0, winding, 0))
+    return dr.abs(closed_sum(T_sum, Phi_sum, A, d))
 
 
 def horizon_center(N, d):

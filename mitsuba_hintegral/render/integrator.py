@@ -133,7 +133,7 @@ from ..kernel import gauss
 from ..kernel._jit import shared_opaques
 from ..kernel.arc import level
 from . import adjoint, edge_topology, fallback, shadows, small_light
-from .geometry import (NO_REST, clipped_edge_terms, close_polygon, edge_lambert, edge_term,
+from .geometry import (NO_REST, clipped_edge_terms, close_polygon, closed_sum, edge_lambert, edge_term,
                        horizon_center)
 from .scene_support import light_shapes
 
@@ -514,14 +514,11 @@ def _edge_sums(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method
     # the hand-written adjoints of the reverse pass (docs/design.md §9.4): where n is the only
     # edge-level input with derivatives, one loop with a forward tangent in n; where the light
     # geometry (oa, ob), N or R carry derivatives, one loop with a local reverse pass per edge
-    if dacc is not None and edges.get("cull", False) and adjoint.EDGE_ADJOINT_GEOMETRY and \
-            dr.grad_enabled(edges["oa"], edges["ob"], N, R):
-        return _edge_sums_adjoint(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method,
-                                  dacc, local_reverse=True)
-    if (dacc is not None and edges.get("cull", False) and dr.grad_enabled(n1)
-            and not dr.grad_enabled(edges["oa"], edges["ob"], N, R)):
-        return _edge_sums_adjoint(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method,
-                                  dacc)
+    if dacc is not None and edges.get("cull", False):
+        geometry = dr.grad_enabled(edges["oa"], edges["ob"], N, R)
+        if geometry and adjoint.EDGE_ADJOINT_GEOMETRY or not geometry and dr.grad_enabled(n1):
+            return _edge_sums_adjoint(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol,
+                                      method, dacc, local_reverse=geometry)
     fn = _edge_sums_culled if edges.get("cull", False) else _edge_sums_unculled
     with lobe_frame(not dr.grad_enabled(edges["oa"], edges["ob"], n1, N, R)):
         return fn(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method)
@@ -675,8 +672,8 @@ def _adjoint_totals(edges, sb, res, x, N, R, n1, kd, ks, shade, has_spec, tol, m
             ws = dr.select(hs, dr.sum(w * ks), 0)
             td, ts, ps, g = _edge_terms_reverse(front, args, hs, tol, method, wd, ws, need)
             if dr.hint(goa is not None, mode="scalar"):
-                dr.scatter_add(goa, g[0], i, front, mode=dr.ReduceMode.Local)
-                dr.scatter_add(gob, g[1], i, front, mode=dr.ReduceMode.Local)
+                dr.scatter_add(goa, g[0], i, front)
+                dr.scatter_add(gob, g[1], i, front)
             if dr.hint(need["n1"], mode="scalar"):
                 gn1 += g[2]
             if dr.hint(gN is not None, mode="scalar"):
@@ -710,9 +707,7 @@ def _count_signs(wrong, done, Td, Ts, Ps, R, d, hs, floor):
     """:data:`SIGN_CHECK`'s counts on the lanes ``done`` (a group closed there): all of them, and
     those with Td > floor or (with a specular term) Ts - winding > floor (the sign opposite to
     the adjoint's s = -1)."""
-    winding = dr.round(Ps * (0.5 / math.pi)) * (2 * math.pi)
-    s = Ts - dr.select(dr.dot(d, R) < 0, winding, 0)
-    bad = (Td > floor) | (hs & (s > floor))
+    bad = (Td > floor) | (hs & (closed_sum(Ts, Ps, R, d) > floor))
     dr.scatter_add(wrong, mi.UInt32(1), 0, done)
     dr.scatter_add(wrong, mi.UInt32(1), 1, done & bad)
 
@@ -775,12 +770,10 @@ def _adjoint_close(done, acc, res, gkd, gks, gn1, Td, Ts, Ps, Sn, R, d, kd, ks, 
         w = dacc * rad * (0.5 / math.pi)
         if has_rad:
             dr.scatter_add(grad_rad, mi.Vector3f(dacc * (kd * aTd + ks * Is) * (0.5 / math.pi)), i)
-        # dI_s/dTs = sign(Ts - winding), the winding as geometry.close_polygon forms it
-        winding = dr.round(Ps * (0.5 / math.pi)) * (2 * math.pi)
-        s = Ts - dr.select(dr.dot(d, R) < 0, winding, 0)
-        dIs = dr.select(has_spec, dr.select(s >= 0, Sn, -Sn), 0)
         if tangent:
-            gn1 = gn1 + dr.sum(w * ks) * dIs
+            # dI_s/dTs = sign(Ts - winding), I_s = |closed_sum| (geometry.close_polygon)
+            s = closed_sum(Ts, Ps, R, d)
+            gn1 = gn1 + dr.sum(w * ks) * dr.select(has_spec, dr.select(s >= 0, Sn, -Sn), 0)
         return acc + contrib, res, gkd + w * aTd, gks + w * Is, gn1
 
     # (no None among a conditional's arguments: an absent res enters as ())
