@@ -37,6 +37,7 @@ def _keys(params, suffixes):
     return [k for suffix in suffixes for k in params.keys() if k.endswith(suffix)]
 
 
+VERTEX_MOTION = (0.3, -0.2, 0.4)   # a mesh light's translation, per unit theta
 _INTEGRATOR = {}   # id(scene) -> the integrator of a scene made without one
 
 
@@ -51,9 +52,10 @@ def _backward(scene, params, keys, flags, move=None):
         x0 = type(params[move])(params[move])
         if move.endswith("to_world"):
             params[move] = mi.Transform4f().translate(mi.Vector3f(0.3, 0.5, 0.2) * theta) @ x0
-        else:
+        else:   # x0 a leaf too: the per-vertex gradients that theta's sums
+            dr.enable_grad(x0)
             P = dr.unravel(mi.Point3f, x0)
-            params[move] = dr.ravel(P + mi.Vector3f(0.3, -0.2, 0.4) * theta)
+            params[move] = dr.ravel(P + mi.Vector3f(*VERTEX_MOTION) * theta)
     params.update()
     old = adjoint.EDGE_ADJOINT, adjoint.EDGE_ADJOINT_GEOMETRY
     adjoint.EDGE_ADJOINT, adjoint.EDGE_ADJOINT_GEOMETRY = flags
@@ -66,6 +68,9 @@ def _backward(scene, params, keys, flags, move=None):
     out = [np.ravel(np.array(dr.grad(params[k]), dtype=np.float64)) for k in keys]
     if move is not None:
         out.append(np.array([dr.grad(theta)[0]], dtype=np.float64))
+        if not move.endswith("to_world"):
+            out.append(np.array(dr.grad(x0), dtype=np.float64).reshape(-1, 3))
+            x0 = dr.detach(x0)
         params[move] = x0
     for k in keys:
         dr.disable_grad(params[k])
@@ -140,13 +145,22 @@ def test_local_reverse_matches_loop_replay(clean, monkeypatch, case):
     calls.clear()
     replay = _backward(scene, params, keys, (True, False), move)
     assert not any(calls)
+    if not move.endswith("to_world"):
+        # a translation's gradient is a sum of the vertices' of both signs (140x the result for
+        # the L-shaped light): the vertices' gradients are compared, and the sum's rounding
+        # scaled by the absolute sum of their terms
+        gh, gr = hand.pop(), replay.pop()
+        np.testing.assert_allclose(gh, gr, rtol=3e-5, atol=3e-5 * np.max(np.abs(gr)))
+        terms = np.sum(np.abs(gr @ np.array(VERTEX_MOTION)))
+        assert terms > 10 * abs(replay[-1][0]), terms   # (else the scale would not be needed)
     assert len(hand) == len(keys) + 1
     for k, h, r in zip(keys + [move], hand, replay):
         assert np.all(np.abs(r) > 0), (k, r)
         # the exponent's gradient is a small difference of pixels' contributions of both signs
         # (on plane_rect their absolute sum is 86x the result): its float32 rounding, which the
         # two loops accumulate in different orders, is relative to that sum
-        atol = 3e-5 * _abs_sum(scene, params, k) if k.endswith("exponent") else 0
+        atol = (3e-5 * _abs_sum(scene, params, k) if k.endswith("exponent") else
+                3e-5 * terms if k == move and not move.endswith("to_world") else 0)
         np.testing.assert_allclose(h, r, rtol=3e-5, atol=atol)
 
 
