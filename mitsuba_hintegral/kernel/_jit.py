@@ -6,9 +6,10 @@ near 0 and exp(x) - 1 elsewhere. Both are accurate to a few ulp in float32 and f
 against numpy: expm1 2.3e-7 / 3.4e-16 relative).
 
 The ``*_fast`` functions, ``sin_arc`` and ``atan2_q1`` are the Float32 versions the arc kernel
-evaluates (docs/design.md §2.10): polynomials after integer range reduction on the float's bits,
-no division where the general function has one; values only (bit operations do not
-differentiate). For Float64 they return the general functions.
+and the R-form's quadrature (``render/small_light.rest``) evaluate (docs/design.md §2.10,
+§10.5): polynomials after integer range reduction on the float's bits, no division where the
+general function has one; values only (bit operations do not differentiate). For Float64 they
+return the general functions.
 """
 import contextlib
 import threading
@@ -171,6 +172,22 @@ def expm1_fast(x):
     p = _horner(_EXPM1_P, r) * r
     s = dr.reinterpret_array(T, dr.uint32_array_t(T)(dr.int32_array_t(T)(kf) + 127) << 23)
     return dr.fma(s, p, s - 1)
+
+
+def exp_fast(x):
+    """exp(x) for x <= 0 (Float32; dr.exp otherwise): 0 below -87 (where float32's normal range
+    ends; the callers' integrands are then negligible), else x = k log 2 + r, |r| <= log(2)/2
+    (Cody-Waite), exp(x) = 2^k (1 + r P(r)) with :func:`expm1_fast`'s polynomial and 2^k formed
+    from its bits: relative error a few ulp wherever the result is normal. Not differentiable
+    (bit operations): values only."""
+    if not _is_f32(x):
+        return dr.exp(x)
+    T = type(x)
+    xc = dr.clip(x, -87.0, 0.0)
+    kf = dr.round(xc * (1 / 0.6931471805599453))
+    r = dr.fma(kf, -_LN2_LO, dr.fma(kf, -_LN2_HI, xc))
+    s = dr.reinterpret_array(T, dr.uint32_array_t(T)(dr.int32_array_t(T)(kf) + 127) << 23)
+    return dr.select(x < -87.0, 0, s * dr.fma(_horner(_EXPM1_P, r), r, 1))
 
 
 def sin_arc(x):

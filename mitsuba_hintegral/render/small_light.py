@@ -49,7 +49,7 @@ import math
 import drjit as dr
 import numpy as np
 
-from ..kernel._jit import log1p
+from ..kernel._jit import exp_fast, log1p, log1p_fast, sin_arc
 
 Q = 4                         # Gauss-Legendre points per direction
 DEGREE = 2 * Q - 2            # total polynomial degree the fan rule integrates exactly
@@ -235,12 +235,16 @@ def rest(n1, sigma, k, lam1, dlam):
     h = dr.maximum(dr.minimum(dlam, lam_t - lam1), 0)
     m = 0.5 * n1
     k2, sig2 = k * k, sigma * sigma
+    # in Float32 without derivatives, the nodes' functions are the arc kernel's polynomial ones
+    # (the nodes lie in [0, pi/2]; values only), else the general ones
+    fast = not dr.grad_enabled(n1, sigma, k, lam1, dlam)
+    sin, exp, log1p_ = (sin_arc, exp_fast, log1p_fast) if fast else (dr.sin, dr.exp, log1p)
     acc = T(0)
     for t, w in REST_RULE:
-        sl = dr.sin(dr.fma(h, t, lam1))
+        sl = sin(dr.fma(h, t, lam1))
         # (the floor keeps 1/D^2 finite for AD; where the R-form is used D >= ~1.39/(n+1))
         D = dr.clip(dr.fma(k2, sl * sl, sig2), 1e-12, 1 - 2 ** -23)
-        acc = dr.fma(w, dr.exp(m * log1p(-D)) / D, acc)
+        acc = dr.fma(w, exp(m * log1p_(-D)) / D, acc)
     return sigma * h * acc
 
 

@@ -110,3 +110,18 @@ def test_atan2_q1(rng):
     assert np.all(got[~ok] == 0)                               # atan2(0, x) = atan2(0, 0) = 0
     assert got[-4] == np.float32(math.pi / 2)
 
+
+
+def test_exp_fast(rng):
+    """exp_fast on x <= 0 (the R-form's integrand, render/small_light.rest): relative error a few
+    ulp wherever exp(x) is a normal float32, 0 below -87."""
+    x = _f32(np.concatenate([-np.exp(rng.uniform(math.log(1e-12), math.log(87), 400_000)),
+                             [0.0, -0.34657, -0.5, -86.99]]))
+    ref = np.exp(x.astype(np.float64))
+    X = mi.Float(x)
+    new, old = _rel(_jit.exp_fast(X), ref), _rel(dr.exp(X), ref)
+    assert new <= max(1.5 * old, 4 * U), (new, old)
+    assert np.all(np.asarray(_jit.exp_fast(mi.Float([-87.5, -1e3, -np.inf]))) == 0)
+    # Float64: dr.exp itself
+    X64 = mi.Float64(x.astype(np.float64))
+    assert np.array_equal(np.asarray(_jit.exp_fast(X64)), np.asarray(dr.exp(X64)))
