@@ -217,7 +217,7 @@ def _if(cond, args, true_fn, false_fn, label, both=None):
     return dr.if_stmt(args=args, cond=cond, true_fn=true_fn, false_fn=false_fn, label=label)
 
 
-def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False, spec_cull=False):
+def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False, spec_cull=False, has_spec=None):
     """(p, |p|, rho, fan rule for the diffuse term, the specular term's form) of the light group
     starting at edge ``i``: p = c - x from c = center + center_lo (rounded about once, however
     large |x| is), rho = radius / |p|; with ``cull``, also whether the group cannot reach the
@@ -230,7 +230,10 @@ def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False, spec_cull=Fal
     within ``edges["log_budget"]`` = log(0.1 tol) of the yardstick
     (:func:`specular_log_yardstick`): the loop then forms no specular edge term of the group on
     that lane, and its value 0 is within 0.1 tol k_s L_e min(1, 2 (1 - cos delta)) of the true
-    one (docs/design.md §4.4.3)."""
+    one (docs/design.md §4.4.3). The bound is formed only on the lanes ``has_spec`` (None: all),
+    in a conditional: lanes without a specular term never read their form's SKIP (it decides
+    nothing else: their n + 1 = 2 keeps them off the LOBE form), so packets of diffuse surfaces
+    skip its logarithms."""
     p = (dr.gather(mi.Vector3f, edges["center"], i) - x
          + dr.gather(mi.Vector3f, edges["center_lo"], i))
     pn = dr.norm(p)
@@ -251,8 +254,10 @@ def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False, spec_cull=Fal
                 & (dr.dot(N, p) > (rho * 1.001 + 1e-6) * pn))
         form = dr.select(lobe, mi.UInt32(LOBE), form)
     if spec_cull:
-        drop = ~skip & (specular_log_bound(R, n1, p, pn, rho)
-                        <= edges["log_budget"] + specular_log_yardstick(rho))
+        drop = _if(~skip if has_spec is None else has_spec & ~skip, (R, n1, p, pn, rho),
+                   lambda R, n1, p, pn, rho: (specular_log_bound(R, n1, p, pn, rho)
+                                              <= edges["log_budget"] + specular_log_yardstick(rho)),
+                   lambda R, n1, p, pn, rho: mi.Bool(False), label="hintegral_spec_cull")
         form = dr.select(drop, mi.UInt32(SKIP), form)
     small_s = form
     if not cull:
@@ -658,7 +663,7 @@ def _adjoint_totals(edges, sb, res, x, N, R, n1, kd, ks, shade, has_spec, tol, m
         last = dr.gather(mi.Bool, edges["last"], i)
         p, pn, rho, small_du, small_su, nf, skip = _group_entry(
             edges, i, first_u != 0, shade, (p, pn, rho, small_du, small_su, nf),
-            x, N, R, n1, oa, False)
+            x, N, R, n1, oa, False, has_spec)
         go = skip == 0
         pa, pb = p + oa, p + ob
         front = go & shade & (dr.dot(-pa, nf) > 0)
@@ -826,7 +831,7 @@ def _edge_sums_culled(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol,
         # choose the forms (every derivative flows through oa, ob, n1, N and R)
         p, pn, rho, small_du, small_su, nf, skip = _group_entry(
             edges, i, first_u != 0, shade, (p, pn, rho, small_du, small_su, nf),
-            *dr.detach((x, N, R, n1, oa)), ad)
+            *dr.detach((x, N, R, n1, oa)), ad, has_spec)
         go = skip == 0
         pa, pb = p + oa, p + ob
         front = go & shade & (dr.dot(-pa, nf) > 0)
@@ -886,24 +891,25 @@ def _close_group(done, acc, res, rad, Td, Ts, Ps, R, d, kd, ks, has_spec, i, edg
     return acc, res if has_res else None
 
 
-def _group_entry(edges, i, first, shade, state, x, N, R, n1, oa, ad):
+def _group_entry(edges, i, first, shade, state, x, N, R, n1, oa, ad, has_spec):
     """(p, |p|, rho, diffuse flag, specular flag, normal, culled) of the group that edge ``i``
     belongs to: computed on the group's first edge (:func:`_group_start`, with the specular cull
     where ``edges["spec_cull"]``), else ``state`` kept (detached); ``culled`` (UInt32) is nonzero
-    on a first edge the lane skips."""
+    on a first edge the lane skips. ``has_spec``: the lanes with a specular term (the specular
+    cull's bound is formed on those only)."""
     one = mi.UInt32(1)
     spec_cull = edges.get("spec_cull", False)
 
-    def enter(p, pn, rho, sd, ss, nf, i, oa, x, N, R, n1):
+    def enter(p, pn, rho, sd, ss, nf, i, oa, x, N, R, n1, has_spec):
         nf = dr.gather(mi.Vector3f, edges["normal"], i)
         p, pn, rho, sd, ss, skip = _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=True,
-                                                spec_cull=spec_cull)
+                                                spec_cull=spec_cull, has_spec=has_spec)
         u = lambda f: dr.select(f, one, 0)
         return p, pn, rho, u(sd), ss, nf, u(skip)
 
     with dr.suspend_grad():
         # (see _if: differentiated renders evaluate both branches)
-        return _if(first, tuple(state) + (i, oa, x, N, R, n1), enter,
+        return _if(first, tuple(state) + (i, oa, x, N, R, n1, has_spec), enter,
                    lambda p, pn, rho, sd, ss, nf, *a: (p, pn, rho, sd, ss, nf, mi.UInt32(0)),
                    label="hintegral_group", both=ad)
 
