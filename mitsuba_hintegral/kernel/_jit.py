@@ -206,6 +206,24 @@ _ATAN_P = (0.999999997262452, -0.3333327781016174, 0.19998113816710564, -0.14260
 _HALF_PI_HI, _HALF_PI_LO = 1.5707963705062866, -4.371139006309477e-08
 
 
+#: pi as float32(pi) plus the (negative) remainder.
+_PI_HI, _PI_LO = 3.1415927410125732, -8.742278012618954e-08
+
+
+def atan2_hp(y, x):
+    """atan2(y, x) for y >= 0 (the upper half-plane; Float32, dr.atan2 otherwise); 0 for (0, 0)
+    and for x = -0.
+
+    :func:`atan2_q1` of (y, |x|), and pi minus it where x < 0 (pi in two parts): about 1.5e-7
+    relative, where Dr.Jit's float32 atan2 errs by 8e-7 (and needed a Newton step, a sincos and
+    a division, to reach 2e-7). Built of min/max, one division, a polynomial and selects, so it
+    is differentiable (its derivative that of the polynomial: a few 1e-7 relative)."""
+    if not _is_f32(x):
+        return dr.atan2(y, x)
+    r = atan2_q1(y, dr.abs(x))
+    return dr.select(x < 0, (_PI_HI - r) + _PI_LO, r)
+
+
 def atan2_q1(y, x):
     """atan2(y, x) for y, x >= 0 (the first quadrant; Float32, dr.atan2 otherwise); 0 for (0, 0).
 

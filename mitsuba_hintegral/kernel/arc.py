@@ -32,7 +32,7 @@ import math
 import drjit as dr
 
 from . import arc_rule, gauss
-from ._jit import array2_t, atan2_q1, expm1, expm1_fast, log1p, log1p_fast, opaque, sin_arc
+from ._jit import array2_t, atan2_hp, atan2_q1, expm1, expm1_fast, log1p, log1p_fast, opaque, sin_arc
 
 TOL_MIN, TOL_MAX = arc_rule.LEVELS[-1], arc_rule.LEVELS[0]
 _NX = max(len(r) for r in arc_rule.GENERAL + arc_rule.SYMMETRIC
@@ -68,20 +68,16 @@ def S_fast(m, D):
 
 
 def atan2(y, x):
-    """atan2 for y >= 0, with one Newton step in float32.
+    """atan2 for y >= 0; in float32 by :func:`._jit.atan2_hp` (a polynomial, 1.5e-7).
 
     Dr.Jit 1.5's float32 atan2 is off by up to 8e-7 (relative; sin/cos are within 1.2e-7), which
-    alone would exceed tol = 1e-6. theta += (y cos theta - x sin theta) / (x cos theta + y sin theta)
-    brings it to 2e-7. Float64 is returned as is. atan2(0, 0) is evaluated as atan2(0, 1) (the
-    same value, 0) so that its AD derivative is finite.
+    alone would exceed tol = 1e-6; a Newton step (a sincos and a division) brought it to 2e-7,
+    the polynomial is as accurate at a third of the work (docs/design.md §2.10). Float64 is
+    Dr.Jit's atan2. atan2(0, 0) is evaluated as atan2(0, 1) (the same value, 0) so that its AD
+    derivative is finite.
     """
     x = dr.select((x == 0) & (y == 0), 1, x)
-    t = dr.atan2(y, x)
-    if dr.type_v(type(t)) != dr.VarType.Float32:
-        return t
-    s, c = dr.sincos(t)
-    den = dr.fma(x, c, y * s)
-    return dr.select(den > 0, t + dr.fma(y, c, -x * s) / dr.select(den > 0, den, 1), t)
+    return atan2_hp(y, x)
 
 
 def phi_span(sigma, cos_a, sin_a, cos_b, sin_b, sin_ba):

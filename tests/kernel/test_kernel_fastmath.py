@@ -125,3 +125,29 @@ def test_exp_fast(rng):
     # Float64: dr.exp itself
     X64 = mi.Float64(x.astype(np.float64))
     assert np.array_equal(np.asarray(_jit.exp_fast(X64)), np.asarray(dr.exp(X64)))
+
+
+def test_atan2_hp(rng):
+    """The upper half-plane (y >= 0, x of either sign): kernel/arc.atan2's float32 function."""
+    y = _f32(np.exp(rng.uniform(math.log(1e-30), math.log(1e3), 400_000)))
+    x = _f32(np.exp(rng.uniform(math.log(1e-30), math.log(1e3), 400_000))
+             * rng.choice([-1.0, 1.0], 400_000))
+    y = np.concatenate([y, _f32([0.0, 0.0, 1.0, 1.0, 1e-30])])
+    x = np.concatenate([x, _f32([0.0, -0.0, -1e-30, 1e-30, -1.0])])
+    ref = np.arctan2(y.astype(np.float64), x.astype(np.float64))
+    got = np.asarray(_jit.atan2_hp(mi.Float(y), mi.Float(x)), dtype=np.float64)
+    ok = y > 0
+    new = _rel(got[ok], ref[ok])
+    old = _rel(np.asarray(dr.atan2(mi.Float(y), mi.Float(x)))[ok], ref[ok])
+    assert new <= 4 * U and new < old, (new, old)
+    assert np.all(got[~ok] == 0)                      # atan2(0, x >= 0) = 0, also for x = -0
+    # differentiable: d/dy atan2(y, x) = x / (x^2 + y^2), within a few 1e-7 of it (arguments
+    # of moderate size: the derivative of the extreme ones overflows float32)
+    yy = _f32(np.exp(rng.uniform(math.log(1e-3), math.log(1e3), 4000)))
+    xx = _f32(np.exp(rng.uniform(math.log(1e-3), math.log(1e3), 4000)) * rng.choice([-1.0, 1.0], 4000))
+    Y, X = mi.Float(yy), mi.Float(xx)
+    dr.enable_grad(Y)
+    dr.backward(_jit.atan2_hp(Y, X))
+    d = np.asarray(dr.grad(Y), dtype=np.float64)
+    yy, xx = yy.astype(np.float64), xx.astype(np.float64)
+    np.testing.assert_allclose(d, xx / (xx * xx + yy * yy), rtol=2e-6)
