@@ -46,5 +46,9 @@ def test_shadowed_render_independent_of_shape_order(clean):
     assert _light_x(a.shapes()) != _light_x(b.shapes())
     ia = np.array(mi.render(a, seed=5))
     ib = np.array(mi.render(b, seed=5))
-    assert np.array_equal(ia, ib)
+    # equal up to the film's own float32 atomics, whose order between threads differs from run to
+    # run (docs/design.md §5.14; bit equality failed once in a loaded suite run): a light picked
+    # differently by the shadow term's reservoir changes its pixels by the estimator's noise,
+    # percents at 8 spp
+    np.testing.assert_allclose(ia, ib, rtol=1e-5, atol=1e-6 * float(np.max(ia)))
     assert _light_x(emitting_shapes(a)) == _light_x(emitting_shapes(b))
