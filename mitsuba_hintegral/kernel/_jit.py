@@ -198,6 +198,16 @@ def sin_arc(x):
     return _horner(_SIN_P, x * x) * x
 
 
+def sincos_arc(x):
+    """(sin x, cos x) for x in [-pi/2, pi/2] (Float32; dr.sincos otherwise): :func:`sin_arc` of x
+    and of pi/2 - |x|, the difference formed with pi/2 in two parts (exact for |x| >= pi/4 by
+    Sterbenz' lemma, so cos keeps its relative accuracy near pi/2). Slightly outside the range
+    (by rounding) cos comes out slightly negative; callers clamp it where that matters."""
+    if not _is_f32(x):
+        return dr.sincos(x)
+    return sin_arc(x), sin_arc((_HALF_PI_HI - dr.abs(x)) + _HALF_PI_LO)
+
+
 #: atan(t) = t P(t^2) on [0, 1], degree 9 in t^2: 2.7e-9 relative.
 _ATAN_P = (0.999999997262452, -0.3333327781016174, 0.19998113816710564, -0.14260397268123992,
            0.10934244482929471, -0.08355089535148227, 0.057178735769592606, -0.030438526008674194,

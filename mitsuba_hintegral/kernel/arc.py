@@ -32,7 +32,8 @@ import math
 import drjit as dr
 
 from . import arc_rule, gauss
-from ._jit import array2_t, atan2_hp, atan2_q1, expm1, expm1_fast, log1p, log1p_fast, opaque, sin_arc
+from ._jit import (array2_t, atan2_hp, atan2_q1, expm1, expm1_fast, log1p, log1p_fast, opaque,
+                   sin_arc, sincos_arc)
 
 TOL_MIN, TOL_MAX = arc_rule.LEVELS[-1], arc_rule.LEVELS[0]
 _NX = max(len(r) for r in arc_rule.GENERAL + arc_rule.SYMMETRIC
@@ -113,8 +114,11 @@ def arc_core(n1, sigma, k, lam1, dlam, dphi=None, tol=1e-5, horizon=None):
     lam2 = lam1 + dlam
     if horizon is None:
         horizon = lam2 >= T(math.pi / 2)
-    s1, c1 = dr.sincos(lam1)
-    s2, c2 = dr.sincos(lam2)
+    # the polynomial sine and cosine in float32 (docs/design.md §2.10), on [0, pi/2]: an empty
+    # interval may start beyond pi/2 (an edge wholly below the lobe's horizon); its value, 0,
+    # does not depend on them, and a lane ending past pi/2 is a horizon lane (s2, c2 = 1, 0)
+    s1, c1 = sincos_arc(dr.clip(lam1, 0, T(math.pi / 2)))
+    s2, c2 = sincos_arc(dr.clip(lam2, 0, T(math.pi / 2)))
     return arc_core_sc(n1, sigma, k, lam1, dlam, s1, c1, s2, c2, dphi, tol, horizon)
 
 
@@ -174,7 +178,7 @@ def arc_core_sc(n1, sigma, k, lam1, dlam, s1, c1, s2, c2, dphi, tol, horizon):
     ss = dr.select(trivial, s1, sc)
     # both atan2 arguments >= 0 where the span is used: the first-quadrant polynomial atan2
     # (values only; the renderer's AD never reaches this, docs/design.md §9)
-    span = atan2_q1(sigma * dr.sin(dr.select(trivial, dlam, dlam - (lamc - lam1))),
+    span = atan2_q1(sigma * sin_arc(dr.select(trivial, dlam, dlam - (lamc - lam1))),
                     sigma * sigma * cs * c2 + ss * s2)
     L = sigma * h * acc + dr.select(cut, span, 0)
     L = dr.select(exact1, sigma * dlam, L)

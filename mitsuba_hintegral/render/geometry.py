@@ -28,6 +28,7 @@ import math
 import drjit as dr
 
 from ..errors import ParameterError
+from ..kernel._jit import sincos_arc
 from ..kernel.arc import atan2, phi_span
 from ..kernel.grad import any_grad, arc_core_ad
 
@@ -136,8 +137,8 @@ def _spans(sigma, la, lb, u1, u2, delta, inside):
     sa, ca = dr.sincos(la)
     sb, cb = dr.sincos(lb)
     span_all = phi_span(sigma, ca, sa, cb, sb, dr.sin(delta))
-    s1, c1 = dr.sincos(u1)
-    s2, c2 = dr.sincos(u2)
+    s1, c1 = sincos_arc(u1)              # (u1, u2 in [-pi/2, pi/2]: the polynomial ones in float32)
+    s2, c2 = sincos_arc(u2)
     span_in = dr.select(inside, phi_span(sigma, c1, s1, c2, s2, dr.sin(u2 - u1)), 0)
     # No part below the horizon: 0 exactly (span_all - span_in would leave u * span_all).
     full = (la >= -HALF_PI) & (lb <= HALF_PI)
@@ -162,7 +163,7 @@ def arc_rest(s, k, la, delta, n1, tol, ok, rest, rest_c, method='arc'):
     sigma = dr.minimum(dr.abs(s), 1)
     lb, u1, u2, inside, straddle, p_lo, p_hi, q_hi = _arc_parts(la, delta, ok)
     near = dr.select(straddle, 0, p_lo)           # the inside part's point nearest A
-    kc = k * dr.cos(near)
+    kc = k * sincos_arc(near)[1]
     c_e = dr.select(inside & (kc > 0), dr.exp(n1 * dr.log(dr.select(kc > 0, kc, 1))), 0)
     span_all, below = _spans(sigma, la, lb, u1, u2, delta, inside)
     dlam = dr.select(inside, p_hi - p_lo, 0)
@@ -213,7 +214,7 @@ def arc_terms(s, k, la, delta, n1, tol, ok, method='arc', rest=None):
         R_in = rest(n1, sigma, k, p_lo, dr.select(inside, p_hi - p_lo, 0))
         R_in += dr.select(inside & straddle, rest(n1, sigma, k, T(0), q_hi), 0)
         near = dr.select(straddle, 0, p_lo)           # the inside part's point nearest A
-        kc = k * dr.cos(near)
+        kc = k * sincos_arc(near)[1]
         c_e = dr.select(inside & (kc > 0), dr.exp(n1 * dr.log(dr.select(kc > 0, kc, 1))), 0)
         R_e = sgn * dr.select(inside, R_in, 0)
     return sgn * (L_in + below), sgn * span_all, R_e, c_e

@@ -49,7 +49,7 @@ import math
 import drjit as dr
 import numpy as np
 
-from ..kernel._jit import exp_fast, log1p, log1p_fast, sin_arc
+from ..kernel._jit import atan2_q1, exp_fast, log1p, log1p_fast, sin_arc, sincos_arc
 
 Q = 4                         # Gauss-Legendre points per direction
 DEGREE = 2 * Q - 2            # total polynomial degree the fan rule integrates exactly
@@ -226,19 +226,19 @@ def rest(n1, sigma, k, lam1, dlam):
     azimuth span <= pi); Gauss-Legendre on two graded panels of [lam1, lam_t] (design §10.5).
     """
     T = type(n1)
-    s1, c1 = dr.sincos(lam1)
+    # in Float32 without derivatives, the functions are the arc kernel's polynomial ones (lam1
+    # and the nodes lie in [0, pi/2]; values only), else the general ones
+    fast = not dr.grad_enabled(n1, sigma, k, lam1, dlam)
+    sin, exp, log1p_ = (sin_arc, exp_fast, log1p_fast) if fast else (dr.sin, dr.exp, log1p)
+    s1, c1 = sincos_arc(lam1) if fast else dr.sincos(lam1)
     q = REST_Q / n1
     # sin^2(lam_t) = 1 - cos^2(lam1) e^(-2q) = s1^2 - c1^2 expm1(-2q), without cancellation
     from ..kernel._jit import expm1
     st2 = dr.fma(s1, s1, -c1 * c1 * expm1(-2 * q))
-    lam_t = dr.atan2(dr.sqrt(dr.maximum(st2, 0)), c1 * dr.exp(-q))
+    lam_t = (atan2_q1 if fast else dr.atan2)(dr.sqrt(dr.maximum(st2, 0)), c1 * exp(-q))
     h = dr.maximum(dr.minimum(dlam, lam_t - lam1), 0)
     m = 0.5 * n1
     k2, sig2 = k * k, sigma * sigma
-    # in Float32 without derivatives, the nodes' functions are the arc kernel's polynomial ones
-    # (the nodes lie in [0, pi/2]; values only), else the general ones
-    fast = not dr.grad_enabled(n1, sigma, k, lam1, dlam)
-    sin, exp, log1p_ = (sin_arc, exp_fast, log1p_fast) if fast else (dr.sin, dr.exp, log1p)
     acc = T(0)
     for t, w in REST_RULE:
         sl = sin(dr.fma(h, t, lam1))

@@ -151,3 +151,20 @@ def test_atan2_hp(rng):
     d = np.asarray(dr.grad(Y), dtype=np.float64)
     yy, xx = yy.astype(np.float64), xx.astype(np.float64)
     np.testing.assert_allclose(d, xx / (xx * xx + yy * yy), rtol=2e-6)
+
+
+def test_sincos_arc(rng):
+    """sin and cos on [-pi/2, pi/2] (kernel/arc.arc_core's lambda1, lambda2): cos keeps its
+    relative accuracy up to pi/2, where it vanishes."""
+    x = _f32(np.concatenate([rng.uniform(-math.pi / 2, math.pi / 2, 400_000),
+                             math.pi / 2 - np.exp(rng.uniform(math.log(1e-7), 0, 100_000)),
+                             [0.0, 1e-30, -1e-30, math.pi / 4]]))
+    x = x[np.abs(x) <= np.float32(math.pi / 2)]
+    s, c = (np.asarray(v, dtype=np.float64) for v in _jit.sincos_arc(mi.Float(x)))
+    xd = x.astype(np.float64)
+    ok = x != 0
+    assert _rel(s[ok], np.sin(xd[ok])) <= 4 * U
+    c_ref = np.cos(xd)
+    new = _rel(c, c_ref)
+    old = _rel(np.asarray(dr.cos(mi.Float(x)), dtype=np.float64), c_ref)
+    assert new <= max(1.5 * old, 4 * U), (new, old)
