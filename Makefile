@@ -10,7 +10,7 @@ STAMP   := $(VENV)/.installed-stamp
 # Every recipe that runs Dr.Jit goes through $(RUN): it finds (or installs) LLVM >= 16 first.
 RUN     := DRJIT_LIBLLVM_PATH="$$(scripts/ensure_llvm.sh)" && export DRJIT_LIBLLVM_PATH &&
 
-.PHONY: all test demo bench references gallery inverse device-check clean venv
+.PHONY: all test demo bench bench-steps references gallery inverse device-check clean venv
 
 all: test
 
@@ -30,6 +30,12 @@ demo: $(STAMP)
 
 bench: $(STAMP)
 	@$(RUN) $(PY) benchmarks/run.py
+
+# The renderer's speed step by step: the many-lights room for each commit of issue 10's renderer
+# pass, timed interleaved in one run (benchmarks/results/steps.json, ~5 min).
+STEPS ?= 51e7bc7 06c90d6 ac22f69 ad2401e 8ae9b56
+bench-steps: $(STAMP)
+	@$(RUN) $(PY) benchmarks/steps_bench.py --commits $(STEPS)
 
 clean:
 	rm -rf $(VENV) build *.egg-info demo-out

@@ -55,6 +55,10 @@ def summary(kernel, render, command, seconds, shadow=None, sampler=None, lights=
         lines += [shadow_bench.markdown(shadow), ""]
     if lights:
         lines += [lights_bench.markdown(lights), ""]
+    steps = _util.read_json(os.path.join(_util.RESULTS, "steps.json"))
+    if steps:   # (written by make bench-steps)
+        import steps_bench
+        lines += [steps_bench.markdown(steps), ""]
     return "\n".join(lines)
 
 
