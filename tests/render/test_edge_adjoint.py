@@ -114,10 +114,11 @@ def test_hand_adjoint_matches_loop_replay(clean, monkeypatch):
 def _mesh_scene():
     from test_image_grad import _mesh_scene as make  # the gradient tests' scene
     scene = make()
-    # tol 1e-6: the two adjoints evaluate the kernel's partials in different loops, where an ulp
-    # of difference in an input can switch the adaptive rule, so they agree only to the partials'
-    # float32 accuracy (<= 10 tol, design §9.1): the ball's exponent by 6.1e-5 at tol 1e-5 and
-    # 1.1e-5 at 1e-6 (tol is an opaque kernel input: nothing recompiles)
+    # tol 1e-6: the two adjoints evaluate the kernel's partials in different loops and agree
+    # to the partials' float32 accuracy (<= 10 tol, design §9.1), not better: the ball's
+    # exponent by 6.1e-5 at tol 1e-5 and 1.1e-5 at 1e-6 (the difference shrinks with tol, so it
+    # is the partials' quadrature error, probably an adaptive order switched by an ulp of an
+    # input); tol is an opaque kernel input, nothing recompiles
     _INTEGRATOR[id(scene)] = mi.load_dict({"type": "hintegral", "hide_emitters": True,
                                            "shadows": "residual", "tol": 1e-6})
     return scene, mi.traverse(scene)
