@@ -49,7 +49,7 @@ import math
 import drjit as dr
 import numpy as np
 
-from ..kernel._jit import atan2_q1, exp_fast, log1p, log1p_fast, sin_arc, sincos_arc
+from ..kernel._jit import atan2_q1, exp_fast, expm1, log1p, log1p_fast, sin_arc, sincos_arc
 
 Q = 4                         # Gauss-Legendre points per direction
 DEGREE = 2 * Q - 2            # total polynomial degree the fan rule integrates exactly
@@ -203,16 +203,21 @@ REST_Q = 30.0                         # R's integrand is cut where it falls belo
 REST_PANELS = ((0.0, 0.25), (0.25, 1.0))   # graded panels on [lambda1, lambda1 + h]
 REST_G = 8                            # Gauss-Legendre points per panel
 REST_C = 0.5                          # R-form where cos^(n+1)(theta) <= this on the whole boundary
+#: shorter rules for pieces over which the integrand varies little: (largest log-variation
+#: a = log(g(lam1) / g(lam1 + dlam)), Gauss-Legendre points on the one panel [lam1, lam1 + dlam]);
+#: calibrated in Float64 by benchmarks/rest_calibration.py (docs/design.md §10.5)
+REST_TIERS = ((1.5, 5), (4.5, 8))
 
 
-def _rest_rule():
-    t, w = np.polynomial.legendre.leggauss(REST_G)
+def _rest_rule(panels=REST_PANELS, G=REST_G):
+    t, w = np.polynomial.legendre.leggauss(G)
     t, w = 0.5 * (t + 1), 0.5 * w
     return [(a0 + (a1 - a0) * float(ti), (a1 - a0) * float(wi))
-            for a0, a1 in REST_PANELS for ti, wi in zip(t, w)]
+            for a0, a1 in panels for ti, wi in zip(t, w)]
 
 
 REST_RULE = _rest_rule()
+REST_TIER_RULES = tuple((a_max, _rest_rule(((0.0, 1.0),), G)) for a_max, G in REST_TIERS)
 
 
 def rest(n1, sigma, k, lam1, dlam):
@@ -224,6 +229,10 @@ def rest(n1, sigma, k, lam1, dlam):
     to relative accuracy: the integrand decreases from lam1, and is cut at lam_t where
     cos(lam_t) = cos(lam1) e^(-Q/(n+1)) (the rest is <= e^-Q times its value at lam1, over an
     azimuth span <= pi); Gauss-Legendre on two graded panels of [lam1, lam_t] (design §10.5).
+    Without derivatives (the renderer's primal), a piece over which the integrand varies little,
+    a = log(g(lam1) / g(lam1 + dlam)) <= 1.5 or <= 4.5 (then a < Q: the cut lies beyond it), takes
+    one panel of 5 or 8 points instead (:data:`REST_TIERS`; calibrated in Float64, the largest
+    error 2.5e-7 and 1.2e-9 against 3.4e-7 for the 16-point rule: design §10.5).
     """
     T = type(n1)
     # in Float32 without derivatives, the functions are the arc kernel's polynomial ones (lam1
@@ -231,21 +240,46 @@ def rest(n1, sigma, k, lam1, dlam):
     fast = not dr.grad_enabled(n1, sigma, k, lam1, dlam)
     sin, exp, log1p_ = (sin_arc, exp_fast, log1p_fast) if fast else (dr.sin, dr.exp, log1p)
     s1, c1 = sincos_arc(lam1) if fast else dr.sincos(lam1)
-    q = REST_Q / n1
-    # sin^2(lam_t) = 1 - cos^2(lam1) e^(-2q) = s1^2 - c1^2 expm1(-2q), without cancellation
-    from ..kernel._jit import expm1
-    st2 = dr.fma(s1, s1, -c1 * c1 * expm1(-2 * q))
-    lam_t = (atan2_q1 if fast else dr.atan2)(dr.sqrt(dr.maximum(st2, 0)), c1 * exp(-q))
-    h = dr.maximum(dr.minimum(dlam, lam_t - lam1), 0)
     m = 0.5 * n1
     k2, sig2 = k * k, sigma * sigma
-    acc = T(0)
-    for t, w in REST_RULE:
-        sl = sin(dr.fma(h, t, lam1))
-        # (the floor keeps 1/D^2 finite for AD; where the R-form is used D >= ~1.39/(n+1))
-        D = dr.clip(dr.fma(k2, sl * sl, sig2), 1e-12, 1 - 2 ** -23)
-        acc = dr.fma(w, exp(m * log1p_(-D)) / D, acc)
-    return sigma * h * acc
+
+    def quad(rule, h, lam1, m, k2, sig2):
+        acc = T(0)
+        for t, w in rule:
+            sl = sin(dr.fma(h, t, lam1))
+            # (the floor keeps 1/D^2 finite for AD; where the R-form is used D >= ~1.39/(n+1))
+            D = dr.clip(dr.fma(k2, sl * sl, sig2), 1e-12, 1 - 2 ** -23)
+            acc = dr.fma(w, exp(m * log1p_(-D)) / D, acc)
+        return acc
+
+    def cut(dlam, lam1, m, k2, sig2):
+        # the piece up to lam_t, where the integrand has fallen to e^-Q of its value at lam1:
+        # sin^2(lam_t) = 1 - cos^2(lam1) e^(-2q) = s1^2 - c1^2 expm1(-2q), without cancellation
+        q = REST_Q / n1
+        st2 = dr.fma(s1, s1, -c1 * c1 * expm1(-2 * q))
+        lam_t = (atan2_q1 if fast else dr.atan2)(dr.sqrt(dr.maximum(st2, 0)), c1 * exp(-q))
+        h = dr.maximum(dr.minimum(dlam, lam_t - lam1), 0)
+        return h * quad(REST_RULE, h, lam1, m, k2, sig2)
+
+    if not fast:
+        return sigma * cut(dlam, lam1, m, k2, sig2)
+    # the integrand's log-variation over the whole piece, a = log(g(lam1) / g(lam1 + dlam)) =
+    # (n+1) log(cos lam1 / cos lam2) + log(D2 / D1) (g decreases in lambda); where it is small
+    # (then a < Q: the cut lies beyond the piece), a shorter one-panel rule on [lam1, lam2]
+    # (REST_TIERS); a = inf where either ratio exceeds 2, NaN (an empty piece) takes the cut rule
+    s2, c2 = sincos_arc(dr.minimum(lam1 + dlam, 0.5 * math.pi))
+    x = c1 / c2 - 1
+    y = k2 * (s2 - s1) * (s2 + s1) / dr.fma(k2, s1 * s1, sig2)
+    a = dr.select((x <= 1) & (y <= 1), n1 * log1p_fast(x) + log1p_fast(y), math.inf)
+    (a_lo, rule_lo), (a_hi, rule_hi) = REST_TIER_RULES
+    args = (dlam, lam1, m, k2, sig2)
+    acc = dr.if_stmt(
+        args=args, cond=a <= a_hi,
+        true_fn=lambda *z: z[0] * dr.if_stmt(
+            args=z, cond=a <= a_lo, true_fn=lambda *y: quad(rule_lo, *y),
+            false_fn=lambda *y: quad(rule_hi, *y), label="hintegral_rest_short"),
+        false_fn=cut, label="hintegral_rest_tier")
+    return sigma * acc
 
 
 def edge_lobe(A, Axp, p, oa, ob, n1, tol=1e-5, method='arc'):

@@ -198,6 +198,89 @@ def test_rest_form_negative_control(monkeypatch):
     assert _worst(_rest_values(monkeypatch, rest_q=2.0)) > 1e-4
 
 
+def _rest_pieces(count=120000, seed=3):
+    """Pieces (n + 1, sigma, lambda1, dlambda) of the R-form's domain ((k cos lambda1)^(n+1) <= 1/2),
+    as float32 values: n = 0 ... 1e4 (log-uniform), sigma = 1e-4 ... 1, lambda1 = 0 in 30 %, piece
+    lengths from 1e-5 of the rest of the quarter arc to all of it (the renderer's short edges and
+    the long ones)."""
+    rng = np.random.default_rng(seed)
+    n1 = 1 + np.exp(rng.uniform(0, math.log(1e4), count))
+    sigma = np.exp(rng.uniform(math.log(1e-4), 0, count))
+    lam1 = np.where(rng.random(count) < 0.3, 0.0, rng.uniform(0, math.pi / 2, count) * rng.random(count) ** 2)
+    n1, sigma, lam1 = (a.astype(np.float32).astype(np.float64) for a in (n1, sigma, lam1))
+    k = np.sqrt(1 - sigma ** 2)
+    keep = n1 * np.log(np.maximum(k * np.cos(lam1), 1e-300)) <= math.log(0.5)
+    n1, sigma, lam1 = n1[keep], sigma[keep], lam1[keep]
+    frac = np.where(rng.random(len(n1)) < 0.3, 1.0, np.exp(rng.uniform(math.log(1e-5), 0, len(n1))))
+    dlam = ((math.pi / 2 - lam1) * frac).astype(np.float32).astype(np.float64)
+    dlam = np.minimum(dlam, np.float32(math.pi / 2) - lam1)
+    return n1, sigma, lam1, dlam
+
+
+def _rest_reference(n1, sigma, lam1, dlam):
+    """R of the pieces in Float64 by a composite Gauss-Legendre rule of its own (5 graded panels
+    x 24 points) on [lambda1, lambda_t] with the integrand cut at e^-45 of its start (the cut-off
+    part is below 1e-19 of it)."""
+    k = np.sqrt(1 - sigma ** 2)
+    c1 = np.cos(lam1)
+    lam_t = np.arccos(np.minimum(c1 * np.exp(-45.0 / n1), 1.0))
+    h = np.maximum(np.minimum(dlam, lam_t - lam1), 0)
+    t, w = np.polynomial.legendre.leggauss(24)
+    acc = 0.0
+    for a0, a1 in ((0, .02), (.02, .08), (.08, .2), (.2, .45), (.45, 1)):
+        for ti, wi in zip(0.5 * (t + 1), 0.5 * w):
+            lam = lam1 + h * (a0 + (a1 - a0) * ti)
+            D = sigma ** 2 + k ** 2 * np.sin(lam) ** 2
+            acc = acc + (a1 - a0) * wi * np.exp(0.5 * n1 * np.log1p(-D)) / D
+    return sigma * h * acc
+
+
+def _rest_tiered(n1, sigma, lam1, dlam):
+    """small_light.rest as the renderer calls it (no derivatives: the one-panel rules of
+    REST_TIERS where the integrand varies little over the piece), in Float64, so that what is
+    measured is the rules' error and not Float32 rounding (the renderer's Float32 values are
+    checked against lobe_integral by the tests below)."""
+    F = dr.llvm.ad.Float64
+    sig = F(sigma)
+    return np.array(small_light.rest(F(n1), sig, dr.sqrt(dr.fma(-sig, sig, 1)), F(lam1), F(dlam)))
+
+
+def _tier_of(n1, sigma, lam1, dlam):
+    """The rule the Float64 log-variation a = log(g(lambda1) / g(lambda1 + dlambda)) selects."""
+    k2 = 1 - sigma ** 2
+    D = lambda lam: sigma ** 2 + k2 * np.sin(lam) ** 2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a = n1 * np.log(np.cos(lam1) / np.cos(lam1 + dlam)) + np.log(D(lam1 + dlam) / D(lam1))
+    (a_lo, _), (a_hi, _) = small_light.REST_TIERS
+    return np.where(a <= a_lo, 0, np.where(a <= a_hi, 1, 2))
+
+
+def test_rest_tiers_against_reference():
+    """R by the renderer's rules (the one-panel 5- and 8-point rules where the log-variation a of
+    the integrand over the piece is <= 1.5 and <= 4.5, else the two-panel 16-point rule up to the
+    cut; docs/design.md §10.5) against a rule of the test's own: relative error <= 1e-6 (the
+    16-point rule's own is ~3.4e-7), with every rule taken by many pieces."""
+    pieces = _rest_pieces()
+    ref, got = _rest_reference(*pieces), _rest_tiered(*pieces)
+    tier = _tier_of(*pieces)
+    assert all(np.count_nonzero(tier == t) >= 2000 for t in (0, 1, 2)), np.bincount(tier)
+    ok = ref > 1e-200
+    assert np.count_nonzero(ok) >= 0.8 * len(ref)
+    rel = np.abs(got[ok] / ref[ok] - 1)
+    assert rel.max() <= 1e-6, rel.max()
+
+
+def test_rest_tiers_negative_control(monkeypatch):
+    """The 5-point rule taken wherever a <= 4.5 (in place of the 8-point rule between 1.5 and
+    4.5): the test above fails by more than 3x (measured 4.9e-6)."""
+    monkeypatch.setattr(small_light, "REST_TIER_RULES",
+                        ((4.5, small_light._rest_rule(((0.0, 1.0),), 5)),) + small_light.REST_TIER_RULES[1:])
+    pieces = _rest_pieces()
+    ref, got = _rest_reference(*pieces), _rest_tiered(*pieces)
+    ok = ref > 1e-200
+    assert np.abs(got[ok] / ref[ok] - 1).max() > 3e-6
+
+
 def test_horizon_straddling_small_lights_as_before():
     """Small lights cut by N's horizon use the edge form; same tolerance as test_geometry.py."""
     rng = np.random.default_rng(5)
