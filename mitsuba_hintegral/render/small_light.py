@@ -229,10 +229,11 @@ def rest(n1, sigma, k, lam1, dlam):
     to relative accuracy: the integrand decreases from lam1, and is cut at lam_t where
     cos(lam_t) = cos(lam1) e^(-Q/(n+1)) (the rest is <= e^-Q times its value at lam1, over an
     azimuth span <= pi); Gauss-Legendre on two graded panels of [lam1, lam_t] (design §10.5).
-    Without derivatives (the renderer's primal), a piece over which the integrand varies little,
-    a = log(g(lam1) / g(lam1 + dlam)) <= 1.5 or <= 4.5 (then a < Q: the cut lies beyond it), takes
-    one panel of 5 or 8 points instead (:data:`REST_TIERS`; calibrated in Float64, the largest
-    error 2.5e-7 and 1.2e-9 against 3.4e-7 for the 16-point rule: design §10.5).
+    Without derivatives (the renderer's primal, and lobe_integral's), a piece over which the
+    integrand varies little, a = log(g(lam1) / g(lam1 + dlam)) <= 1.5 or <= 4.5 (then a < Q: the
+    cut lies beyond it), takes one panel of 5 or 8 points instead (:data:`REST_TIERS`; calibrated
+    in Float64, the largest errors 2.6e-7 and 8.3e-8 against 3.4e-7 for the 16-point rule:
+    design §10.5).
     """
     T = type(n1)
     # in Float32 without derivatives, the functions are the arc kernel's polynomial ones (lam1
@@ -276,8 +277,8 @@ def rest(n1, sigma, k, lam1, dlam):
     acc = dr.if_stmt(
         args=args, cond=a <= a_hi,
         true_fn=lambda *z: z[0] * dr.if_stmt(
-            args=z, cond=a <= a_lo, true_fn=lambda *y: quad(rule_lo, *y),
-            false_fn=lambda *y: quad(rule_hi, *y), label="hintegral_rest_short"),
+            args=z, cond=a <= a_lo, true_fn=lambda *w: quad(rule_lo, *w),
+            false_fn=lambda *w: quad(rule_hi, *w), label="hintegral_rest_short"),
         false_fn=cut, label="hintegral_rest_tier")
     return sigma * acc
 
