@@ -131,6 +131,14 @@ def _arc_parts(la, delta, ok):
     return lb, u1, u2, inside, straddle, p_lo, p_hi, q_hi
 
 
+def _c_near(k, n1, inside, straddle, p_lo):
+    """c_e = cos^(n+1)(theta) at the point of the edge's part above A's horizon nearest A (the
+    foot where the part straddles it, else its start p_lo): cos(theta) = k cos(lambda); 0 where
+    there is no such part."""
+    kc = k * sincos_arc(dr.select(straddle, 0, p_lo))[1]
+    return dr.select(inside & (kc > 0), dr.exp(n1 * dr.log(dr.select(kc > 0, kc, 1))), 0)
+
+
 def _spans(sigma, la, lb, u1, u2, delta, inside):
     """(span_all, below): the (unsigned) azimuth spans about A of the whole arc [la, lb] and of
     its part below A's horizon (0 exactly where there is none), as in :func:`arc_terms`."""
@@ -162,9 +170,7 @@ def arc_rest(s, k, la, delta, n1, tol, ok, rest, rest_c, method='arc'):
     T = type(s)
     sigma = dr.minimum(dr.abs(s), 1)
     lb, u1, u2, inside, straddle, p_lo, p_hi, q_hi = _arc_parts(la, delta, ok)
-    near = dr.select(straddle, 0, p_lo)           # the inside part's point nearest A
-    kc = k * sincos_arc(near)[1]
-    c_e = dr.select(inside & (kc > 0), dr.exp(n1 * dr.log(dr.select(kc > 0, kc, 1))), 0)
+    c_e = _c_near(k, n1, inside, straddle, p_lo)
     span_all, below = _spans(sigma, la, lb, u1, u2, delta, inside)
     dlam = dr.select(inside, p_hi - p_lo, 0)
     use_r = c_e <= rest_c
@@ -213,9 +219,7 @@ def arc_terms(s, k, la, delta, n1, tol, ok, method='arc', rest=None):
     if dr.hint(rest is not None, mode="scalar"):
         R_in = rest(n1, sigma, k, p_lo, dr.select(inside, p_hi - p_lo, 0))
         R_in += dr.select(inside & straddle, rest(n1, sigma, k, T(0), q_hi), 0)
-        near = dr.select(straddle, 0, p_lo)           # the inside part's point nearest A
-        kc = k * sincos_arc(near)[1]
-        c_e = dr.select(inside & (kc > 0), dr.exp(n1 * dr.log(dr.select(kc > 0, kc, 1))), 0)
+        c_e = _c_near(k, n1, inside, straddle, p_lo)
         R_e = sgn * dr.select(inside, R_in, 0)
     return sgn * (L_in + below), sgn * span_all, R_e, c_e
 

@@ -44,6 +44,7 @@ the light's area instead (docs/design.md §10):
   (n + 1)/2 fan (1 + rho)^7 / (1 - rho) max is within the budget, the rule is used whatever the
   horizons (a specular lobe far from a small light, or a light straddling R's horizon).
 """
+import functools
 import math
 
 import drjit as dr
@@ -217,7 +218,12 @@ def _rest_rule(panels=REST_PANELS, G=REST_G):
 
 
 REST_RULE = _rest_rule()
-REST_TIER_RULES = tuple((a_max, _rest_rule(((0.0, 1.0),), G)) for a_max, G in REST_TIERS)
+
+
+@functools.lru_cache(maxsize=None)
+def _tier_rules(tiers):
+    """((a_max, one-panel rule), ...) of ``tiers`` (:data:`REST_TIERS`), built once per value."""
+    return tuple((a_max, _rest_rule(((0.0, 1.0),), G)) for a_max, G in tiers)
 
 
 def rest(n1, sigma, k, lam1, dlam):
@@ -272,7 +278,7 @@ def rest(n1, sigma, k, lam1, dlam):
     x = c1 / c2 - 1
     y = k2 * (s2 - s1) * (s2 + s1) / dr.fma(k2, s1 * s1, sig2)
     a = dr.select((x <= 1) & (y <= 1), n1 * log1p_fast(x) + log1p_fast(y), math.inf)
-    (a_lo, rule_lo), (a_hi, rule_hi) = REST_TIER_RULES
+    (a_lo, rule_lo), (a_hi, rule_hi) = _tier_rules(REST_TIERS)
     args = (dlam, lam1, m, k2, sig2)
     acc = dr.if_stmt(
         args=args, cond=a <= a_hi,

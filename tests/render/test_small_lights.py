@@ -273,8 +273,7 @@ def test_rest_tiers_against_reference():
 def test_rest_tiers_negative_control(monkeypatch):
     """The 5-point rule taken wherever a <= 4.5 (in place of the 8-point rule between 1.5 and
     4.5): the test above fails by more than 3x (measured 4.9e-6)."""
-    monkeypatch.setattr(small_light, "REST_TIER_RULES",
-                        ((4.5, small_light._rest_rule(((0.0, 1.0),), 5)),) + small_light.REST_TIER_RULES[1:])
+    monkeypatch.setattr(small_light, "REST_TIERS", ((4.5, 5), (4.5, 8)))
     pieces = _rest_pieces()
     ref, got = _rest_reference(*pieces), _rest_tiered(*pieces)
     ok = ref > 1e-200
