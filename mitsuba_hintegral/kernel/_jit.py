@@ -63,6 +63,13 @@ def array2_t(T):
     return mod.Array2f if dr.type_v(T) == dr.VarType.Float32 else mod.Array2f64
 
 
+def array4_t(T):
+    """The Dr.Jit 4-vector type of the float JIT array type ``T`` (``Array4f`` / ``Array4f64``)."""
+    import importlib
+    mod = importlib.import_module(T.__module__)
+    return mod.Array4f if dr.type_v(T) == dr.VarType.Float32 else mod.Array4f64
+
+
 def opaque(T, value):
     """A scalar ``T`` that is a kernel input, not a literal (changing it does not recompile);
     one per (T, value) inside :func:`shared_opaques`."""

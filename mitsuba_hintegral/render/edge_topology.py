@@ -216,6 +216,42 @@ def _group_radius(oa, gstart, nxt):
     return r
 
 
+#: Row lengths (floats) of the packed buffers :func:`_packs` makes.
+EDGE_ROW, GROUP_ROW = 8, 16
+
+
+def _interleave(cols):
+    """One Float buffer holding the Float arrays ``cols`` row by row (row e: cols[0][e], ...)."""
+    k, E = len(cols), dr.width(cols[0])
+    out = dr.zeros(mi.Float, k * E)
+    base = dr.arange(mi.UInt32, E) * k
+    for j, c in enumerate(cols):
+        dr.scatter(out, mi.Float(c), base + j)
+    return out
+
+
+def _packs(oa, ob, last, center, center_lo, radius, fan, normal, nxt):
+    """The edge loop's per-edge and per-group reads as rows of 4-float packets (detached; primal
+    renders, docs/design.md §4.4.2): read with one packet gather per 4 floats
+    (``dr.gather(Array4f, ...)``), against one gather per float for the separate arrays.
+
+    * ``edge_pack``, :data:`EDGE_ROW` floats per edge: oa, ``last`` (1 or 0); ob, 0.
+    * ``group_pack``, :data:`GROUP_ROW` floats per edge (read on a group's first edge): center,
+      radius; center_lo, fan; normal, ``next`` (its bits: :func:`drjit.reinterpret_array`); the
+      oa of the group's last edge (the culling test's), 0.
+    """
+    with dr.suspend_grad():
+        zero = dr.zeros(mi.Float, dr.width(radius))
+        lo = dr.gather(mi.Vector3f, oa, nxt - 1)
+        edge_pack = _interleave([oa.x, oa.y, oa.z, dr.select(last, 1.0, 0.0),
+                                 ob.x, ob.y, ob.z, zero])
+        group_pack = _interleave([center.x, center.y, center.z, radius,
+                                  center_lo.x, center_lo.y, center_lo.z, fan,
+                                  normal.x, normal.y, normal.z, dr.reinterpret_array(mi.Float, nxt),
+                                  lo.x, lo.y, lo.z, zero])
+    return edge_pack, group_pack
+
+
 def gather(plan):
     """The edge buffer of ``plan`` (a :class:`LightPlan`) from the lights' current buffers: device
     operations only (module docstring). Returns ``None`` without edges, else a dict of Dr.Jit
@@ -261,8 +297,11 @@ def gather(plan):
     oa_det = dr.detach(oa)
     dr.eval(oa_det)
     radius = _group_radius(oa_det, d["gstart"], d["next"]) * (1 + 1e-6)
-    dr.eval(a, b, oa, ob, rad, normal, center, center_lo, radius, group_rad)
+    edge_pack, group_pack = _packs(oa_det, dr.detach(ob), d["last"], center, center_lo, radius,
+                                   d["fan"], normal, d["next"])
+    dr.eval(a, b, oa, ob, rad, normal, center, center_lo, radius, group_rad, edge_pack, group_pack)
     return dict(a=a, b=b, center=center, center_lo=center_lo, oa=oa, ob=ob, radius=radius,
+                edge_pack=edge_pack, group_pack=group_pack,
                 fan=d["fan"], oa_detached=oa_det, normal=normal, radiance=rad, last=d["last"],
                 count=dr.opaque(mi.UInt32, plan.E), E=plan.E, last_host=plan.last_host,
                 group_radiance=group_rad, next=d["next"], cull=bool(CULL_LIGHTS),

@@ -130,7 +130,7 @@ import numpy as np
 
 from ..errors import ParameterError, SceneError
 from ..kernel import gauss
-from ..kernel._jit import shared_opaques
+from ..kernel._jit import array4_t, shared_opaques
 from ..kernel.arc import level
 from . import adjoint, edge_topology, fallback, shadows, small_light
 from .geometry import (NO_REST, clipped_edge_terms, close_polygon, closed_sum, edge_lambert, edge_term,
@@ -217,7 +217,38 @@ def _if(cond, args, true_fn, false_fn, label, both=None):
     return dr.if_stmt(args=args, cond=cond, true_fn=true_fn, false_fn=false_fn, label=label)
 
 
-def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False, spec_cull=False, has_spec=None):
+def _edge_reads(edges, i, packed):
+    """(oa, ob, last) of edge ``i``: two packet gathers of ``edges["edge_pack"]`` where ``packed``
+    (primal renders: the pack is detached), else three gathers of the differentiable arrays."""
+    if not packed:
+        return (dr.gather(mi.Vector3f, edges["oa"], i), dr.gather(mi.Vector3f, edges["ob"], i),
+                dr.gather(mi.Bool, edges["last"], i))
+    A4 = array4_t(mi.Float)
+    u = dr.gather(A4, edges["edge_pack"], 2 * i)
+    v = dr.gather(A4, edges["edge_pack"], 2 * i + 1)
+    return mi.Vector3f(u[0], u[1], u[2]), mi.Vector3f(v[0], v[1], v[2]), u[3] != 0
+
+
+def _group_reads(edges, i, packed=False):
+    """(center, center_lo, radius, fan, normal, next, oa of the group's last edge) at edge ``i``
+    (detached): four packet gathers of ``edges["group_pack"]`` where ``packed``, else one gather
+    per array (the same values)."""
+    if not packed:
+        nxt = dr.gather(mi.UInt32, edges["next"], i)
+        return (dr.gather(mi.Vector3f, edges["center"], i),
+                dr.gather(mi.Vector3f, edges["center_lo"], i),
+                dr.gather(mi.Float, edges["radius"], i), dr.gather(mi.Float, edges["fan"], i),
+                dr.gather(mi.Vector3f, edges["normal"], i), nxt,
+                dr.gather(mi.Vector3f, edges["oa_detached"], nxt - 1))
+    A4 = array4_t(mi.Float)
+    r = [dr.gather(A4, edges["group_pack"], 4 * i + k) for k in range(4)]
+    v = lambda a: mi.Vector3f(a[0], a[1], a[2])
+    return (v(r[0]), v(r[1]), r[0][3], r[1][3], v(r[2]),
+            dr.reinterpret_array(mi.UInt32, r[2][3]), v(r[3]))
+
+
+def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False, spec_cull=False, has_spec=None,
+                 reads=None):
     """(p, |p|, rho, fan rule for the diffuse term, the specular term's form) of the light group
     starting at edge ``i``: p = c - x from c = center + center_lo (rounded about once, however
     large |x| is), rho = radius / |p|; with ``cull``, also whether the group cannot reach the
@@ -234,18 +265,18 @@ def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False, spec_cull=Fal
     in a conditional: lanes without a specular term never read their form's SKIP (it decides
     nothing else: their n + 1 = 2 keeps them off the LOBE form), so packets of diffuse surfaces
     skip its logarithms."""
-    p = (dr.gather(mi.Vector3f, edges["center"], i) - x
-         + dr.gather(mi.Vector3f, edges["center_lo"], i))
+    g = _group_reads(edges, i) if reads is None else reads
+    p = (g[0] - x) + g[1]
     pn = dr.norm(p)
-    rho = dr.gather(mi.Float, edges["radius"], i) / pn
+    rho = g[2] / pn
     front = shade & (dr.dot(-(p + oa), nf) > 0)
-    skip = _culled(edges, i, shade, N, p, pn, nf) if cull else mi.Bool(False)
+    skip = _culled(edges, i, shade, N, p, pn, nf, g) if cull else mi.Bool(False)
     # (every array the branches read is passed as an argument: Dr.Jit 1.5's reverse-mode AD
     # emitted invalid code for AD values captured by a conditional inside the edge loop)
     small_d, small_s = _if(
         front & ~skip & (rho < small_light.RHO_MAX), (p, pn, rho, n1, i, N, R),
         lambda p, pn, rho, n1, i, N, R: _small_flags(
-            N, R, p / pn, rho, dr.gather(mi.Float, edges["fan"], i), n1, edges["log_budget"]),
+            N, R, p / pn, rho, g[3], n1, edges["log_budget"]),
         lambda p, pn, rho, n1, i, N, R: (mi.Bool(False), mi.Bool(False)),
         label="hintegral_small_light")
     form = dr.select(small_s, mi.UInt32(FAN), mi.UInt32(EDGE))
@@ -312,7 +343,7 @@ def specular_log_yardstick(rho):
     return dr.minimum(0, math.log(2) + 2 * dr.log(s_d) - dr.log(1 + c_d))
 
 
-def _culled(edges, i, shade, N, p, pn, nf):
+def _culled(edges, i, shade, N, p, pn, nf, reads=None):
     """Lanes that the light group starting at edge ``i`` cannot reach, where the edge loop's value
     of the group is exactly 0 (docs/design.md §4.4.1):
 
@@ -325,9 +356,9 @@ def _culled(edges, i, shade, N, p, pn, nf):
       below N's horizon in the loop's own arithmetic as well: every diffuse and specular edge term
       (clipped to N) is then 0, and so are the fan rule's diffuse nodes.
     """
-    last_oa = dr.gather(mi.Vector3f, edges["oa_detached"], dr.gather(mi.UInt32, edges["next"], i) - 1)
+    g = _group_reads(edges, i) if reads is None else reads
+    last_oa, r = g[6], g[2]
     facing = shade & (dr.dot(-(p + last_oa), nf) > 0)
-    r = dr.gather(mi.Float, edges["radius"], i)
     below = dr.dot(N, p) < -(r * 1.001 + 1e-5 * (pn + r))
     return ~facing | below
 
@@ -661,10 +692,10 @@ def _adjoint_totals(edges, sb, res, x, N, R, n1, kd, ks, shade, has_spec, tol, m
         oa = dr.gather(mi.Vector3f, edges["oa"], i)
         ob = dr.gather(mi.Vector3f, edges["ob"], i)
         last = dr.gather(mi.Bool, edges["last"], i)
-        p, pn, rho, small_du, small_su, nf, skip = _group_entry(
+        p, pn, rho, small_du, small_su, nf, jump = _group_entry(
             edges, i, first_u != 0, shade, (p, pn, rho, small_du, small_su, nf),
             x, N, R, n1, oa, False, has_spec)
-        go = skip == 0
+        go = jump == 0
         pa, pb = p + oa, p + ob
         front = go & shade & (dr.dot(-pa, nf) > 0)
         d = -nf
@@ -701,7 +732,7 @@ def _adjoint_totals(edges, sb, res, x, N, R, n1, kd, ks, shade, has_spec, tol, m
         Ps = dr.select(last, 0, Ps)
         Sn = dr.select(last, 0, Sn)
         first_u = dr.select(last | ~go, mi.UInt32(1), mi.UInt32(0))
-        i = dr.select(go, i + 1, dr.gather(mi.UInt32, edges["next"], i, ~go))
+        i = dr.select(go, i + 1, jump)
     if wrong is not None:
         check["lanes"] = check.get("lanes", 0) + int(wrong[0])
         check["wrong"] = check.get("wrong", 0) + int(wrong[1])
@@ -823,16 +854,14 @@ def _edge_sums_culled(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol,
     nf = mi.Vector3f(zero)               # the group's front normal
     while dr.hint(i < edges["count"], label="hintegral_edges", max_iterations=edges["E"],
                   exclude=[edges, sb, tol, method]):
-        oa = dr.gather(mi.Vector3f, edges["oa"], i)
-        ob = dr.gather(mi.Vector3f, edges["ob"], i)
-        last = dr.gather(mi.Bool, edges["last"], i)
+        oa, ob, last = _edge_reads(edges, i, not ad)
         # per group, on its first edge: its normal, the offset p of its reference point, the
         # fan-rule flags (docs/design.md §10) and whether to skip it; detached, since they only
         # choose the forms (every derivative flows through oa, ob, n1, N and R)
-        p, pn, rho, small_du, small_su, nf, skip = _group_entry(
+        p, pn, rho, small_du, small_su, nf, jump = _group_entry(
             edges, i, first_u != 0, shade, (p, pn, rho, small_du, small_su, nf),
             *dr.detach((x, N, R, n1, oa)), ad, has_spec)
-        go = skip == 0
+        go = jump == 0
         pa, pb = p + oa, p + ob
         front = go & shade & (dr.dot(-pa, nf) > 0)
         d = -nf
@@ -856,7 +885,7 @@ def _edge_sums_culled(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol,
         Ps = dr.select(last, 0, Ps)
         first_u = dr.select(last | ~go, mi.UInt32(1), mi.UInt32(0))
         # a culled group: on to the next group's first edge
-        i = dr.select(go, i + 1, dr.gather(mi.UInt32, edges["next"], i, ~go))
+        i = dr.select(go, i + 1, jump)
     return acc, res
 
 
@@ -892,20 +921,22 @@ def _close_group(done, acc, res, rad, Td, Ts, Ps, R, d, kd, ks, has_spec, i, edg
 
 
 def _group_entry(edges, i, first, shade, state, x, N, R, n1, oa, ad, has_spec):
-    """(p, |p|, rho, diffuse flag, specular flag, normal, culled) of the group that edge ``i``
+    """(p, |p|, rho, diffuse flag, specular flag, normal, jump) of the group that edge ``i``
     belongs to: computed on the group's first edge (:func:`_group_start`, with the specular cull
-    where ``edges["spec_cull"]``), else ``state`` kept (detached); ``culled`` (UInt32) is nonzero
-    on a first edge the lane skips. ``has_spec``: the lanes with a specular term (the specular
+    where ``edges["spec_cull"]``), else ``state`` kept (detached); ``jump`` (UInt32) is nonzero
+    on a first edge the lane skips, and is then the next group's first edge (``edges["next"]``,
+    read with the group's data: :func:`_group_reads`, packed where ``ad`` is false). ``has_spec``: the lanes with a specular term (the specular
     cull's bound is formed on those only)."""
     one = mi.UInt32(1)
     spec_cull = edges.get("spec_cull", False)
 
     def enter(p, pn, rho, sd, ss, nf, i, oa, x, N, R, n1, has_spec):
-        nf = dr.gather(mi.Vector3f, edges["normal"], i)
+        g = _group_reads(edges, i, not ad)
+        nf = g[4]
         p, pn, rho, sd, ss, skip = _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=True,
-                                                spec_cull=spec_cull, has_spec=has_spec)
+                                                spec_cull=spec_cull, has_spec=has_spec, reads=g)
         u = lambda f: dr.select(f, one, 0)
-        return p, pn, rho, u(sd), ss, nf, u(skip)
+        return p, pn, rho, u(sd), ss, nf, dr.select(skip, g[5], 0)
 
     with dr.suspend_grad():
         # (see _if: differentiated renders evaluate both branches)

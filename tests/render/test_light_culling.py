@@ -69,8 +69,8 @@ def test_negative_control_culling_straddling_lights_changes_the_image(clean, mon
     still lights the point): the comparison above must fail."""
     real = integrator._culled
 
-    def wrong(edges, i, shade, N, p, pn, nf):
-        return real(edges, i, shade, N, p, pn, nf) | (dr.dot(N, p) < 0)
+    def wrong(edges, i, shade, N, p, pn, nf, reads=None):
+        return real(edges, i, shade, N, p, pn, nf, reads) | (dr.dot(N, p) < 0)
     monkeypatch.setattr(integrator, "_culled", wrong)
     scene = mi.load_dict(light_rooms.room(mi, 16, res=RES, shadows="none"))
     a, b = _pair(scene)
@@ -123,3 +123,20 @@ def test_jump_table_points_past_each_group(clean):
     assert len(nxt) == len(last) == edges["E"]
     for i, j in enumerate(nxt):
         assert i < j <= len(last) and last[j - 1] and not last[i:j - 1].any()
+
+
+def test_packed_reads_equal_the_edge_arrays(clean):
+    """The culled loop's packet reads (edges["edge_pack"], edges["group_pack"]) give every edge's
+    oa, ob, last and every group datum bit for bit as the separate arrays do, on every edge of
+    lights of different sizes and orientations (a wrong row offset or column order fails)."""
+    _, edges = _lights_edges(8)
+    i = dr.arange(mi.UInt32, edges["E"])
+    sep = integrator._edge_reads(edges, i, False) + integrator._group_reads(edges, i, False)
+    packed = integrator._edge_reads(edges, i, True) + integrator._group_reads(edges, i, True)
+    assert len(sep) == len(packed) == 10
+    for k, (a, b) in enumerate(zip(sep, packed)):
+        a, b = np.array(a), np.array(b)
+        assert a.shape == b.shape and a.dtype == b.dtype, k
+        assert np.array_equal(a, b), k
+    # the columns differ from one another (a pack that repeated one column would not pass above)
+    assert len({np.array(v).tobytes() for v in sep}) == len(sep)
