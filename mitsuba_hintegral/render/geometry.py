@@ -192,6 +192,22 @@ def arc_rest(s, k, la, delta, n1, tol, ok, rest, rest_c, method='arc'):
 
 
 @dr.syntax
+def arc_rest_only(s, k, la, delta, ok, n1, rest):
+    """R_e alone (as :func:`arc_rest` gives it where c_e <= rest_c), for an edge of a light group
+    known to need the R-form with winding 0 (the integrator's ``LOBE_R`` form: the lobe axis
+    outside the group's bounding cap and cos^(n+1) <= REST_C on all of it, docs/design.md
+    §10.4): neither the azimuth spans nor c_e are formed."""
+    T = type(s)
+    sigma = dr.minimum(dr.abs(s), 1)
+    lb, u1, u2, inside, straddle, p_lo, p_hi, q_hi = _arc_parts(la, delta, ok)
+    val = rest(n1, sigma, k, p_lo, dr.select(inside, p_hi - p_lo, 0))
+    second = T(0)                        # R over the second piece [0, q_hi]
+    if dr.hint(inside & straddle, label="hintegral_rest_only_second_piece"):
+        second = rest(n1, sigma, k, T(0), q_hi)
+    return dr.select(ok, dr.sign(s), 0) * (val + second)
+
+
+@dr.syntax
 def arc_terms(s, k, la, delta, n1, tol, ok, method='arc', rest=None):
     """(T_e, Phi_e, R_e, c_e) of an edge from its frame about A: s = A.m (m the edge's unit
     normal), k = |A - s m|, la the arc position of its start from the foot, delta its angle.

@@ -146,11 +146,17 @@ EDGE, FAN, LOBE = 0, 1, 2
 # provably below the budget: specular_log_bound, specular_log_yardstick, docs/design.md §4.4.3), SKIP:
 # no specular edge term
 SKIP = 3
+# ... or, for a LOBE group whose value is known to be -sum_e R_e (the lobe axis outside the
+# group's bounding cap, and cos^(n+1) <= small_light.REST_C on all of the cap: _rest_certain),
+# LOBE_R: each edge forms R_e alone, no azimuth spans (docs/design.md §10.4)
+LOBE_R = 4
 RHO_FRAME = 0.15              # the lobe's frame only for lights with rho below this ...
 N_FRAME = 2.0                 # ... and n + 1 above this (n > 1: the R-form's condition, §10.5)
 # the specular cull's float32 allowance on cos(psi_min) (specular_log_bound): well above the
 # rounding of the dot and cross products that form it (a few ulp of 1)
 COS_MARGIN = 2e-6
+# _rest_certain's allowance on cos(theta_c) against cos(delta) (the same roundings, with room)
+CAP_MARGIN = 1e-5
 
 
 class _Frame(threading.local):
@@ -284,6 +290,10 @@ def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False, spec_cull=Fal
         lobe = (front & ~skip & ~small_s & (rho < RHO_FRAME) & (n1 > N_FRAME)
                 & (dr.dot(N, p) > (rho * 1.001 + 1e-6) * pn))
         form = dr.select(lobe, mi.UInt32(LOBE), form)
+        lobe_r = _if(lobe, (R, n1, p, pn, rho),
+                     lambda R, n1, p, pn, rho: _rest_certain(R, n1, p, pn, rho),
+                     lambda R, n1, p, pn, rho: mi.Bool(False), label="hintegral_lobe_r")
+        form = dr.select(lobe_r, mi.UInt32(LOBE_R), form)
     if spec_cull:
         drop = _if(~skip if has_spec is None else has_spec & ~skip, (R, n1, p, pn, rho),
                    lambda R, n1, p, pn, rho: (specular_log_bound(R, n1, p, pn, rho)
@@ -294,6 +304,27 @@ def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False, spec_cull=Fal
     if not cull:
         return p, pn, rho, small_d, small_s
     return p, pn, rho, small_d, small_s, skip
+
+
+def _rest_certain(R, n1, p, pn, rho):
+    """Where a light group's specular value is certainly the R-form with winding 0, -sum_e R_e
+    (the ``LOBE_R`` form; docs/design.md §10.4): from its bounding sphere (p, rho = r / |p| < 1,
+    every point of the light within delta = asin(rho) of p^), the lobe axis R lies outside the
+    cap and its antipode too, delta < theta_c < pi - delta (theta_c = angle(R, p^), tested on
+    the cosines with :data:`CAP_MARGIN`), so neither lies inside the polygon and its azimuth
+    spans about R sum to 0; and cos^(n+1) <= small_light.REST_C on the whole cap, from
+    cos(psi_min) = cos(theta_c - delta) + :data:`COS_MARGIN` (as :func:`specular_log_bound`),
+    so that every edge has c_e <= REST_C, where :func:`small_light.edge_rest` would take R_e
+    (the same values: only the spans that would give w = 0 and T_e are not formed)."""
+    inv = 1 / pn
+    c_t = dr.dot(R, p) * inv                                   # cos theta_c
+    s_t = dr.norm(dr.cross(R, p)) * inv                        # sin theta_c
+    s_d = dr.minimum(rho, 1)                                   # sin delta
+    c_d = dr.sqrt(dr.maximum(1 - s_d * s_d, 0))                # cos delta
+    outside = (c_t < c_d - CAP_MARGIN) & (c_t > CAP_MARGIN - c_d)
+    c_psi = dr.minimum(c_t * c_d + s_t * s_d + COS_MARGIN, 1)
+    low = (c_psi <= 0) | (n1 * dr.log(dr.maximum(c_psi, 1e-30)) <= math.log(small_light.REST_C))
+    return outside & (rho < 1) & low
 
 
 def specular_log_bound(R, n1, p, pn, rho):
@@ -385,10 +416,22 @@ def _plain_edge(R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, fron
     return td, ts, ps
 
 
-def _lobe_edge(R, n1, p, oa, ob, tol, method):
+def _lobe_edge(R, n1, p, oa, ob, tol, method, ss):
     """(T_e, R_e) of the specular term of one edge in the lobe's frame (:func:`small_light.edge_rest`):
-    the LOBE form's loop sums these in place of (T_e, Phi_e), :func:`_with_winding` closes them."""
-    return small_light.edge_rest(R, small_light.cross_accurate(R, p), p, oa, ob, n1, tol, method)
+    the LOBE form's loop sums these in place of (T_e, Phi_e), :func:`_with_winding` closes them;
+    for the LOBE_R form (0, R_e) by :func:`small_light.edge_rest_only`."""
+    Axp = small_light.cross_accurate(R, p)
+    return _if(ss == LOBE_R, (R, Axp, n1, p, oa, ob),
+               lambda R, Axp, n1, p, oa, ob: (mi.Float(0),
+                                              small_light.edge_rest_only(R, Axp, p, oa, ob, n1)),
+               lambda R, Axp, n1, p, oa, ob: small_light.edge_rest(R, Axp, p, oa, ob, n1, tol,
+                                                                   method),
+               label="hintegral_specular_lobe_r")
+
+
+def _is_lobe(ss):
+    """Lanes whose group's specular form is LOBE or LOBE_R (the lobe's frame)."""
+    return (ss == LOBE) | (ss == LOBE_R)
 
 
 def _or_lobe(ss, R, n1, p, oa, ob, tol, method, other, args):
@@ -396,9 +439,9 @@ def _or_lobe(ss, R, n1, p, oa, ob, tol, method, other, args):
     outside :func:`lobe_frame` just ``other(*args)`` (nothing of the lobe's frame traced)."""
     if not _FRAME.on:
         return other(*args)
-    return _if(ss == LOBE, (R, n1, p, oa, ob) + tuple(args),
-               lambda R, n1, p, oa, ob, *a: _lobe_edge(R, n1, p, oa, ob, tol, method),
-               lambda R, n1, p, oa, ob, *a: other(*a), label="hintegral_specular_lobe")
+    return _if(_is_lobe(ss), (R, n1, p, oa, ob, ss) + tuple(args),
+               lambda R, n1, p, oa, ob, ss, *a: _lobe_edge(R, n1, p, oa, ob, tol, method, ss),
+               lambda R, n1, p, oa, ob, ss, *a: other(*a), label="hintegral_specular_lobe")
 
 
 def _small_forms(rho, ss):
@@ -406,7 +449,7 @@ def _small_forms(rho, ss):
     form: its diffuse term is then the clipped edge form, as :func:`_plain_edge`'s), the others
     the plain edge form; so packets of large lights test no LOBE branch (docs/design.md §10.4)."""
     small = rho < small_light.RHO_MAX
-    return (small | (ss == LOBE)) if _FRAME.on else small
+    return (small | _is_lobe(ss)) if _FRAME.on else small
 
 
 def _with_winding(Ts, Ps, ss):
@@ -417,16 +460,19 @@ def _with_winding(Ts, Ps, ss):
       2 pi w = 2 pi round((Ts + Ps) / 2 pi) (sum T_e + sum R_e = sum Phi_e = 2 pi w up to a
       rounding far below pi), exact whatever the rounding of the spans, and Phi = Ts + Ps;
     * else the L-form, Ts, with Phi = 0: the lobe reaches the light, so (rho < 1/2) the polygon
-      cannot contain -A, and close_polygon's winding correction is 0 (docs/design.md §10.4).
+      cannot contain -A, and close_polygon's winding correction is 0 (docs/design.md §10.4);
+    * the LOBE_R form (Ts = 0, Ps = sum R_e; :func:`_rest_certain`: w = 0): -Ps, with Phi = 0.
+      (Not the formula above with Ts = 0: sum R_e alone may exceed pi for large n.)
     """
     if not _FRAME.on:
         return Ts, Ps
-    lobe = ss == LOBE
+    lobe_r = ss == LOBE_R
+    lobe = (ss == LOBE) | lobe_r
     rest = lobe & (dr.abs(Ps) < 0.5 * NO_REST)
     phi = Ts + Ps
     w = dr.round(phi * (0.5 / math.pi)) * (2 * math.pi)
-    return (dr.select(rest, w - Ps, Ts),
-            dr.select(rest, phi, dr.select(lobe, 0, Ps)))
+    return (dr.select(lobe_r, -Ps, dr.select(rest, w - Ps, Ts)),
+            dr.select(lobe_r, 0, dr.select(rest, phi, dr.select(lobe, 0, Ps))))
 
 
 def _small_light_edge(R, N, c0, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front, has_spec,

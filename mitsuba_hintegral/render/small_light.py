@@ -320,6 +320,15 @@ def edge_rest(A, Axp, p, oa, ob, n1, tol=1e-5, method='arc'):
     return arc_rest(s, k, la, delta, n1, tol, ok, rest, dr.opaque(type(n1), REST_C), method)
 
 
+def edge_rest_only(A, Axp, p, oa, ob, n1):
+    """R_e of the edge p + oa -> p + ob in the lobe's frame (as :func:`edge_rest` gives it where
+    cos^(n+1) <= REST_C on the edge), by :func:`mitsuba_hintegral.render.geometry.arc_rest_only`:
+    for a light group whose value is known to be -sum_e R_e (the integrator's ``LOBE_R`` form)."""
+    from .geometry import arc_rest_only
+    s, k, la, delta, ok = _lobe_frame(A, Axp, p, oa, ob)
+    return arc_rest_only(s, k, la, delta, ok, n1, rest)
+
+
 def _lobe_frame(A, Axp, p, oa, ob):
     """(s = A.m, k, arc position of the start from the foot, angle, ok) of :func:`edge_lobe`."""
     from ..kernel.arc import atan2

@@ -355,6 +355,15 @@ def _light_scene():
                   "emitter": {"type": "ttarea", "radiance": {"type": "rgb", "value": 1.0}}}})
 
 
+def _renderer_values(edges, xv, Nv, Av, n1):
+    """I = 2 pi acc / (n+1) of the integrator's loop (k_d = 0, k_s = 1, radiance 1) per lane."""
+    from mitsuba_hintegral.render import integrator
+    L = dr.width(n1)
+    acc, _ = integrator._edge_sums(edges, None, None, xv, dr.full(mi.Bool, True, L), Nv, Av, n1,
+                                   mi.Color3f(0), mi.Color3f(1), dr.full(mi.Bool, True, L), TOL, "arc")
+    return np.array(acc.x, np.float64) * 2 * math.pi / np.asarray(n1, np.float64)
+
+
 def _renderer_errors(cases):
     """|renderer (Float32) - lobe_integral (Float64) on the same inputs| / (I + 2/(n+1) I_1) per
     lane: the integrator's loop (``integrator._edge_sums``, k_d = 0, k_s = 1, radiance 1, so
@@ -370,9 +379,7 @@ def _renderer_errors(cases):
     xv, Nv, Av = mi.Point3f(f32(x)), dr.normalize(f32(N)), dr.normalize(f32(A))
     n1 = mi.Float(np.asarray(n, np.float32)) + 1
     L = len(n)
-    acc, _ = integrator._edge_sums(edges, None, None, xv, dr.full(mi.Bool, True, L), Nv, Av, n1,
-                                   mi.Color3f(0), mi.Color3f(1), dr.full(mi.Bool, True, L), TOL, "arc")
-    got = np.array(acc.x, np.float64) * 2 * math.pi / np.asarray(n1, np.float64)
+    got = _renderer_values(edges, xv, Nv, Av, n1)
     # the loop's own float32 inputs: p = (center - x) + center_lo, offsets oa (edges of group 0)
     i0 = mi.UInt32(np.zeros(L, np.uint32))
     p = np.array(dr.gather(mi.Vector3f, edges["center"], i0) - xv
@@ -409,6 +416,51 @@ def test_renderer_specular_term_meets_target(clean):
     cases, labels = renderer_cases()
     e = _renderer_errors(cases)
     assert e.max() <= TARGET, _worst_lane(e, labels)
+
+
+def _lobe_r_inputs(cases):
+    """The loop's inputs on the sweep's lanes: (edge buffer, x, N, A, n + 1) and the group's
+    reference offset p, |p|, rho (float32, as the loop forms them)."""
+    from mitsuba_hintegral.render import edge_topology
+    from mitsuba_hintegral.render.scene_support import light_shapes
+    edges = edge_topology.gather_edges(light_shapes(_light_scene()))
+    edges["log_budget"] = dr.opaque(mi.Float, math.log(0.1 * TOL))
+    x, N, A, n = cases
+    f32 = lambda a: mi.Vector3f(*np.asarray(a, np.float32).T)
+    xv, Nv, Av = mi.Point3f(f32(x)), dr.normalize(f32(N)), dr.normalize(f32(A))
+    n1 = mi.Float(np.asarray(n, np.float32)) + 1
+    i0 = mi.UInt32(np.zeros(len(n), np.uint32))
+    p = dr.gather(mi.Vector3f, edges["center"], i0) - xv + dr.gather(mi.Vector3f, edges["center_lo"], i0)
+    pn = dr.norm(p)
+    return (edges, xv, Nv, Av, n1), (p, pn, dr.gather(mi.Float, edges["radius"], i0) / pn)
+
+
+def test_lobe_r_form_gives_the_lobe_forms_values(clean, monkeypatch):
+    """The LOBE_R form (integrator._rest_certain: -sum R_e without spans, docs/design.md §10.4)
+    takes a fair share of the sweep's lanes (not all: the axes near the light must not) and gives
+    the values the LOBE form gives there (the same R_e; w = 0 is what the spans would give)."""
+    from mitsuba_hintegral.render import integrator
+    cases, labels = renderer_cases()
+    args, (p, pn, rho) = _lobe_r_inputs(cases)
+    certain = np.array(integrator._rest_certain(args[3], args[4], p, pn, rho))
+    near = np.array([lab[2] == "near" for lab in labels])
+    assert 0.2 < certain.mean() < 0.9, certain.mean()
+    assert certain[near].mean() < certain[~near].mean()
+    on = _renderer_values(*args)
+    monkeypatch.setattr(integrator, "_rest_certain", lambda R, n1, p, pn, rho: rho > 1)
+    off = _renderer_values(*args)
+    np.testing.assert_allclose(on[certain], off[certain], rtol=1e-6, atol=0)
+    assert np.array_equal(on[~certain], off[~certain])
+
+
+def test_lobe_r_form_negative_control(clean, monkeypatch):
+    """The LOBE_R form on every LOBE group, the axis inside the light included (where the winding
+    is 1, not 0): misses the renderer's target."""
+    from mitsuba_hintegral.render import integrator
+    monkeypatch.setattr(integrator, "_rest_certain", lambda R, n1, p, pn, rho: rho < 1)
+    cases, labels = renderer_cases()
+    e = _renderer_errors(cases)
+    assert e.max() > 3 * TARGET, _worst_lane(e, labels)
 
 
 def _worst_lane(e, labels):
