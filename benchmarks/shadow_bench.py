@@ -210,6 +210,11 @@ def run(quick=False, scenes=None):
     return out
 
 
+def _ratio(x):
+    """An equal-error ratio for the table: two significant digits below 10 (0.53×, not 1×)."""
+    return f"{x:.2g}" if x < 10 else f"{x:.0f}"
+
+
 def _t(s):
     return f"{s * 1e3:.1f} ms" if s < 1 else f"{s:.1f} s" if s < 3600 else f"{s / 3600:.1f} h"
 
@@ -242,8 +247,8 @@ def markdown(res):
                 ("†" if d.get("reference_noise_limited") else "")
             lines.append(f"| {nm} | {s['penumbra_pixels']} | {region} | {_t(e['path']['kernel_s'])}"
                          f"{star(e['path'])} | {_t(e['residual']['kernel_s'])}{star(e['residual'])} | "
-                         f"**{e['ratio_path_over_residual']:.0f}×** | {_t(e['residual_k4']['kernel_s'])}"
-                         f"{star(e['residual_k4'])} | **{e['ratio_path_over_residual_k4']:.0f}×** |")
+                         f"**{_ratio(e['ratio_path_over_residual'])}×** | {_t(e['residual_k4']['kernel_s'])}"
+                         f"{star(e['residual_k4'])} | **{_ratio(e['ratio_path_over_residual_k4'])}×** |")
     lines += ["", "Ratio estimator: relative bias of the mean against shadow_samples (± 1 SE):", "",
               "| scene | K | spp | bias image | bias penumbra |", "|---|---:|---:|---:|---:|"]
     for s in res["scenes"]:

@@ -259,11 +259,13 @@ def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False, spec_cull=Fal
     starting at edge ``i``: p = c - x from c = center + center_lo (rounded about once, however
     large |x| is), rho = radius / |p|; with ``cull``, also whether the group cannot reach the
     lane (:func:`_culled`; the fan-rule flags, which it would not use, are then not formed).
+    ``reads``: the group's data at ``i`` as :func:`_group_reads` gives it (None: read here).
 
     The specular form (UInt32): :data:`FAN` (the fan rule), :data:`LOBE` (the lobe's frame and
     the R-form, docs/design.md §10.4: primal renders only, see :func:`lobe_frame`; where no clip
-    horizon cuts the light, rho < RHO_FRAME and n > N_FRAME - 1), else :data:`EDGE` (the
-    clipped edge form); with ``spec_cull``, :data:`SKIP` where :func:`specular_log_bound` is
+    horizon cuts the light, rho < RHO_FRAME and n > N_FRAME - 1; :data:`LOBE_R` where, in
+    addition, :func:`_rest_certain` holds), else :data:`EDGE` (the clipped edge form); with
+    ``spec_cull``, :data:`SKIP` where :func:`specular_log_bound` is
     within ``edges["log_budget"]`` = log(0.1 tol) of the yardstick
     (:func:`specular_log_yardstick`): the loop then forms no specular edge term of the group on
     that lane, and its value 0 is within 0.1 tol k_s L_e min(1, 2 (1 - cos delta)) of the true
