@@ -229,10 +229,15 @@ def _edge_reads(edges, i, packed):
     if not packed:
         return (dr.gather(mi.Vector3f, edges["oa"], i), dr.gather(mi.Vector3f, edges["ob"], i),
                 dr.gather(mi.Bool, edges["last"], i))
-    A4 = array4_t(mi.Float)
-    u = dr.gather(A4, edges["edge_pack"], 2 * i)
-    v = dr.gather(A4, edges["edge_pack"], 2 * i + 1)
+    u, v = _packets(edges["edge_pack"], i, edge_topology.EDGE_ROW)
     return mi.Vector3f(u[0], u[1], u[2]), mi.Vector3f(v[0], v[1], v[2]), u[3] != 0
+
+
+def _packets(pack, i, row):
+    """The 4-float packets of row ``i`` of a packed buffer whose rows are ``row`` floats long
+    (edge_topology._packs), one packet gather each."""
+    A4, k = array4_t(mi.Float), row // 4
+    return [dr.gather(A4, pack, k * i + j) for j in range(k)]
 
 
 def _group_reads(edges, i, packed=False):
@@ -246,8 +251,7 @@ def _group_reads(edges, i, packed=False):
                 dr.gather(mi.Float, edges["radius"], i), dr.gather(mi.Float, edges["fan"], i),
                 dr.gather(mi.Vector3f, edges["normal"], i), nxt,
                 dr.gather(mi.Vector3f, edges["oa_detached"], nxt - 1))
-    A4 = array4_t(mi.Float)
-    r = [dr.gather(A4, edges["group_pack"], 4 * i + k) for k in range(4)]
+    r = _packets(edges["group_pack"], i, edge_topology.GROUP_ROW)
     v = lambda a: mi.Vector3f(a[0], a[1], a[2])
     return (v(r[0]), v(r[1]), r[0][3], r[1][3], v(r[2]),
             dr.reinterpret_array(mi.UInt32, r[2][3]), v(r[3]))
@@ -318,15 +322,25 @@ def _rest_certain(R, n1, p, pn, rho):
     cos(psi_min) = cos(theta_c - delta) + :data:`COS_MARGIN` (as :func:`specular_log_bound`),
     so that every edge has c_e <= REST_C, where :func:`small_light.edge_rest` would take R_e
     (the same values: only the spans that would give w = 0 and T_e are not formed)."""
-    inv = 1 / pn
-    c_t = dr.dot(R, p) * inv                                   # cos theta_c
-    s_t = dr.norm(dr.cross(R, p)) * inv                        # sin theta_c
-    s_d = dr.minimum(rho, 1)                                   # sin delta
-    c_d = dr.sqrt(dr.maximum(1 - s_d * s_d, 0))                # cos delta
+    _, c_d, c_t, c_psi = _cap_cosines(R, p, pn, rho)
     outside = (c_t < c_d - CAP_MARGIN) & (c_t > CAP_MARGIN - c_d)
-    c_psi = dr.minimum(c_t * c_d + s_t * s_d + COS_MARGIN, 1)
     low = (c_psi <= 0) | (n1 * dr.log(dr.maximum(c_psi, 1e-30)) <= math.log(small_light.REST_C))
     return outside & (rho < 1) & low
+
+
+def _cap_cosines(R, p, pn, rho):
+    """(sin delta, cos delta, cos theta_c, cos psi_min + COS_MARGIN) of a light group's bounding
+    cap about the axis R (:func:`specular_log_bound`, :func:`_rest_certain`): delta = asin(rho)
+    its angular radius, theta_c = angle(R, p^), psi_min = max(0, theta_c - delta) the least angle
+    from R to the cap, its cosine cos theta_c cos delta + sin theta_c sin delta (1 where
+    theta_c <= delta) plus the float32 allowance, at most 1."""
+    s_d = dr.minimum(rho, 1)                                   # sin delta
+    c_d = dr.sqrt(dr.maximum(1 - s_d * s_d, 0))                # cos delta
+    inv = 1 / dr.select(pn > 0, pn, 1)
+    c_t = dr.dot(R, p) * inv                                   # cos theta_c
+    s_t = dr.norm(dr.cross(R, p)) * inv                        # sin theta_c
+    c_psi = dr.select(c_t >= c_d, 1, c_t * c_d + s_t * s_d)
+    return s_d, c_d, c_t, dr.minimum(c_psi + COS_MARGIN, 1)
 
 
 def specular_log_bound(R, n1, p, pn, rho):
@@ -351,13 +365,7 @@ def specular_log_bound(R, n1, p, pn, rho):
     1 - cos delta = rho^2 / (1 + cos delta) (no cancellation for small rho); ``COS_MARGIN`` covers
     the float32 rounding of cos psi_min. +inf (no bound) where d <= r. ``n1`` = n + 1."""
     inside = rho < 1
-    s_d = dr.minimum(rho, 1)                                   # sin delta
-    c_d = dr.sqrt(dr.maximum(1 - s_d * s_d, 0))                # cos delta
-    inv = 1 / dr.select(pn > 0, pn, 1)
-    c_t = dr.dot(R, p) * inv                                   # cos theta_c
-    s_t = dr.norm(dr.cross(R, p)) * inv                        # sin theta_c
-    c_psi = dr.select(c_t >= c_d, 1, c_t * c_d + s_t * s_d)
-    c_psi = dr.minimum(c_psi + COS_MARGIN, 1)
+    s_d, c_d, _, c_psi = _cap_cosines(R, p, pn, rho)
     log_lobe = dr.select(c_psi > 0, (n1 - 1) * dr.log(dr.maximum(c_psi, 1e-30)), -math.inf)
     log_cap = 2 * dr.log(s_d) - dr.log(1 + c_d)                # log(1 - cos delta)
     return dr.select(inside, dr.log(n1) + log_lobe + log_cap, math.inf)
