@@ -123,6 +123,7 @@ an ``mi.UInt32`` (a Python int re-records). docs/design.md §9.7.
 import contextlib
 import math
 import threading
+from typing import NamedTuple
 
 import drjit as dr
 import mitsuba as mi
@@ -240,21 +241,31 @@ def _packets(pack, i, row):
     return [dr.gather(A4, pack, k * i + j) for j in range(k)]
 
 
+class GroupReads(NamedTuple):
+    """A light group's data read at its first edge (:func:`_group_reads`)."""
+    center: object
+    center_lo: object
+    radius: object
+    fan: object
+    normal: object
+    next: object                          # the next group's first edge
+    last_oa: object                       # oa of the group's last edge (the culling test's)
+
+
 def _group_reads(edges, i, packed=False):
-    """(center, center_lo, radius, fan, normal, next, oa of the group's last edge) at edge ``i``
-    (detached): four packet gathers of ``edges["group_pack"]`` where ``packed``, else one gather
-    per array (the same values)."""
+    """The :class:`GroupReads` at edge ``i`` (detached): four packet gathers of
+    ``edges["group_pack"]`` where ``packed``, else one gather per array (the same values)."""
     if not packed:
         nxt = dr.gather(mi.UInt32, edges["next"], i)
-        return (dr.gather(mi.Vector3f, edges["center"], i),
+        return GroupReads(dr.gather(mi.Vector3f, edges["center"], i),
                 dr.gather(mi.Vector3f, edges["center_lo"], i),
                 dr.gather(mi.Float, edges["radius"], i), dr.gather(mi.Float, edges["fan"], i),
                 dr.gather(mi.Vector3f, edges["normal"], i), nxt,
                 dr.gather(mi.Vector3f, edges["oa_detached"], nxt - 1))
     r = _packets(edges["group_pack"], i, edge_topology.GROUP_ROW)
     v = lambda a: mi.Vector3f(a[0], a[1], a[2])
-    return (v(r[0]), v(r[1]), r[0][3], r[1][3], v(r[2]),
-            dr.reinterpret_array(mi.UInt32, r[2][3]), v(r[3]))
+    return GroupReads(v(r[0]), v(r[1]), r[0][3], r[1][3], v(r[2]),
+                      dr.reinterpret_array(mi.UInt32, r[2][3]), v(r[3]))
 
 
 def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False, spec_cull=False, has_spec=None,
@@ -278,9 +289,9 @@ def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False, spec_cull=Fal
     nothing else: their n + 1 = 2 keeps them off the LOBE form), so packets of diffuse surfaces
     skip its logarithms."""
     g = _group_reads(edges, i) if reads is None else reads
-    p = (g[0] - x) + g[1]
+    p = (g.center - x) + g.center_lo
     pn = dr.norm(p)
-    rho = g[2] / pn
+    rho = g.radius / pn
     front = shade & (dr.dot(-(p + oa), nf) > 0)
     skip = _culled(edges, i, shade, N, p, pn, nf, g) if cull else mi.Bool(False)
     # (every array the branches read is passed as an argument: Dr.Jit 1.5's reverse-mode AD
@@ -288,7 +299,7 @@ def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False, spec_cull=Fal
     small_d, small_s = _if(
         front & ~skip & (rho < small_light.RHO_MAX), (p, pn, rho, n1, i, N, R),
         lambda p, pn, rho, n1, i, N, R: _small_flags(
-            N, R, p / pn, rho, g[3], n1, edges["log_budget"]),
+            N, R, p / pn, rho, g.fan, n1, edges["log_budget"]),
         lambda p, pn, rho, n1, i, N, R: (mi.Bool(False), mi.Bool(False)),
         label="hintegral_small_light")
     form = dr.select(small_s, mi.UInt32(FAN), mi.UInt32(EDGE))
@@ -398,7 +409,7 @@ def _culled(edges, i, shade, N, p, pn, nf, reads=None):
       (clipped to N) is then 0, and so are the fan rule's diffuse nodes.
     """
     g = _group_reads(edges, i) if reads is None else reads
-    last_oa, r = g[6], g[2]
+    last_oa, r = g.last_oa, g.radius
     facing = shade & (dr.dot(-(p + last_oa), nf) > 0)
     below = dr.dot(N, p) < -(r * 1.001 + 1e-5 * (pn + r))
     return ~facing | below
@@ -988,11 +999,11 @@ def _group_entry(edges, i, first, shade, state, x, N, R, n1, oa, ad, has_spec):
 
     def enter(p, pn, rho, sd, ss, nf, i, oa, x, N, R, n1, has_spec):
         g = _group_reads(edges, i, not ad)
-        nf = g[4]
+        nf = g.normal
         p, pn, rho, sd, ss, skip = _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=True,
                                                 spec_cull=spec_cull, has_spec=has_spec, reads=g)
         u = lambda f: dr.select(f, one, 0)
-        return p, pn, rho, u(sd), ss, nf, dr.select(skip, g[5], 0)
+        return p, pn, rho, u(sd), ss, nf, dr.select(skip, g.next, 0)
 
     with dr.suspend_grad():
         # (see _if: differentiated renders evaluate both branches)
