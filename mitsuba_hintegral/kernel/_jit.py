@@ -255,3 +255,44 @@ def atan2_q1(y, x):
     r = _horner(_ATAN_P, t * t) * t
     return dr.select(y > x, (_HALF_PI_HI - r) + _HALF_PI_LO, r)
 
+
+
+#: log(Gamma(x + 1/2) / Gamma(x)) - log(x)/2 = -sum c_j x^-j (Stirling's series of the ratio,
+#: odd powers); truncated after x^-9 its error at x >= 8 is 4e-13 (checked against mpmath).
+_GAMMA_HALF_C = ((1, 1 / 8), (3, -1 / 192), (5, 1 / 640), (7, -17 / 14336), (9, 31 / 18432))
+#: the series is evaluated at x = m + s >= shift, s whole (4 in Float32, where the series' error
+#: there, 8e-10, is below float32's rounding; 8 in Float64), and brought back by the recurrence
+_GAMMA_SHIFT = {True: 4, False: 8}
+
+
+def gamma_half_ratio(m):
+    """Gamma(m + 1/2) / Gamma(m) for m >= 1 (per lane, any float type).
+
+    x = m + s with s = max(0, ceil(shift - m)), Gamma(x + 1/2)/Gamma(x) = sqrt(x) exp(-z) with z the
+    series of :data:`_GAMMA_HALF_C` (z <= 1/32; in Float32 exp(-z) by its Taylor polynomial to
+    z^4, error below 3e-10), and Gamma(m + 1/2)/Gamma(m) = that times
+    prod_{j<s} (m + j)/(m + j + 1/2) (the recurrence Gamma(z + 1) = z Gamma(z)). Relative error a few ulp in Float32, below 1e-12 in Float64
+    (tests/kernel/test_kernel_fastmath.py). It is the constant of the dual form,
+    C_m = sqrt(pi) Gamma(m + 1/2)/Gamma(m) (docs/design.md §2.12).
+    """
+    T = type(m)
+    f32 = _is_f32(m)
+    shift = _GAMMA_SHIFT[f32]
+    s = dr.maximum(dr.ceil(shift - m), 0)
+    num, den = T(1), T(1)
+    for j in range(shift - 1):
+        take = s > j
+        num = dr.select(take, num * (m + j), num)
+        den = dr.select(take, den * (m + (j + 0.5)), den)
+    x = m + s
+    r = 1 / x
+    r2 = r * r
+    z = T(0)
+    for _, c in reversed(_GAMMA_HALF_C):
+        z = dr.fma(z, r2, c)
+    z = z * r
+    if f32:
+        e = dr.fma(dr.fma(dr.fma(dr.fma(z, 1 / 24, -1 / 6), z, 0.5), z, -1), z, 1)   # exp(-z)
+    else:
+        e = dr.exp(-z)
+    return dr.sqrt(x) * e * (num / den)

@@ -168,3 +168,24 @@ def test_sincos_arc(rng):
     new = _rel(c, c_ref)
     old = _rel(np.asarray(dr.cos(mi.Float(x)), dtype=np.float64), c_ref)
     assert new <= max(1.5 * old, 4 * U), (new, old)
+
+
+def test_gamma_half_ratio():
+    """Gamma(m + 1/2) / Gamma(m), the dual form's constant (docs/design.md §2.12), against mpmath
+    on m in [1, 1e6] (integer and half-integer m as the kernel makes them, and others), across the
+    shift boundaries (4 in Float32, 8 in Float64): a few ulp in Float32, 1e-12 in Float64.
+    Negative control: the series without its x^-3 term misses the Float32 bound near the shift."""
+    import mpmath
+    mpmath.mp.dps = 30
+    m = np.unique(np.concatenate([np.arange(1, 24, 0.5), np.geomspace(1, 1e6, 300),
+                                  [3.999, 4.0, 4.001, 7.999, 8.0, 8.001, 1.0 + 2 ** -20]]))
+    m = m.astype(np.float32).astype(np.float64)
+    ref = np.array([float(mpmath.gamma(mpmath.mpf(v) + 0.5) / mpmath.gamma(mpmath.mpf(v))) for v in m])
+    assert _rel(_jit.gamma_half_ratio(mi.Float64(m)), ref) <= 1e-12
+    assert _rel(_jit.gamma_half_ratio(mi.Float(_f32(m))), ref) <= 6 * U
+    full = _jit._GAMMA_HALF_C
+    try:
+        _jit._GAMMA_HALF_C = tuple(c for c in full if c[0] != 3)
+        assert _rel(_jit.gamma_half_ratio(mi.Float(_f32(m))), ref) > 6 * U
+    finally:
+        _jit._GAMMA_HALF_C = full
