@@ -189,8 +189,10 @@ def arc_numpy(mix, tol):
 
     Same pieces as the kernel: n = 1 exact, trivial cutoff f(beta1) <= delta, cut at lambda_c with
     the exact tail, Gauss order from x = h sqrt(n + 1) and the calibrated thresholds, the
-    symmetric half rule when lambda1 = 0.
+    symmetric half rule when lambda1 = 0, and the dual form (foot and split lanes) where its
+    calibrated bounds hold and it needs fewer nodes.
     """
+    from scipy.special import gammaln
     from mitsuba_hintegral.kernel import arc as arc_mod
     from mitsuba_hintegral.kernel import arc_rule
     lvl = arc_mod.level(tol)
@@ -218,14 +220,41 @@ def arc_numpy(mix, tol):
     sym = lam1 == 0
     x = h * np.sqrt(n1)
     M = np.where(sym, _order(x, arc_rule.SYMMETRIC[lvl][:-1]), _order(x, arc_rule.GENERAL[lvl][:-1]))
-    M = np.where(~trivial & ~exact1 & (sigma > 0) & (h > 0), M, 0)
-    acc = _arc_gauss_sum(M, sym, m, sigma ** 2, k ** 2, lam1, h)
+    active = ~trivial & ~exact1 & (sigma > 0) & (h > 0)
+    M = np.where(active, M, 0)
+    # the dual form (kernel/arc.py, docs/design.md §2.12)
+    y, x1 = sigma * np.sqrt(n1), lam1 * np.sqrt(n1)
+    Md = np.where(sym, _order(y, arc_rule.DUAL_CUT[lvl][:-1]), _order(y, arc_rule.DUAL_SPLIT[lvl][:-1]))
+    Ms = np.where(sym, 0, _order(x1, arc_rule.SYMMETRIC_SPLIT[lvl][:-1]))
+    ymax = np.where(sym, arc_rule.DUAL_Y_MAX[lvl], arc_rule.SPLIT_Y_MAX[lvl])
+    split_ok = sym | ((x1 <= arc_rule.SPLIT_X1) & (lam1 <= lamc / 2))
+    dual = (active & ((lam2 > lamc) | hor) & (sigma <= arc_rule.DUAL_SIGMA_MAX) & (y <= ymax)
+            & split_ok & (Md + Ms < M))
+    acc = _arc_gauss_sum(np.where(dual, 0, M), sym, m, sigma ** 2, k ** 2, lam1, h)
+    acc01 = _arc_gauss_sum(np.where(dual, Ms, 0), np.ones_like(sym), m, sigma ** 2, k ** 2, 0 * lam1, lam1)
+    acc_d = _dual_gauss_sum(np.where(dual, Md, 0), m, sigma ** 2)
     tail = np.where(cut, np.arctan2(sigma * np.sin(lam2 - lamc),
                                     sigma ** 2 * np.cos(lamc) * c2 + np.sin(lamc) * s2), 0)
     L = sigma * h * acc + tail
+    C = np.sqrt(np.pi) * np.exp(gammaln(m + 0.5) - gammaln(m))
+    L = np.where(dual, sigma * (C * acc_d - lam1 * acc01) - np.arctan2(sigma * c2, s2), L)
     L = np.where(exact1, sigma * dlam, L)
     L = np.where(trivial, dphi, L)
-    return np.clip(L, 0, dphi), M
+    return np.clip(L, 0, dphi), np.where(dual, Md + Ms, M)
+
+
+def _dual_gauss_sum(M, m, sig2):
+    """sum_i w_i (1 - sigma^2 t_i^2)^(m-1) over the first M[lane] nodes of the symmetric rule."""
+    mmax = int(M.max(initial=0))
+    acc = np.zeros(M.shape)
+    if mmax == 0:
+        return acc
+    T, W = _gauss_table(True, mmax)
+    for i in range(mmax):
+        j = np.nonzero(M > i)[0]
+        t = T[M[j], i]
+        acc[j] += W[M[j], i] * np.exp((m[j] - 1) * np.log1p(-sig2[j] * t * t))
+    return acc
 
 
 def _arc_gauss_sum(M, sym, m, sig2, k2, lam1, h):
@@ -358,7 +387,19 @@ def bare_g8(dr, T, n1, sigma, lam1, lam2, fast=False):
     return sigma * h * acc
 
 
+NO_DUAL = "L_arc tol 1e-5 without the dual form (the kernel before it)"
 BARE = "bare G8 (arc-length, 8 nodes, no cut/tail)"
+
+
+def without_dual(fn):
+    """``fn()`` traced with the arc kernel's dual form (docs/design.md §2.12) switched off."""
+    from mitsuba_hintegral.kernel import arc
+    arc.DUAL_FORM = False
+    try:
+        return fn()
+    finally:
+        arc.DUAL_FORM = True
+
 BARE_FAST = "bare G8, fast integrand (S_fast, sin_arc)"
 
 
@@ -369,6 +410,7 @@ def arc_entry_rows(dr, mi, mh, mix, reps):
     n1 = n + 1
     dr.eval(n1)
     fns = {f"L_arc tol {t:g}": (lambda t=t: mh.L_arc(n, s, l1, l2, tol=t)) for t in (1e-3, 1e-5, 1e-6)}
+    fns[NO_DUAL] = lambda: without_dual(lambda: mh.L_arc(n, s, l1, l2, tol=1e-5))
     fns[BARE] = lambda: bare_g8(dr, mi.Float, n1, s, l1, l2)
     fns[BARE_FAST] = lambda: bare_g8(dr, mi.Float, n1, s, l1, l2, fast=True)
     load0 = os.getloadavg()[0]

@@ -21,6 +21,14 @@ length scale, 1/sqrt(n + 1). See docs/design.md §2. The pieces:
 * The Gauss order M per lane is the smallest whose calibrated threshold (``arc_rule.py``, made by
   ``scripts/calibrate_arc.py``) exceeds x = (hi - lambda1) sqrt(n + 1); for lambda1 = 0 the integrand
   is even, and the symmetric 2M-point rule on [-hi, hi] needs only its M positive nodes.
+* Dual form (docs/design.md §2.12): a lane from the foot (lambda1 = 0) that reaches the cut has
+  L = L_h - phi-span(lambda2, pi/2), with the horizon value
+  L_h = C_m sigma int_0^1 (1 - sigma^2 w^2)^(m-1) dw, C_m = sqrt(pi) Gamma(m + 1/2) / Gamma(m)
+  (the upper incomplete beta function B(m, 1/2) - B_{k^2}(m, 1/2) written as an integral of
+  length scale 1/(sigma sqrt(m))): for small y = sigma sqrt(n + 1), one or two nodes where the
+  Gauss rule in lambda needs seven. A lane from a small lambda1 takes L_h - L(0, lambda1) - the
+  same span ("split"). Either is taken only where it needs fewer nodes and its calibrated
+  bounds (``arc_rule.DUAL_*``, ``SPLIT_*``) hold.
 
 The loop over nodes is a symbolic loop whose trip count differs per lane (one gather of the
 interleaved node/weight table per node; in Float32 the integrand is evaluated by ``S_fast`` and
@@ -32,12 +40,18 @@ import math
 import drjit as dr
 
 from . import arc_rule, gauss
-from ._jit import (array2_t, atan2_hp, atan2_q1, expm1, expm1_fast, log1p, log1p_fast, opaque,
-                   sin_arc, sincos_arc)
+from ._jit import (array2_t, atan2_hp, atan2_q1, expm1, expm1_fast, gamma_half_ratio, log1p,
+                   log1p_fast, opaque, sin_arc, sincos_arc)
 
+_SQRT_PI = math.sqrt(math.pi)
+#: the dual form for foot and split lanes (docs/design.md §2.12); read when a kernel is traced,
+#: False gives the kernel without it (benchmarks/kernel_variants.py times both)
+DUAL_FORM = True
 TOL_MIN, TOL_MAX = arc_rule.LEVELS[-1], arc_rule.LEVELS[0]
 _NX = max(len(r) for r in arc_rule.GENERAL + arc_rule.SYMMETRIC
           + arc_rule.GENERAL_FRACTIONAL + arc_rule.SYMMETRIC_FRACTIONAL)
+_ND = max(len(r) for r in arc_rule.DUAL_CUT + arc_rule.DUAL_SPLIT)
+_NS = max(len(r) for r in arc_rule.SYMMETRIC_SPLIT)
 
 
 def level(tol):
@@ -95,12 +109,12 @@ def _order(x, thresholds):
     return M
 
 
-def _thresholds(T, rows, lvl):
-    row = list(rows[lvl]) + [math.inf] * (_NX - len(rows[lvl]))
+def _thresholds(T, rows, lvl, width=None):
+    row = list(rows[lvl]) + [math.inf] * ((width or _NX) - len(rows[lvl]))
     return [opaque(T, min(v, 1e30)) for v in row]
 
 
-def arc_core(n1, sigma, k, lam1, dlam, dphi=None, tol=1e-5, horizon=None):
+def arc_core(n1, sigma, k, lam1, dlam, dphi=None, tol=1e-5, horizon=None, dual=True):
     """L from arc-length quantities (internal entry point).
 
     n1: n + 1 as a float array; sigma, k: sin and cos of alpha; lam1: start of the interval;
@@ -119,17 +133,18 @@ def arc_core(n1, sigma, k, lam1, dlam, dphi=None, tol=1e-5, horizon=None):
     # does not depend on them, and a lane ending past pi/2 is a horizon lane (s2, c2 = 1, 0)
     s1, c1 = sincos_arc(dr.clip(lam1, 0, T(math.pi / 2)))
     s2, c2 = sincos_arc(dr.clip(lam2, 0, T(math.pi / 2)))
-    return arc_core_sc(n1, sigma, k, lam1, dlam, s1, c1, s2, c2, dphi, tol, horizon)
+    return arc_core_sc(n1, sigma, k, lam1, dlam, s1, c1, s2, c2, dphi, tol, horizon, dual)
 
 
-def arc_core_sc(n1, sigma, k, lam1, dlam, s1, c1, s2, c2, dphi, tol, horizon):
+def arc_core_sc(n1, sigma, k, lam1, dlam, s1, c1, s2, c2, dphi, tol, horizon, dual=True):
     """:func:`arc_core` given also sin/cos of lambda1 and lambda2.
 
     Work per lane, in order (docs/design.md §2): one log (of k) and one expm1 give the cut point
     lambda_c, its cosine and sine, and the trivial test lambda1 >= lambda_c (equivalent to
     (k cos lambda1)^(n+1) <= delta); the Gauss order from thresholds selected per lane; the node
     loop; one exact phi-span from lambda_s to lambda2, lambda_s = lambda_c for a cut lane (the
-    tail) or lambda1 for a trivial lane (the whole value), by ``_jit.atan2_q1``.
+    tail) or lambda1 for a trivial lane (the whole value), by ``_jit.atan2_q1``; a lane that takes
+    the dual form (foot or split) subtracts the span from lambda2 to pi/2 instead.
     """
     T = type(sigma)
     UInt = dr.uint32_array_t(T)
@@ -163,7 +178,8 @@ def arc_core_sc(n1, sigma, k, lam1, dlam, s1, c1, s2, c2, dphi, tol, horizon):
 
     # --- Gauss order per lane ------------------------------------------------------------------
     symmetric = lam1 == 0
-    x = h * dr.sqrt(n1)
+    sq = dr.sqrt(n1)
+    x = h * sq
     integer_n = dr.floor(n1) == n1
     M = UInt(1)
     for xs, xsf, xg, xgf in X:
@@ -171,22 +187,65 @@ def arc_core_sc(n1, sigma, k, lam1, dlam, s1, c1, s2, c2, dphi, tol, horizon):
         M += dr.select(x > Xj, UInt(1), UInt(0))
     active = ~trivial & ~exact1 & (sigma > 0) & (h > 0)
     M = dr.select(active, M, 0)
-    acc = _gauss_sum(T, M, gauss.offset(M, symmetric), m, sigma * sigma, k * k, lam1, h)
 
-    # --- Exact phi-span on [lambda_s, lambda2] (tail of a cut lane, all of a trivial one) -------
+    if not (DUAL_FORM and dual):
+        dual = active & False
+        H = h
+        acc = _gauss_sum(T, M, gauss.offset(M, symmetric), m, sigma * sigma, k * k, lam1, h)
+    else:
+        dual, H, acc = _dual_and_sum(T, lvl, n1, m, sigma, k, lam1, lam2, h, lamc, sq, symmetric,
+                                     active, horizon, M)
+
+    # --- Exact phi-span on [lambda_s, lambda2] (tail of a cut lane, all of a trivial one), or on
+    # [lambda2, pi/2] for a dual lane (0 for a horizon lane) -----------------------------------
     cs = dr.select(trivial, c1, cc)
     ss = dr.select(trivial, s1, sc)
     # both atan2 arguments >= 0 where the span is used: the first-quadrant polynomial atan2
     # (values only; the renderer's AD never reaches this, docs/design.md §9)
-    span = atan2_q1(sigma * sin_arc(dr.select(trivial, dlam, dlam - (lamc - lam1))),
-                    sigma * sigma * cs * c2 + ss * s2)
-    L = sigma * h * acc + dr.select(cut, span, 0)
+    span = atan2_q1(sigma * dr.select(dual, c2, sin_arc(dr.select(trivial, dlam, dlam - (lamc - lam1)))),
+                    dr.select(dual, s2, sigma * sigma * cs * c2 + ss * s2))
+    L = sigma * H * acc + dr.select(cut, span, 0)
+    L = dr.select(dual, sigma * H * acc - span, L)
     L = dr.select(exact1, sigma * dlam, L)
     if dphi is None:
         L = dr.select(trivial, span, L)
         return dr.clip(L, 0, T(math.pi / 2))
     L = dr.select(trivial, dphi, L)
     return dr.clip(L, 0, dphi)
+
+
+def _dual_and_sum(T, lvl, n1, m, sigma, k, lam1, lam2, h, lamc, sq, symmetric, active, horizon, M):
+    """The dual form's decision per lane and the node sum (docs/design.md §2.12): returns
+    (dual mask, H, sum) with L = sigma H sum (- the span for dual lanes)."""
+    UInt = dr.uint32_array_t(T)
+    # --- foot lanes, and split lanes from a small lambda1, where the form needs fewer nodes ---
+    y = sigma * sq
+    x1 = lam1 * sq
+    Md = UInt(1)
+    for xc, xsp in zip(*(_thresholds(T, r, lvl, _ND) for r in (arc_rule.DUAL_CUT, arc_rule.DUAL_SPLIT))):
+        Md += dr.select(y > dr.select(symmetric, xc, xsp), UInt(1), UInt(0))
+    Ms = UInt(1)
+    for xsp in _thresholds(T, arc_rule.SYMMETRIC_SPLIT, lvl, _NS):
+        Ms += dr.select(x1 > xsp, UInt(1), UInt(0))
+    Ms = dr.select(symmetric, 0, Ms)
+    ymax = dr.select(symmetric, opaque(T, arc_rule.DUAL_Y_MAX[lvl]), opaque(T, arc_rule.SPLIT_Y_MAX[lvl]))
+    split_ok = symmetric | ((x1 <= opaque(T, arc_rule.SPLIT_X1)) & (lam1 <= lamc * 0.5))
+    dual = (active & ((lam2 > lamc) | horizon) & (sigma <= opaque(T, arc_rule.DUAL_SIGMA_MAX))
+            & (y <= ymax) & split_ok & (Md + Ms < M))
+    Md = dr.select(dual, Md, 0)
+    M = dr.select(dual, Md + Ms, M)
+    # one sum: L = sigma H sum_i w_i c_i v_i with v = S_m at a standard node and
+    # v = (1 - sigma^2 t^2)^(m-1) at a dual node: H = h, c = 1 (standard lane); H = 1, c = C_m
+    # (foot lane); H = -1, c = -C_m at the dual nodes and lambda1 at the others (split lane:
+    # C_m sum_d - lambda1 sum_s)
+    Cm = gamma_half_ratio(m) * _SQRT_PI
+    H = dr.select(dual, dr.select(symmetric, 1, -1), h)
+    c_d = dr.select(symmetric, Cm, -Cm)
+    c_s = dr.select(dual, lam1, 1)
+    base = dr.select(dual, gauss.offset(Ms, True), gauss.offset(M, symmetric)) - Md
+    acc = _gauss_sum_dual(T, M, base, Md, gauss.offset(Md, True), c_d, c_s, m, sigma * sigma,
+                          k * k, dr.select(dual, 0, lam1), dr.select(dual, lam1, h))
+    return dual, H, acc
 
 
 @dr.syntax
@@ -199,5 +258,32 @@ def _gauss_sum(T, M, base, m, sig2, k2, lam1, h):
         t, w = dr.gather(pair, table, base + i)            # one packet gather: node and weight
         sl = sin_arc(dr.fma(h, t, lam1))                  # lambda in [0, pi/2]
         acc = dr.fma(w, S_fast(m, dr.fma(k2, sl * sl, sig2)), acc)
+        i += 1
+    return acc
+
+
+@dr.syntax
+def _gauss_sum_dual(T, M, base, Md, base_d, c_d, c_s, m, sig2, k2, a, h):
+    """sum over a lane's M nodes of w_i c v_i: its first Md nodes (the dual form's, from ``base_d``)
+    with c = c_d and v = (1 - sigma^2 t_i^2)^(m-1), the others (from ``base + i``) with c = c_s
+    and v = S_m(sigma^2 + k^2 sin^2(a + h t_i)). For a standard lane (Md = 0, c_s = 1) this is
+    bit for bit the sum of w_i S_m."""
+    table, pair = gauss.pairs(T), array2_t(T)
+    i = dr.zeros(dr.uint32_array_t(T), dr.width(M))      # node index within the lane's rule(s)
+    acc = dr.zeros(T, dr.width(M))                         # weighted sum over the nodes so far
+    m_d = m - 1
+    while dr.hint(i < M, label="hintegral_arc_gauss_dual"):
+        on_d = i < Md
+        t, w = dr.gather(pair, table, dr.select(on_d, base_d, base) + i)  # one packet gather
+        # dual node: D = sigma^2 t^2, v = (1 - D)^(m-1) = 1 + e; standard node:
+        # D = sigma^2 + k^2 sin^2, v = S_m(D) = -e / D (m where D <= 1e-30); one log1p and one
+        # expm1 either way
+        q = dr.select(on_d, t, sin_arc(dr.fma(h, t, a)))  # lambda in [0, pi/2]
+        D = dr.minimum(dr.fma(dr.select(on_d, sig2, k2), q * q, dr.select(on_d, 0, sig2)), 1)
+        big = (D > 1e-30) | on_d
+        Dsafe = dr.select(big, D, 1)
+        e = expm1_fast(dr.select(on_d, m_d, m) * log1p_fast(-Dsafe))
+        v = dr.select(on_d, 1 + e, dr.select(big, -e / Dsafe, m))
+        acc = dr.fma(w * dr.select(on_d, c_d, c_s), v, acc)
         i += 1
     return acc

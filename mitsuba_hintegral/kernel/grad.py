@@ -275,15 +275,19 @@ def linear_attach(fn, x0, x1, x2, x3, extra=()):
 def arc_core_ad(n1, sigma, k, lam1, dlam, tol):
     """:func:`.arc.arc_core` (no dphi, default horizon) differentiable in n1, sigma, lam1 and dlam
     through the exact partials; ``k`` is treated as sqrt(1 - sigma^2) (its own gradient is
-    ignored). Falls back to the plain kernel when no input has gradients enabled."""
+    ignored). Falls back to the plain kernel when no input has gradients enabled.
+
+    The renderer's entry point: without the kernel's dual form (docs/design.md §2.12), which its
+    pieces seldom take (the lobe's frame handles the edges near the axis) and whose setup made
+    the 64-light room 11 % slower (194 vs 174 ms at 256², one process, interleaved)."""
     from .arc import arc_core
     if not any_grad(n1, sigma, lam1, dlam):
-        return arc_core(n1, sigma, k, lam1, dlam, None, tol)
+        return arc_core(n1, sigma, k, lam1, dlam, None, tol, dual=False)
 
     def fn(n1, sigma, lam1, dlam, k):
         T = type(sigma)
         horizon = lam1 + dlam >= T(math.pi / 2)
-        value = arc_core(n1, sigma, k, lam1, dlam, None, tol, horizon=horizon)
+        value = arc_core(n1, sigma, k, lam1, dlam, None, tol, horizon=horizon, dual=False)
         # an empty interval (dlam = 0) has no end at the horizon: pinning its end to pi/2 would
         # give it a lambda1-derivative sigma (S_m(D(pi/2)) - S_m(D(lambda1))) although L = 0 for
         # every lambda1 (edge_term hands such pieces, with lambda1 > pi/2, to edges wholly below
