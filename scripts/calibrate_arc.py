@@ -105,22 +105,13 @@ def calibrate(tol, symmetric, ns=NS):
     n, s2, a, h, x = cases(delta, symmetric, ns)
     m, k2 = (n + 1) / 2, 1 - s2
     ref = reference(m, s2, k2, a, h)
-    xmax = x.max()
-    thresholds = []
-    for M in range(1, MMAX + 1):
+
+    def err(M):
         t, w = rule(M, symmetric)
         lam = a[:, None] + h[:, None] * t
         q = h * np.sum(w * integrand(m[:, None], s2[:, None], k2[:, None], lam), axis=1)
-        err = np.abs(q / ref - 1)
-        bad = x[err > GAUSS_SHARE * tol]
-        # largest x below which every case passes
-        X = (bad.min() if bad.size else np.inf)
-        X = XS[XS < X].max() if np.any(XS < X) else 0.0
-        thresholds.append(float(X))
-        if X >= xmax:
-            thresholds[-1] = float("inf")
-            break
-    return thresholds, float(xmax)
+        return np.abs(q / ref - 1)
+    return _rows(err, x, XS, GAUSS_SHARE * tol), float(x.max())
 
 
 def _composite(f, a, b, panels=64, order=24):
@@ -174,10 +165,12 @@ def dual_cases(delta, split):
 
 
 def _rows(err, x, grid, limit):
-    """Threshold row from the errors err[case, M-1] (inf-terminated), as in :func:`calibrate`."""
+    """Threshold row: for M = 1, 2, ..., the largest grid value below the smallest x of a case
+    whose M-point error err(M) (one per case) exceeds ``limit``; inf where every case passes,
+    which ends the row."""
     out = []
-    for M in range(1, err.shape[1] + 1):
-        bad = x[err[:, M - 1] > limit]
+    for M in range(1, MMAX + 1):
+        bad = x[err(M) > limit]
         X = bad.min() if bad.size else np.inf
         X = grid[grid < X].max() if np.any(grid < X) else 0.0
         out.append(float(X))
@@ -196,11 +189,11 @@ def calibrate_dual(tol, split):
     keep = c["y"] <= ymax
     c = {k: v[keep] for k, v in c.items()}
     C = gamma_ratio_c(c["m"])
-    err = np.empty((c["y"].size, MMAX))
-    for M in range(1, MMAX + 1):
+
+    def err(M):
         t, w = rule(M, True)
         q = np.sum(w * dual_integrand(c["m"][:, None], c["s2"][:, None], t), axis=1)
-        err[:, M - 1] = C * c["s"] * np.abs(q - c["Q"]) / c["Lmin"]
+        return C * c["s"] * np.abs(q - c["Q"]) / c["Lmin"]
     share = GAUSS_SHARE * (0.5 if split else 1.0)
     return _rows(err, c["y"], YS, share * tol), float(ymax)
 
@@ -220,12 +213,11 @@ def calibrate_symmetric_split(tol, ymax):
     span = np.arctan2(c["s"] * np.cos(c["lc"]), np.sin(c["lc"]))
     ref01 = reference(c["m"], c["s2"], c["k2"], np.zeros_like(lam1), lam1, panels=1, order=32)
     L = c["Lh"] - c["s"] * ref01 - span
-    err = np.empty((x1.size, MMAX))
-    for M in range(1, MMAX + 1):
+    def err(M):
         t, w = rule(M, True)
         lam = lam1[:, None] * t
         q = lam1 * np.sum(w * integrand(c["m"][:, None], c["s2"][:, None], c["k2"][:, None], lam), axis=1)
-        err[:, M - 1] = c["s"] * np.abs(q - ref01) / L
+        return c["s"] * np.abs(q - ref01) / L
     return _rows(err, x1, X1S, GAUSS_SHARE * 0.5 * tol)
 
 

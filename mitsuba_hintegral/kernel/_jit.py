@@ -271,9 +271,9 @@ def gamma_half_ratio(m):
     x = m + s with s = max(0, ceil(shift - m)), Gamma(x + 1/2)/Gamma(x) = sqrt(x) exp(-z) with z the
     series of :data:`_GAMMA_HALF_C` (z <= 1/32; in Float32 exp(-z) by its Taylor polynomial to
     z^4, error below 3e-10), and Gamma(m + 1/2)/Gamma(m) = that times
-    prod_{j<s} (m + j)/(m + j + 1/2) (the recurrence Gamma(z + 1) = z Gamma(z)). Relative error a few ulp in Float32, below 1e-12 in Float64
-    (tests/kernel/test_kernel_fastmath.py). It is the constant of the dual form,
-    C_m = sqrt(pi) Gamma(m + 1/2)/Gamma(m) (docs/design.md §2.12).
+    prod_{j<s} (m + j)/(m + j + 1/2) (the recurrence Gamma(z + 1) = z Gamma(z)). Relative error a
+    few ulp in Float32, below 1e-12 in Float64 (tests/kernel/test_kernel_fastmath.py). It is the
+    constant of the dual form, C_m = sqrt(pi) Gamma(m + 1/2)/Gamma(m) (docs/design.md §2.12).
     """
     T = type(m)
     f32 = _is_f32(m)
