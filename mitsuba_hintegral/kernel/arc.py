@@ -123,6 +123,8 @@ def arc_core(n1, sigma, k, lam1, dlam, dphi=None, tol=1e-5, horizon=None, dual=T
     and the result is clipped to [0, pi/2] instead of [0, dphi]).
     horizon: mask of lanes whose interval ends exactly at pi/2; by default
     ``lam1 + dlam >= float(pi/2)`` in the working precision.
+    dual: let foot and split lanes take the dual form (docs/design.md §2.12); False gives the
+    kernel without it, bit for bit (the renderer's entry point, ``grad.arc_core_ad``, passes False).
     """
     T = type(sigma)
     lam2 = lam1 + dlam
