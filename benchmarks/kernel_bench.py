@@ -387,18 +387,31 @@ def bare_g8(dr, T, n1, sigma, lam1, lam2, fast=False):
     return sigma * h * acc
 
 
-NO_DUAL = "L_arc tol 1e-5 without the dual form (the kernel before it)"
+NO_DUAL = "L_arc tol 1e-5 without the dual form"
+NO_WORD = "L_arc tol 1e-5 with the 2-vector packet gather (the kernel before the 64-bit one)"
 BARE = "bare G8 (arc-length, 8 nodes, no cut/tail)"
+
+
+def traced_without(module, flag, fn):
+    """``fn()`` traced with the kernel's switch ``module.flag`` (read when a kernel is traced) off."""
+    setattr(module, flag, False)
+    try:
+        return fn()
+    finally:
+        setattr(module, flag, True)
 
 
 def without_dual(fn):
     """``fn()`` traced with the arc kernel's dual form (docs/design.md §2.12) switched off."""
     from mitsuba_hintegral.kernel import arc
-    arc.DUAL_FORM = False
-    try:
-        return fn()
-    finally:
-        arc.DUAL_FORM = True
+    return traced_without(arc, "DUAL_FORM", fn)
+
+
+def without_word_gather(fn):
+    """``fn()`` traced with the node reads by the 2-vector packet gather instead of one 64-bit
+    gather (``kernel.gauss.WORD_GATHER``, docs/design.md §2.10)."""
+    from mitsuba_hintegral.kernel import gauss
+    return traced_without(gauss, "WORD_GATHER", fn)
 
 BARE_FAST = "bare G8, fast integrand (S_fast, sin_arc)"
 
@@ -411,6 +424,7 @@ def arc_entry_rows(dr, mi, mh, mix, reps):
     dr.eval(n1)
     fns = {f"L_arc tol {t:g}": (lambda t=t: mh.L_arc(n, s, l1, l2, tol=t)) for t in (1e-3, 1e-5, 1e-6)}
     fns[NO_DUAL] = lambda: without_dual(lambda: mh.L_arc(n, s, l1, l2, tol=1e-5))
+    fns[NO_WORD] = lambda: without_word_gather(lambda: mh.L_arc(n, s, l1, l2, tol=1e-5))
     fns[BARE] = lambda: bare_g8(dr, mi.Float, n1, s, l1, l2)
     fns[BARE_FAST] = lambda: bare_g8(dr, mi.Float, n1, s, l1, l2, fast=True)
     load0 = os.getloadavg()[0]

@@ -40,7 +40,7 @@ import math
 import drjit as dr
 
 from . import arc_rule, gauss
-from ._jit import (array2_t, atan2_hp, atan2_q1, expm1, expm1_fast, gamma_half_ratio, log1p,
+from ._jit import (atan2_hp, atan2_q1, expm1, expm1_fast, gamma_half_ratio, log1p,
                    log1p_fast, opaque, sin_arc, sincos_arc)
 
 _SQRT_PI = math.sqrt(math.pi)
@@ -253,11 +253,10 @@ def _dual_and_sum(T, lvl, n1, m, sigma, k, lam1, lam2, h, lamc, sq, symmetric, a
 @dr.syntax
 def _gauss_sum(T, M, base, m, sig2, k2, lam1, h):
     """sum_{i<M} w_i S_m(sigma^2 + k^2 sin^2(lambda1 + h t_i)), nodes t_i of order M at ``base``."""
-    table, pair = gauss.pairs(T), array2_t(T)
     i = dr.zeros(dr.uint32_array_t(T), dr.width(M))      # node index within the lane's rule
     acc = dr.zeros(T, dr.width(M))                         # weighted sum of S_m over the nodes so far
     while dr.hint(i < M, label="hintegral_arc_gauss"):
-        t, w = dr.gather(pair, table, base + i)            # one packet gather: node and weight
+        t, w = gauss.node_weight(T, base + i)              # one gather: node and weight
         sl = sin_arc(dr.fma(h, t, lam1))                  # lambda in [0, pi/2]
         acc = dr.fma(w, S_fast(m, dr.fma(k2, sl * sl, sig2)), acc)
         i += 1
@@ -270,13 +269,12 @@ def _gauss_sum_dual(T, M, base, Md, base_d, c_d, c_s, m, sig2, k2, a, h):
     with c = c_d and v = (1 - sigma^2 t_i^2)^(m-1), the others (from ``base + i``) with c = c_s
     and v = S_m(sigma^2 + k^2 sin^2(a + h t_i)). For a standard lane (Md = 0, c_s = 1) this is
     bit for bit the sum of w_i S_m."""
-    table, pair = gauss.pairs(T), array2_t(T)
     i = dr.zeros(dr.uint32_array_t(T), dr.width(M))      # node index within the lane's rule(s)
     acc = dr.zeros(T, dr.width(M))                         # weighted sum over the nodes so far
     m_d = m - 1
     while dr.hint(i < M, label="hintegral_arc_gauss_dual"):
         on_d = i < Md
-        t, w = dr.gather(pair, table, dr.select(on_d, base_d, base) + i)  # one packet gather
+        t, w = gauss.node_weight(T, dr.select(on_d, base_d, base) + i)  # one gather
         # dual node: D = sigma^2 t^2, v = (1 - D)^(m-1) = 1 + e; standard node:
         # D = sigma^2 + k^2 sin^2, v = S_m(D) = -e / D (m where D <= 1e-30); one log1p and one
         # expm1 either way

@@ -7,9 +7,10 @@ Two layouts are stored in one flat table so a kernel can gather the nodes of any
 * symmetric order M: the M positive nodes of the 2M-point rule on [-1, 1] with their weights, so
   for an even integrand ``int_0^h g ~= h * sum_i w_i g(h t_i)`` (2M-point accuracy at M evaluations).
 
-``pairs`` holds the same tables interleaved (node, weight), for one gather per node. Order M of a
-layout starts at ``offset(M) = M (M - 1) / 2`` (plus ``MMAX (MMAX + 1) / 2`` for the
-symmetric layout).
+``pairs`` holds the same tables interleaved (node, weight), and ``node_weight`` reads one entry
+per lane with one gather: in Float32 of a 64-bit word holding both (``words``), in Float64 a
+packet gather of the 2-vector. Order M of a layout starts at ``offset(M) = M (M - 1) / 2`` (plus
+``MMAX (MMAX + 1) / 2`` for the symmetric layout).
 """
 from functools import lru_cache
 
@@ -41,6 +42,9 @@ def _flat():
 
 
 SYMMETRIC_BASE = MMAX * (MMAX + 1) // 2
+#: Float32 node reads by one 64-bit gather (``node_weight``); read when a kernel is traced, False
+#: gives the 2-vector packet gather of before (benchmarks/kernel_variants.py times both)
+WORD_GATHER = True
 
 _tables = {}
 
@@ -64,6 +68,36 @@ def pairs(T):
         t, w = _flat()
         _pairs[T] = T(np.stack([t, w], axis=1).ravel())
     return _pairs[T]
+
+
+_words = {}
+
+
+def words(T):
+    """Float32 ``T``: entry j of the flat table as one unsigned 64-bit word, the node's bits in the
+    low half and the weight's in the high half (cached per type)."""
+    if T not in _words:
+        import drjit as dr
+        t, w = _flat()
+        pair = np.stack([t, w], axis=1).astype(np.float32)
+        _words[T] = dr.uint64_array_t(T)(pair.view("<u8").ravel())
+    return _words[T]
+
+
+def node_weight(T, index):
+    """(node, weight) of the flat table's entries ``index`` (an unsigned JIT array), one gather.
+
+    Float32: one gather of a 64-bit word split into two floats. Dr.Jit's LLVM backend compiles
+    the packet gather of a 2-vector (what Float64 uses) into one scalar load per lane and a
+    transpose; the 64-bit gather is a vector gather, and made the Float32 kernel 18 % faster
+    (docs/design.md §2.10)."""
+    import drjit as dr
+    if WORD_GATHER and dr.type_v(T) == dr.VarType.Float32:
+        u = dr.gather(dr.uint64_array_t(T), words(T), index)
+        U32 = dr.uint32_array_t(T)
+        return dr.reinterpret_array(T, U32(u & 0xFFFFFFFF)), dr.reinterpret_array(T, U32(u >> 32))
+    from ._jit import array2_t
+    return dr.gather(array2_t(T), pairs(T), index)
 
 
 def offset(M, symmetric):

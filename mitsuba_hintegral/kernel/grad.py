@@ -102,12 +102,10 @@ def moments(n1, sigma, k, lam1, dlam, order=ORDER, cut=CUT, want_J=True, active=
     active = (h > 0) & active
     M = dr.select(active, UInt(order), UInt(0))   # idle lanes skip the loop
     base = gauss.offset(UInt(order), False)
-    nodes, weights = gauss.tables(T)
     sig2, k2 = sigma * sigma, k * k
 
     def body(i, K, J):
-        t = dr.gather(T, nodes, base + i)
-        w = dr.gather(T, weights, base + i)
+        t, w = gauss.node_weight(T, base + i)
         sl, cl = dr.sincos(lam1 + h * t)
         D, lp = _D_log(sig2, k2, k, sl, cl)
         yn = _safe_pow(lp, m)                # y^(n+1) = (1 - D)^m
@@ -157,12 +155,10 @@ def _dsigma_direct(n1, sigma, k, lam1, dlam, active, order=8):
     m = n1 * 0.5
     M = dr.select(active, UInt(order), UInt(0))
     base = gauss.offset(UInt(order), False)
-    nodes, weights = gauss.tables(T)
     sig2, k2 = sigma * sigma, k * k
 
     def body(i, acc):
-        t = dr.gather(T, nodes, base + i)
-        w = dr.gather(T, weights, base + i)
+        t, w = gauss.node_weight(T, base + i)
         sl, cl = dr.sincos(lam1 + dlam * t)
         D, lp = _D_log(sig2, k2, k, sl, cl)
         Sm = S(m, D)
