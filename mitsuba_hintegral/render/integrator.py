@@ -1120,7 +1120,7 @@ def define():
                 props.get("shadows", "residual"), props.get("shadow_samples", 1))
             # the kernel's node tables, made here (never inside a frozen function) and held so
             # that dr.freeze, which traverses the integrator, sees them as inputs
-            self._kernel_tables = (gauss.pairs(mi.Float), gauss.tables(mi.Float))
+            self._kernel_tables = (gauss.pairs(mi.Float), gauss.tables(mi.Float), gauss.words(mi.Float))
             self._plan, self._plan_arrays = None, None
 
         def aov_names(self):
