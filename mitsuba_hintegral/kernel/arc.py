@@ -30,8 +30,8 @@ length scale, 1/sqrt(n + 1). See docs/design.md §2. The pieces:
   same span ("split"). Either is taken only where it needs fewer nodes and its calibrated
   bounds (``arc_rule.DUAL_*``, ``SPLIT_*``) hold.
 
-The loop over nodes is a symbolic loop whose trip count differs per lane (one gather of the
-interleaved node/weight table per node; in Float32 the integrand is evaluated by ``S_fast`` and
+The loop over nodes is a symbolic loop whose trip count differs per lane (one gather per node
+for node and weight, ``gauss.node_weight``; in Float32 the integrand is evaluated by ``S_fast`` and
 ``_jit.sin_arc``, polynomial versions without range reduction, docs/design.md §2.10); ``n``,
 ``tol`` and every table entry enter the kernel as opaque values, so changing them never recompiles.
 """

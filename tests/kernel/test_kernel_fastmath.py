@@ -189,3 +189,26 @@ def test_gamma_half_ratio():
         assert _rel(_jit.gamma_half_ratio(mi.Float(_f32(m))), ref) > 6 * U
     finally:
         _jit._GAMMA_HALF_C = full
+
+
+@pytest.mark.parametrize("word", [True, False])
+def test_node_weight_reads_the_table(word, monkeypatch):
+    """``gauss.node_weight`` (the node loop's read: one 64-bit gather in Float32, the 2-vector
+    packet gather with ``WORD_GATHER = False`` and in Float64) returns every entry's node and
+    weight, in that order, equal to numpy's ``leggauss`` values rounded to the float type, at
+    indices in a scrambled order (so a read of the wrong half or of a neighbour fails)."""
+    from mitsuba_hintegral.kernel import gauss
+    monkeypatch.setattr(gauss, "WORD_GATHER", word)
+    t, w = gauss._flat()
+    idx = np.random.default_rng(5).permutation(len(t)).astype(np.uint32)
+    for T, dt in ((mi.Float, np.float32), (mi.Float64, np.float64)):
+        tn, wn = gauss.node_weight(T, dr.uint32_array_t(T)(idx))
+        np.testing.assert_array_equal(np.array(tn), t[idx].astype(dt))
+        np.testing.assert_array_equal(np.array(wn), w[idx].astype(dt))
+    # the tables hold what leggauss gives: order 3, general and symmetric layouts
+    x, ww = np.polynomial.legendre.leggauss(3)
+    np.testing.assert_allclose(t[gauss.offset(3, False) + np.arange(3)], (x + 1) / 2, rtol=1e-15)
+    np.testing.assert_allclose(w[gauss.offset(3, False) + np.arange(3)], ww / 2, rtol=1e-15)
+    x6, w6 = np.polynomial.legendre.leggauss(6)
+    np.testing.assert_allclose(t[gauss.offset(3, True) + np.arange(3)], x6[x6 > 0], rtol=1e-15)
+    np.testing.assert_allclose(w[gauss.offset(3, True) + np.arange(3)], w6[x6 > 0], rtol=1e-15)
