@@ -49,7 +49,7 @@ gallery: $(STAMP)
 	@$(RUN) $(PY) scripts/gallery.py
 
 # Inverse rendering: exponent, specular reflectance and light position recovered with Adam,
-# hintegral's gradients against Mitsuba's Monte Carlo ones (docs/inverse_rendering.*, ~6 min).
+# hintegral's gradients against Mitsuba's Monte Carlo ones (docs/inverse_rendering.*, ~5 min).
 inverse: $(STAMP)
 	@$(RUN) $(PY) examples/inverse_rendering.py
 
