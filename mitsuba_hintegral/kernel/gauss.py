@@ -74,8 +74,9 @@ _words = {}
 
 
 def words(T):
-    """Float32 ``T``: entry j of the flat table as one unsigned 64-bit word, the node's bits in the
-    low half and the weight's in the high half (cached per type)."""
+    """Entry j of the flat table as one unsigned 64-bit word of the JIT flavour of ``T``: the
+    float32 node's bits in the low half, the float32 weight's in the high half (cached per type;
+    read by :func:`node_weight` in Float32 only)."""
     if T not in _words:
         import drjit as dr
         t, w = _flat()
@@ -89,8 +90,8 @@ def node_weight(T, index):
 
     Float32: one gather of a 64-bit word split into two floats. Dr.Jit's LLVM backend compiles
     the packet gather of a 2-vector (what Float64 uses) into one scalar load per lane and a
-    transpose; the 64-bit gather is a vector gather: the Float32 kernel on mix (b) takes 0.79x
-    the time (docs/design.md §2.10, fourth pass)."""
+    transpose; the 64-bit gather is a vector gather: the Float32 kernel on mix (b) takes
+    0.79-0.88x the time (docs/design.md §2.10, fourth pass)."""
     import drjit as dr
     if WORD_GATHER and dr.type_v(T) == dr.VarType.Float32:
         u = dr.gather(dr.uint64_array_t(T), words(T), index)
