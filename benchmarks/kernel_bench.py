@@ -388,7 +388,9 @@ def bare_g8(dr, T, n1, sigma, lam1, lam2, fast=False):
 
 
 NO_DUAL = "L_arc tol 1e-5 without the dual form"
-NO_WORD = "L_arc tol 1e-5 with the 2-vector packet gather (the kernel before the 64-bit one)"
+NO_STRAIGHT = "L_arc tol 1e-5 with every node in the loop (the kernel before the straight-line nodes)"
+NO_WORD = ("L_arc tol 1e-5 with every node in the loop and the 2-vector packet gather "
+           "(the kernel before the 64-bit one)")
 BARE = "bare G8 (arc-length, 8 nodes, no cut/tail)"
 
 
@@ -405,6 +407,13 @@ def without_dual(fn):
     """``fn()`` traced with the arc kernel's dual form (docs/design.md §2.12) switched off."""
     from mitsuba_hintegral.kernel import arc
     return traced_without(arc, "DUAL_FORM", fn)
+
+
+def without_straight(fn):
+    """``fn()`` traced with every node of a lane's rule in the node loop (``kernel.arc.STRAIGHT``
+    off: no straight-line first nodes, docs/design.md §2.10, fifth pass)."""
+    from mitsuba_hintegral.kernel import arc
+    return traced_without(arc, "STRAIGHT", fn)
 
 
 def without_word_gather(fn):
@@ -424,7 +433,9 @@ def arc_entry_rows(dr, mi, mh, mix, reps):
     dr.eval(n1)
     fns = {f"L_arc tol {t:g}": (lambda t=t: mh.L_arc(n, s, l1, l2, tol=t)) for t in (1e-3, 1e-5, 1e-6)}
     fns[NO_DUAL] = lambda: without_dual(lambda: mh.L_arc(n, s, l1, l2, tol=1e-5))
-    fns[NO_WORD] = lambda: without_word_gather(lambda: mh.L_arc(n, s, l1, l2, tol=1e-5))
+    fns[NO_STRAIGHT] = lambda: without_straight(lambda: mh.L_arc(n, s, l1, l2, tol=1e-5))
+    fns[NO_WORD] = lambda: without_straight(lambda: without_word_gather(
+        lambda: mh.L_arc(n, s, l1, l2, tol=1e-5)))
     fns[BARE] = lambda: bare_g8(dr, mi.Float, n1, s, l1, l2)
     fns[BARE_FAST] = lambda: bare_g8(dr, mi.Float, n1, s, l1, l2, fast=True)
     load0 = os.getloadavg()[0]

@@ -11,11 +11,14 @@ the Float64 tol-1e-8 reference on the same lanes, and the load average before an
 Variants (cumulative; each is ``_variant`` with one more option switched on):
 
 * ``shipped L_arc``: ``kernel.arc.arc_core`` as it is in the package (through ``L_arc``).
-* ``shipped with the 2-vector packet gather``: the same with ``kernel.gauss.WORD_GATHER = False``
-  while it is traced (node and weight read by Dr.Jit's packet gather of an Array2f, as before the
-  64-bit gather, docs/design.md §2.10; the same values bit for bit).
-* ``shipped with that gather, without the dual form``: also ``kernel.arc.DUAL_FORM = False`` (the
-  kernel before the dual form, docs/design.md §2.12; its values bit for bit).
+* ``shipped with every node in the loop``: the same with ``kernel.arc.STRAIGHT = False`` while it
+  is traced (no straight-line first nodes: the kernel before them, docs/design.md §2.10, fifth
+  pass; the same values bit for bit).
+* ``… and with the 2-vector packet gather``: also ``kernel.gauss.WORD_GATHER = False`` (node and
+  weight read by Dr.Jit's packet gather of an Array2f, as before the 64-bit gather, fourth pass;
+  the same values bit for bit).
+* ``… and without the dual form``: also ``kernel.arc.DUAL_FORM = False`` (the kernel before the
+  dual form, docs/design.md §2.12; its values bit for bit).
 * ``bare G8``: ``kernel_bench.bare_g8``: 8-point Gauss-Legendre on [lambda1, lambda2] of
   sigma S_m(D), nodes as literals, no trivial test, no cut, no tail (not accurate), with the
   integrand as the yardstick was first timed (``arc.S``, ``dr.sin``).
@@ -319,9 +322,13 @@ def run(lanes, reps, tol=1e-5):
     hor = l2 >= T(math.pi / 2)
     dlam = dr.maximum(l2 - l1 + dr.select(hor, _half_pi_correction(T), 0), 0)
     dr.eval(n1, k, hor, dlam)
-    fns = {"shipped L_arc": lambda: mh.L_arc(nn, ss, l1, l2, tol=tol),
-           "shipped with the 2-vector packet gather": lambda: kb.without_word_gather(lambda: mh.L_arc(nn, ss, l1, l2, tol=tol)),
-           "shipped with that gather, without the dual form": lambda: kb.without_word_gather(lambda: kb.without_dual(lambda: mh.L_arc(nn, ss, l1, l2, tol=tol))),
+    shipped = lambda: mh.L_arc(nn, ss, l1, l2, tol=tol)
+    loop = lambda: kb.without_straight(shipped)
+    packet = lambda: kb.without_word_gather(loop)
+    fns = {"shipped L_arc": shipped,
+           "shipped with every node in the loop": loop,
+           "… and with the 2-vector packet gather": packet,
+           "… and without the dual form": lambda: kb.without_dual(packet),
            "bare G8": lambda: bare_g8(dr, T, n1, ss, l1, l1 + dlam),
            "bare G8, fast integrand": lambda: bare_g8(dr, T, n1, ss, l1, l1 + dlam, fast=True)}
     opts = set()

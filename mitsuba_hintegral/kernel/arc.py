@@ -30,9 +30,10 @@ length scale, 1/sqrt(n + 1). See docs/design.md §2. The pieces:
   same span ("split"). Either is taken only where it needs fewer nodes and its calibrated
   bounds (``arc_rule.DUAL_*``, ``SPLIT_*``) hold.
 
-The loop over nodes is a symbolic loop whose trip count differs per lane (one gather per node
-for node and weight, ``gauss.node_weight``; in Float32 the integrand is evaluated by ``S_fast`` and
-``_jit.sin_arc``, polynomial versions without range reduction, docs/design.md §2.10); ``n``,
+The first node is evaluated in straight-line code and the others by a symbolic loop whose trip
+count differs per lane (``STRAIGHT``; one gather per node for node and weight,
+``gauss.node_weight``; in Float32 the integrand is evaluated by ``S_fast`` and ``_jit.sin_arc``,
+polynomial versions without range reduction, docs/design.md §2.10); ``n``,
 ``tol`` and every table entry enter the kernel as opaque values, so changing them never recompiles.
 """
 import math
@@ -47,6 +48,12 @@ _SQRT_PI = math.sqrt(math.pi)
 #: the dual form for foot and split lanes (docs/design.md §2.12); read when a kernel is traced,
 #: False gives the kernel without it (benchmarks/kernel_variants.py times both)
 DUAL_FORM = True
+#: the first STRAIGHT_NODES nodes of a lane's rule are evaluated before the node loop, in
+#: straight-line code masked by i < M (docs/design.md §2.10, fifth pass): no trip-count branch
+#: for them, and a packet whose lanes all need at most that many nodes skips the loop. Read when
+#: a kernel is traced; False gives the loop over all nodes (the same values bit for bit)
+STRAIGHT = True
+STRAIGHT_NODES = 1
 TOL_MIN, TOL_MAX = arc_rule.LEVELS[-1], arc_rule.LEVELS[0]
 _NX = max(len(r) for r in arc_rule.GENERAL + arc_rule.SYMMETRIC
           + arc_rule.GENERAL_FRACTIONAL + arc_rule.SYMMETRIC_FRACTIONAL)
@@ -250,40 +257,76 @@ def _dual_and_sum(T, lvl, n1, m, sigma, k, lam1, lam2, h, lamc, sq, symmetric, a
     return dual, H, acc
 
 
-@dr.syntax
+def _std_term(T, t, w, m, sig2, k2, lam1, h, acc):
+    """acc + w S_m(sigma^2 + k^2 sin^2(lambda1 + h t)): one node of the standard rule."""
+    sl = sin_arc(dr.fma(h, t, lam1))                      # lambda in [0, pi/2]
+    return dr.fma(w, S_fast(m, dr.fma(k2, sl * sl, sig2)), acc)
+
+
 def _gauss_sum(T, M, base, m, sig2, k2, lam1, h):
-    """sum_{i<M} w_i S_m(sigma^2 + k^2 sin^2(lambda1 + h t_i)), nodes t_i of order M at ``base``."""
-    i = dr.zeros(dr.uint32_array_t(T), dr.width(M))      # node index within the lane's rule
-    acc = dr.zeros(T, dr.width(M))                         # weighted sum of S_m over the nodes so far
+    """sum_{i<M} w_i S_m(sigma^2 + k^2 sin^2(lambda1 + h t_i)), nodes t_i of order M at ``base``.
+
+    The first ``STRAIGHT_NODES`` nodes are evaluated before the loop, masked by i < M, in
+    straight-line code (see :data:`STRAIGHT`); the loop takes the rest. The same sum bit for bit."""
+    acc = dr.zeros(T, dr.width(M))
+    i0 = STRAIGHT_NODES if STRAIGHT else 0
+    for j in range(i0):
+        on = M > j
+        t, w = gauss.node_weight(T, base + j, on)
+        acc = dr.select(on, _std_term(T, t, w, m, sig2, k2, lam1, h, acc), acc)
+    return _gauss_loop(T, M, base, m, sig2, k2, lam1, h, acc, i0)
+
+
+@dr.syntax
+def _gauss_loop(T, M, base, m, sig2, k2, lam1, h, acc, i0):
+    """acc + the terms i0 <= i < M of :func:`_gauss_sum`: the symbolic loop."""
+    i = dr.zeros(dr.uint32_array_t(T), dr.width(M)) + i0  # node index within the lane's rule
     while dr.hint(i < M, label="hintegral_arc_gauss"):
         t, w = gauss.node_weight(T, base + i)              # one gather: node and weight
-        sl = sin_arc(dr.fma(h, t, lam1))                  # lambda in [0, pi/2]
-        acc = dr.fma(w, S_fast(m, dr.fma(k2, sl * sl, sig2)), acc)
+        acc = _std_term(T, t, w, m, sig2, k2, lam1, h, acc)
         i += 1
     return acc
 
 
-@dr.syntax
+def _dual_term(T, i, t, w, Md, c_d, c_s, m, m_d, sig2, k2, a, h, acc):
+    """acc + node i's term of :func:`_gauss_sum_dual` (t, w its node and weight)."""
+    on_d = i < Md
+    # dual node: D = sigma^2 t^2, v = (1 - D)^(m-1) = 1 + e; standard node:
+    # D = sigma^2 + k^2 sin^2, v = S_m(D) = -e / D (m where D <= 1e-30); one log1p and one
+    # expm1 either way
+    q = dr.select(on_d, t, sin_arc(dr.fma(h, t, a)))      # lambda in [0, pi/2]
+    D = dr.minimum(dr.fma(dr.select(on_d, sig2, k2), q * q, dr.select(on_d, 0, sig2)), 1)
+    big = (D > 1e-30) | on_d
+    Dsafe = dr.select(big, D, 1)
+    e = expm1_fast(dr.select(on_d, m_d, m) * log1p_fast(-Dsafe))
+    v = dr.select(on_d, 1 + e, dr.select(big, -e / Dsafe, m))
+    return dr.fma(w * dr.select(on_d, c_d, c_s), v, acc)
+
+
 def _gauss_sum_dual(T, M, base, Md, base_d, c_d, c_s, m, sig2, k2, a, h):
     """sum over a lane's M nodes of w_i c v_i: its first Md nodes (the dual form's, from ``base_d``)
     with c = c_d and v = (1 - sigma^2 t_i^2)^(m-1), the others (from ``base + i``) with c = c_s
     and v = S_m(sigma^2 + k^2 sin^2(a + h t_i)). For a standard lane (Md = 0, c_s = 1) this is
-    bit for bit the sum of w_i S_m."""
-    i = dr.zeros(dr.uint32_array_t(T), dr.width(M))      # node index within the lane's rule(s)
-    acc = dr.zeros(T, dr.width(M))                         # weighted sum over the nodes so far
+    bit for bit the sum of w_i S_m. The first ``STRAIGHT_NODES`` nodes are evaluated before the
+    loop, as in :func:`_gauss_sum`."""
+    UInt = dr.uint32_array_t(T)
+    acc = dr.zeros(T, dr.width(M))
     m_d = m - 1
+    i0 = STRAIGHT_NODES if STRAIGHT else 0
+    for j in range(i0):
+        on = M > j
+        i = UInt(j)
+        t, w = gauss.node_weight(T, dr.select(i < Md, base_d, base) + j, on)
+        acc = dr.select(on, _dual_term(T, i, t, w, Md, c_d, c_s, m, m_d, sig2, k2, a, h, acc), acc)
+    return _gauss_loop_dual(T, M, base, Md, base_d, c_d, c_s, m, m_d, sig2, k2, a, h, acc, i0)
+
+
+@dr.syntax
+def _gauss_loop_dual(T, M, base, Md, base_d, c_d, c_s, m, m_d, sig2, k2, a, h, acc, i0):
+    """acc + the terms i0 <= i < M of :func:`_gauss_sum_dual`: the symbolic loop."""
+    i = dr.zeros(dr.uint32_array_t(T), dr.width(M)) + i0  # node index within the lane's rule(s)
     while dr.hint(i < M, label="hintegral_arc_gauss_dual"):
-        on_d = i < Md
-        t, w = gauss.node_weight(T, dr.select(on_d, base_d, base) + i)  # one gather
-        # dual node: D = sigma^2 t^2, v = (1 - D)^(m-1) = 1 + e; standard node:
-        # D = sigma^2 + k^2 sin^2, v = S_m(D) = -e / D (m where D <= 1e-30); one log1p and one
-        # expm1 either way
-        q = dr.select(on_d, t, sin_arc(dr.fma(h, t, a)))  # lambda in [0, pi/2]
-        D = dr.minimum(dr.fma(dr.select(on_d, sig2, k2), q * q, dr.select(on_d, 0, sig2)), 1)
-        big = (D > 1e-30) | on_d
-        Dsafe = dr.select(big, D, 1)
-        e = expm1_fast(dr.select(on_d, m_d, m) * log1p_fast(-Dsafe))
-        v = dr.select(on_d, 1 + e, dr.select(big, -e / Dsafe, m))
-        acc = dr.fma(w * dr.select(on_d, c_d, c_s), v, acc)
+        t, w = gauss.node_weight(T, dr.select(i < Md, base_d, base) + i)  # one gather
+        acc = _dual_term(T, i, t, w, Md, c_d, c_s, m, m_d, sig2, k2, a, h, acc)
         i += 1
     return acc

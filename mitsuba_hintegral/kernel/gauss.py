@@ -85,8 +85,9 @@ def words(T):
     return _words[T]
 
 
-def node_weight(T, index):
-    """(node, weight) of the flat table's entries ``index`` (an unsigned JIT array), one gather.
+def node_weight(T, index, active=True):
+    """(node, weight) of the flat table's entries ``index`` (an unsigned JIT array), one gather;
+    lanes outside the mask ``active`` read nothing and get (0, 0).
 
     Float32: one gather of a 64-bit word split into two floats. Dr.Jit's LLVM backend compiles
     the packet gather of a 2-vector (what Float64 uses) into one scalar load per lane and a
@@ -94,11 +95,11 @@ def node_weight(T, index):
     0.79-0.88x the time (docs/design.md §2.10, fourth pass)."""
     import drjit as dr
     if WORD_GATHER and dr.type_v(T) == dr.VarType.Float32:
-        u = dr.gather(dr.uint64_array_t(T), words(T), index)
+        u = dr.gather(dr.uint64_array_t(T), words(T), index, active)
         U32 = dr.uint32_array_t(T)
         return dr.reinterpret_array(T, U32(u & 0xFFFFFFFF)), dr.reinterpret_array(T, U32(u >> 32))
     from ._jit import array2_t
-    return dr.gather(array2_t(T), pairs(T), index)
+    return dr.gather(array2_t(T), pairs(T), index, active)
 
 
 def offset(M, symmetric):

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 import mitsuba_hintegral as mh
+from mitsuba_hintegral.kernel import arc
 
 from helpers import paths
 
@@ -550,3 +551,52 @@ def test_no_recompilation_when_n_or_tol_change(name):
     finally:
         dr.set_flag(dr.JitFlag.KernelHistory, old)
         dr.kernel_history()
+
+
+# ---------------------------------------------------------------------------------------------
+# Straight-line first nodes (arc.STRAIGHT): the same sums as the loop over every node
+# ---------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", ["Float32", "Float64"])
+@pytest.mark.parametrize("dual", [True, False])
+def test_straight_line_nodes_give_the_loop_sum(name, dual, monkeypatch):
+    """The kernel with its first ``STRAIGHT_NODES`` nodes evaluated before the node loop (masked
+    by i < M) returns L bit for bit equal to the kernel with every node in the loop
+    (``STRAIGHT = False``), in both node loops (the dual form on and off), on lanes whose orders
+    run from 0 (trivial) through 1 (all in straight-line code) to 2 and more (both parts),
+    at tol 1e-3, 1e-5 and 1e-8. A wrong index, a missing mask or a node counted twice fails."""
+    T = _T(name)
+    rng = np.random.default_rng(11)
+    N = 20000
+    n = np.where(rng.random(N) < 0.8, rng.integers(2, 3000, N), rng.uniform(1.5, 400, N))
+    sigma = np.where(rng.random(N) < 0.6, np.exp(rng.uniform(np.log(1e-4), 0, N)) / np.sqrt(n),
+                     rng.uniform(0, 1, N))
+    lam1 = np.where(rng.random(N) < 0.5, 0.0, rng.uniform(0, HALF_PI, N) * rng.random(N))
+    lam2 = np.where(rng.random(N) < 0.6, HALF_PI, rng.uniform(lam1, HALF_PI))
+    short = rng.random(N) < 0.15                    # short intervals: orders 1 and 2
+    lam2 = np.where(short, np.minimum(lam1 + rng.uniform(0, 0.5, N) / np.sqrt(n + 1), HALF_PI), lam2)
+    args = [_arr(name, v) for v in (n, np.minimum(sigma, 1), lam1, lam2)]
+    monkeypatch.setattr(arc, "DUAL_FORM", dual)
+    orders = {}
+    real = {f: getattr(arc, f) for f in ("_gauss_sum", "_gauss_sum_dual")}
+
+    def capture(fn):
+        def wrapped(T_, M, *a):
+            orders["M"] = M                     # each lane's order (with the dual form's nodes)
+            return fn(T_, M, *a)
+        return wrapped
+    for f, fn in real.items():
+        monkeypatch.setattr(arc, f, capture(fn))
+    S = arc.STRAIGHT_NODES
+    counts = np.zeros(S + 2, np.int64)              # lanes of order 0, 1, ..., S, > S over the tols
+    for tol in (1e-3, 1e-5, 1e-8):
+        orders.clear()
+        straight = mh.L_arc(*args, tol=tol)
+        dr.eval(straight, orders["M"])
+        M = np.array(orders["M"])
+        monkeypatch.setattr(arc, "STRAIGHT", False)
+        loop = mh.L_arc(*args, tol=tol)
+        monkeypatch.setattr(arc, "STRAIGHT", True)
+        np.testing.assert_array_equal(np.array(straight), np.array(loop))
+        counts += np.bincount(np.minimum(M, S + 1), minlength=S + 2)
+    assert S >= 1 and all(counts > 300), counts
