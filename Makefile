@@ -33,7 +33,7 @@ bench: $(STAMP)
 
 # The renderer's speed step by step: the many-lights room for each commit of issue 10's renderer
 # pass, timed interleaved in one run (benchmarks/results/steps.json, ~3 min).
-STEPS ?= 51e7bc7 06c90d6 ac22f69 ad2401e 8ae9b56 84ee8cc 2d5e6b1 aaa2f18 5a45e16 4ceb4f2
+STEPS ?= 51e7bc7 06c90d6 ac22f69 ad2401e 8ae9b56 84ee8cc 2d5e6b1 aaa2f18 5a45e16 4ceb4f2 98ec6b7
 bench-steps: $(STAMP)
 	@$(RUN) $(PY) benchmarks/steps_bench.py --commits $(STEPS)
 
