@@ -43,6 +43,9 @@ Variants (cumulative; each is ``_variant`` with one more option switched on):
 * ``rejected: ...`` / ``not shipped: ...``: tried; slower, or within the noise (kept as rows).
 * ``L shipped`` / ``not shipped: L with sin/cos(lambda) from beta``: the beta entry point, with
   sincos(lambda) inside arc_core against sin/cos of lambda as (sigma sin beta, cos beta) / r.
+* ``L with Dr.Jit's sincos of alpha, beta``: ``L`` with ``kernel.api.POLY_ARGS = False`` while it
+  is traced (Dr.Jit's sincos of alpha, beta1, beta2 instead of the Float32 polynomial; the kernel
+  before that step, docs/design.md §2.10, fifth pass).
 * ``probe nogauss`` / ``probe notail``: the shipped steps without the node loop / without the tail
   (wrong values; they show where the time goes).
 
@@ -299,6 +302,7 @@ def _atan2_if(dr, T, y, x, tol):
 
 def run(lanes, reps, tol=1e-5):
     dr, mi, mh = _util.setup()
+    from mitsuba_hintegral.kernel import api
     from mitsuba_hintegral.kernel.api import _half_pi_correction
     T = mi.Float
     load0 = os.getloadavg()
@@ -342,6 +346,8 @@ def run(lanes, reps, tol=1e-5):
     # the beta entry point L(n, alpha, beta1, beta2)
     na, a, b1, b2 = kb.to_jit(mi, mix)
     fns["L shipped"] = lambda: mh.L(na, a, b1, b2, method="arc", tol=tol)
+    fns["L with Dr.Jit's sincos of alpha, beta (before the polynomial)"] = lambda: kb.traced_without(
+        api, "POLY_ARGS", lambda: mh.L(na, a, b1, b2, method="arc", tol=tol))
     fns["not shipped: L with sin/cos(lambda) from beta"] = lambda: _L_unit(dr, mh, na, a, b1, b2, tol)
     for o in PROBES:
         fns["probe " + o] = lambda o=frozenset(opts | {o}): _variant(dr, T, n1, ss, k, l1, dlam, hor, tol, o)

@@ -10,9 +10,13 @@ import numbers
 import drjit as dr
 
 from ..errors import ParameterError
-from ._jit import atan2_q1, float_type, opaque
+from ._jit import atan2_q1, float_type, opaque, sin_arc, sincos_arc
 from . import grad as _grad
 from .arc import arc_core, level
+
+#: L's sines and cosines of alpha, beta1, beta2 by the Float32 polynomial (``_jit.sincos_arc``);
+#: read when a kernel is traced, False gives Dr.Jit's sincos (benchmarks time both)
+POLY_ARGS = True
 
 METHODS = ("auto", "arc", "paper", "gauss", "chebyshev")
 HALF_PI = math.pi / 2
@@ -154,13 +158,18 @@ def _arc_args(T, alpha, beta1, beta2):
     hp = T(HALF_PI)
     horizon = beta2 >= hp
     dbeta = dr.maximum(beta2 - beta1 + dr.select(horizon, _half_pi_correction(T), 0), 0)
-    sigma, k = dr.sincos(alpha)
-    sb1, cb1 = dr.sincos(beta1)
+    # alpha, beta1, beta2 and dbeta lie in [0, pi/2]: in Float32 sin and cos by the polynomial
+    # without range reduction (1.5e-7 relative, against 1.2e-7 for Dr.Jit's sincos; L at tol 1e-5
+    # takes 0.91-0.94x the time, docs/design.md §2.10, fifth pass); Float64 is Dr.Jit's sincos
+    sincos, sin = (sincos_arc, sin_arc) if POLY_ARGS else (dr.sincos, dr.sin)
+    sigma, k = sincos(alpha)
+    sigma = dr.minimum(sigma, 1)  # the polynomial's sin(pi/2) is 1 + 1 ulp
+    sb1, cb1 = sincos(beta1)
     cb1 = dr.maximum(cb1, 0)  # cos(float32(pi/2)) < 0
-    sb2, cb2 = dr.sincos(beta2)
+    sb2, cb2 = sincos(beta2)
     cb2 = dr.select(horizon, 0, dr.maximum(cb2, 0))
     sb2 = dr.select(horizon, 1, sb2)
-    sin_dbeta = dr.select(horizon, cb1, dr.sin(dbeta))
+    sin_dbeta = dr.select(horizon, cb1, sin(dbeta))
     # both arguments >= 0: the first-quadrant atan2 (one polynomial, ~1.5e-7 in float32; values
     # only: AD reaches L through the custom op of grad.linear_op, never through this)
     lam1 = atan2_q1(sigma * sb1, cb1)
