@@ -395,12 +395,14 @@ BARE = "bare G8 (arc-length, 8 nodes, no cut/tail)"
 
 
 def traced_without(module, flag, fn):
-    """``fn()`` traced with the kernel's switch ``module.flag`` (read when a kernel is traced) off."""
+    """``fn()`` traced with the kernel's switch ``module.flag`` (read when a kernel is traced) off;
+    the switch's previous value is restored after."""
+    old = getattr(module, flag)
     setattr(module, flag, False)
     try:
         return fn()
     finally:
-        setattr(module, flag, True)
+        setattr(module, flag, old)
 
 
 def without_dual(fn):
