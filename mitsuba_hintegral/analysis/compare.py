@@ -35,18 +35,14 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..io.exrio import image_arrays, read_exr
+from .figures import write_comparison_figure, write_heatmap
+from .rule import ABS_FLOOR, BIAS_K, BIAS_TOL, MIN_PASS_FRACTION, REL_FLOOR, Z_THRESHOLD
 
 __all__ = [
     "Z_THRESHOLD", "REL_FLOOR", "ABS_FLOOR", "MIN_PASS_FRACTION", "BIAS_K", "BIAS_TOL",
     "Stats", "variance_floor", "z_scores", "compare", "compare_files",
 ]
 
-Z_THRESHOLD = 4.0
-REL_FLOOR = 1e-3
-ABS_FLOOR = 1e-3
-MIN_PASS_FRACTION = 0.9975
-BIAS_K = 1.0
-BIAS_TOL = 1e-3
 
 
 @dataclass
@@ -234,12 +230,8 @@ def compare_files(path_a, path_b, png=None, figure=None, **options):
              if var_b is not None else None)
         threshold = options.get("z_threshold", Z_THRESHOLD)
     if png is not None:
-        from .figures import write_heatmap
-
         write_heatmap(png, a, b, z=z, z_threshold=threshold, title=f"{path_a}  vs  {path_b}")
     if figure is not None:
-        from .figures import write_comparison_figure
-
         names = [meta.get("integrator") or "" for meta in (meta_a, meta_b)]
         write_comparison_figure(
             figure, a, b, stats, z=z, z_threshold=threshold,

@@ -1,7 +1,8 @@
 """Figures: the comparison figure, the gallery grid and the error-versus-spp plot (matplotlib).
 
 All figures use matplotlib's object API with the Agg canvas (no pyplot, no display needed) and
-are written atomically (:func:`mitsuba_hintegral.io.atomic.atomic_output`).
+are written atomically (:func:`mitsuba_hintegral.io.atomic.atomic_output`). matplotlib and Pillow
+are optional dependencies: they are imported inside the functions that draw, not with the module.
 
 Display of linear RGB images: divided by a *white point* shared by the images of one figure
 (the 99.5th percentile of the reference's brightest channel, so a few highlights do not darken
@@ -14,7 +15,7 @@ import numpy as np
 
 from ..errors import UsageError
 from ..io.atomic import atomic_output
-from .compare import Z_THRESHOLD
+from .rule import Z_THRESHOLD
 
 __all__ = ["srgb", "white_point", "display", "write_comparison_figure", "write_gallery",
            "write_rmse_plot", "fit_inverse_sqrt", "write_heatmap", "write_side_by_side"]
