@@ -413,7 +413,7 @@ def without_dual(fn):
 
 def without_straight(fn):
     """``fn()`` traced with every node of a lane's rule in the node loop (``kernel.arc.STRAIGHT``
-    off: no straight-line first nodes, docs/design.md §2.10, fifth pass)."""
+    off: no straight-line first nodes, docs/design.md §2.10, "The first node before the loop")."""
     from mitsuba_hintegral.kernel import arc
     return traced_without(arc, "STRAIGHT", fn)
 

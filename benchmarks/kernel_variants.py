@@ -15,7 +15,7 @@ Variants (cumulative; each is ``_variant`` with one more option switched on):
   is traced (no straight-line first nodes: the kernel before them, docs/design.md §2.10, fifth
   pass; the same values bit for bit).
 * ``… and with the 2-vector packet gather``: also ``kernel.gauss.WORD_GATHER = False`` (node and
-  weight read by Dr.Jit's packet gather of an Array2f, as before the 64-bit gather, fourth pass;
+  weight read by Dr.Jit's packet gather of an Array2f, as before the 64-bit gather;
   the same values bit for bit).
 * ``… and without the dual form``: also ``kernel.arc.DUAL_FORM = False`` (the kernel before the
   dual form, docs/design.md §2.12; its values bit for bit).
@@ -45,7 +45,7 @@ Variants (cumulative; each is ``_variant`` with one more option switched on):
   sincos(lambda) inside arc_core against sin/cos of lambda as (sigma sin beta, cos beta) / r.
 * ``L with Dr.Jit's sincos of alpha, beta``: ``L`` with ``kernel.api.POLY_ARGS = False`` while it
   is traced (Dr.Jit's sincos of alpha, beta1, beta2 instead of the Float32 polynomial; the kernel
-  before that step, docs/design.md §2.10, fifth pass).
+  before that step, docs/design.md §2.10, "The first node before the loop").
 * ``probe nogauss`` / ``probe notail``: the shipped steps without the node loop / without the tail
   (wrong values; they show where the time goes).
 

@@ -160,7 +160,7 @@ def _arc_args(T, alpha, beta1, beta2):
     dbeta = dr.maximum(beta2 - beta1 + dr.select(horizon, _half_pi_correction(T), 0), 0)
     # alpha, beta1, beta2 and dbeta lie in [0, pi/2]: in Float32 sin and cos by the polynomial
     # without range reduction (1.5e-7 relative, against 1.2e-7 for Dr.Jit's sincos; L at tol 1e-5
-    # takes 0.91-0.95x the time, docs/design.md §2.10, fifth pass); Float64 is Dr.Jit's sincos
+    # takes 0.91-0.95x the time, docs/design.md §2.10, "The setup", item 5); Float64 is Dr.Jit's sincos
     sincos, sin = (sincos_arc, sin_arc) if POLY_ARGS else (dr.sincos, dr.sin)
     sigma, k = sincos(alpha)
     sigma = dr.minimum(sigma, 1)  # the polynomial's sin(pi/2) is 1 + 1 ulp

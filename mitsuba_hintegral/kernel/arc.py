@@ -49,7 +49,7 @@ _SQRT_PI = math.sqrt(math.pi)
 #: False gives the kernel without it (benchmarks/kernel_variants.py times both)
 DUAL_FORM = True
 #: the first STRAIGHT_NODES nodes of a lane's rule are evaluated before the node loop, in
-#: straight-line code masked by i < M (docs/design.md §2.10, fifth pass): no trip-count branch
+#: straight-line code masked by i < M (docs/design.md §2.10, "The first node before the loop"): no trip-count branch
 #: for them, and a packet whose lanes all need at most that many nodes skips the loop. Read when
 #: a kernel is traced; False gives the loop over all nodes (the same values bit for bit)
 STRAIGHT = True

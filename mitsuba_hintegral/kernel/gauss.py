@@ -92,7 +92,7 @@ def node_weight(T, index, active=True):
     Float32: one gather of a 64-bit word split into two floats. Dr.Jit's LLVM backend compiles
     the packet gather of a 2-vector (what Float64 uses) into one scalar load per lane and a
     transpose; the 64-bit gather is a vector gather: the Float32 kernel on mix (b) takes
-    0.79-0.88x the time (docs/design.md §2.10, fourth pass)."""
+    0.79-0.88x the time (docs/design.md §2.10, "Node reads")."""
     import drjit as dr
     if WORD_GATHER and dr.type_v(T) == dr.VarType.Float32:
         u = dr.gather(dr.uint64_array_t(T), words(T), index, active)
