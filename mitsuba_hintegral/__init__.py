@@ -5,24 +5,18 @@
 registered again whenever the variant changes.
 """
 from .kernel import L, L_arc
+from .render import loader, plugins
+from .render.geometry import lobe_integral
 
 __version__ = "0.1.0"
 __all__ = ["L", "L_arc", "lobe_integral", "register", "__version__"]
 
 
-def __getattr__(name):
-    # geometry imports mitsuba; keep ``import mitsuba_hintegral.kernel`` light.
-    if name == "lobe_integral":
-        from .render.geometry import lobe_integral
-        return lobe_integral
-    raise AttributeError(name)
-
-
 def register():
-    """Register the plugins for the active variant (done automatically on import)."""
-    from .render import plugins
-
+    """Register the plugins for the active variant and for every variant set later, and install
+    the scene-loader workaround (:mod:`.render.loader`); done automatically on import."""
     plugins.install()
+    loader.install()
 
 
 register()

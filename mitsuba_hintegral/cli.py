@@ -41,6 +41,10 @@ import sys
 
 from .errors import UsageError
 
+# Each subcommand imports what it needs (reference, analysis, io, dask, the standard library's
+# signal/threading/tempfile) when it runs: startup time for the others and for --help, not an
+# import circle.
+
 PROG = "hintegral"
 EXIT_OK, EXIT_CHECK_FAILED, EXIT_USAGE = 0, 1, 2
 

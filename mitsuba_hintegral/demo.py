@@ -61,6 +61,7 @@ def run(outdir="demo-out", scene=DEFAULT_SCENE, res=256, spp=256, variant="llvm_
     """Render the demo into ``outdir`` and print the comparison; returns 0 when the analytic
     image passes the acceptance rule against the path-traced one
     (:attr:`mitsuba_hintegral.analysis.compare.Stats.ok`), else 1."""
+    # (imported here, not at the top: startup time of ``hintegral`` for the other subcommands)
     from . import reference
     from .analysis import compare, figures
     from .io import exrio

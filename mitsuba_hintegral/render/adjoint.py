@@ -41,7 +41,7 @@ def symbolic_branches():
     """Whether the integrator's conditionals stay symbolic although their arguments carry
     derivatives: true inside the reverse-mode adjoint pass (:func:`render_backward`), where
     Dr.Jit 1.5 differentiates them correctly; elsewhere (forward mode, AD outside ``mi.render``)
-    the integrator evaluates both branches (``integrator._if``, docs/design.md §9.2)."""
+    the integrator evaluates both branches (``jit._if``, docs/design.md §9.2)."""
     return getattr(_state, "symbolic", False)
 
 

@@ -23,6 +23,7 @@ import mitsuba as mi
 import numpy as np
 
 from . import polygons
+from .jit import _owned
 
 #: Per-lane light culling in the integrator's edge loop (docs/design.md §4.4): a lane jumps over a
 #: light group that cannot reach it. ``False`` restores the loop in which every lane visits every
@@ -126,7 +127,6 @@ class LightPlan:
     """
 
     def __init__(self, lights, key=None, with_triangles=False):
-        from .integrator import _owned  # Dr.Jit-allocated copies: no alignment-dependent kernels
         self.lights, self.key = list(lights), key
         ia, ib, light, last, gstart, ref, uv, sign, fan, glight, tris = ([] for _ in range(11))
         face_group = []       # per light: the group of each face (NO_GROUP: in none)
@@ -135,8 +135,7 @@ class LightPlan:
             face_group.append(np.full(len(F), NO_GROUP, dtype=np.int64))
             topo = light_topology(shape)
             if with_triangles:
-                from .shadows import group_triangle_faces
-                faces = group_triangle_faces(P, F, [(nrm, loops) for nrm, _, loops in topo])
+                faces = polygons.group_triangle_faces(P, F, [(nrm, loops) for nrm, _, loops in topo])
             for g, (normal, idx_loops, loops) in enumerate(topo):
                 c, _, fr = polygons.reference_point(normal, loops)
                 (i0, i1, i2), (u, v), cr = _reference_triangle(P, idx_loops, c)

@@ -37,7 +37,7 @@ __all__ = ["table", "lanes", "direct", "emitter_term", "bsdf_term", "power_heuri
 
 def _table(ids, flagged):
     """UInt32 array t with t[id] = 1 for the ids in ``flagged``, 0 for the other ids and for 0
-    (no BSDF), in memory Dr.Jit allocated itself (see integrator._owned) and at least 2 entries
+    (no BSDF), in memory Dr.Jit allocated itself (see jit._owned) and at least 2 entries
     (a one-entry array would be a literal baked into the kernel)."""
     host = np.zeros(max(max(ids) + 1, 2), dtype=np.uint32)
     host[list(flagged)] = 1

@@ -127,14 +127,14 @@ from typing import NamedTuple
 
 import drjit as dr
 import mitsuba as mi
-import numpy as np
 
 from ..errors import ParameterError, SceneError
 from ..kernel import gauss
-from ..kernel._jit import array4_t, shared_opaques
+from ..kernel._jit import shared_opaques
 from ..kernel.arc import level
 from . import adjoint, edge_topology, fallback, shadows, small_light
-from .geometry import (NO_REST, clipped_edge_terms, close_polygon, closed_sum, edge_lambert, edge_term,
+from .jit import _if, _packets, _rgb, _spectrum
+from .arcs import (NO_REST, clipped_edge_terms, close_polygon, closed_sum, edge_lambert, edge_term,
                        horizon_center)
 from .scene_support import light_shapes
 
@@ -182,48 +182,6 @@ def lobe_frame(on):
         _FRAME.on = old
 
 
-def _rgb(x):
-    """A colour as ``mi.Color3f`` (a monochrome value is repeated in R, G, B)."""
-    return mi.Color3f(x) if dr.size_v(type(x)) == 3 else mi.Color3f(x[0])
-
-
-def _spectrum(rgb):
-    """The integrator's RGB sum as the variant's spectrum (luminance in monochrome variants)."""
-    return mi.Spectrum(rgb) if mi.is_rgb else mi.Spectrum(mi.luminance(rgb))
-
-
-def _owned(T, values):
-    """``values`` (numpy) as an array of type ``T`` in memory Dr.Jit allocated itself.
-
-    Dr.Jit specializes a kernel on whether each input pointer is aligned; arrays made from numpy
-    buffers may or may not be, which would make renders compile extra kernel variants at random.
-    """
-    x = T(np.ascontiguousarray(values))
-    y = dr.empty(T, dr.width(x))
-    dr.scatter(y, x, dr.arange(dr.uint32_array_t(T), dr.width(x)))
-    dr.eval(y)
-    return y
-
-
-def _if(cond, args, true_fn, false_fn, label, both=None):
-    """``dr.if_stmt`` or, where an argument carries derivatives, both branches and a select.
-
-    Dr.Jit 1.5's forward-mode AD failed on these conditionals inside the edge loop ("evaluate a
-    symbolic variable ... not permitted" for light-vertex derivatives), so differentiated renders
-    evaluate both branches; primal renders and the reverse-mode adjoint pass
-    (:func:`.adjoint.render_backward`, where the symbolic conditional differentiates correctly)
-    keep the conditional: packets skip what no lane needs, and evaluating every branch cost the
-    adjoint pass 3.6x its time (docs/design.md §9.4). ``both`` overrides the test (for detached
-    arguments in a differentiated render).
-    """
-    if (dr.grad_enabled(args) if both is None else both) and not adjoint.symbolic_branches():
-        t, f = true_fn(*args), false_fn(*args)
-        if isinstance(t, tuple):
-            return tuple(dr.select(cond, a, b) for a, b in zip(t, f))
-        return dr.select(cond, t, f)
-    return dr.if_stmt(args=args, cond=cond, true_fn=true_fn, false_fn=false_fn, label=label)
-
-
 def _edge_reads(edges, i, packed):
     """(oa, ob, last) of edge ``i``: two packet gathers of ``edges["edge_pack"]`` where ``packed``
     (primal renders: the pack is detached), else three gathers of the differentiable arrays."""
@@ -232,13 +190,6 @@ def _edge_reads(edges, i, packed):
                 dr.gather(mi.Bool, edges["last"], i))
     u, v = _packets(edges["edge_pack"], i, edge_topology.EDGE_ROW)
     return mi.Vector3f(u[0], u[1], u[2]), mi.Vector3f(v[0], v[1], v[2]), u[3] != 0
-
-
-def _packets(pack, i, row):
-    """The 4-float packets of row ``i`` of a packed buffer whose rows are ``row`` floats long
-    (edge_topology._packs), one packet gather each."""
-    A4, k = array4_t(mi.Float), row // 4
-    return [dr.gather(A4, pack, k * i + j) for j in range(k)]
 
 
 class GroupReads(NamedTuple):
@@ -552,7 +503,7 @@ def _edge_form(R, N, d, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front,
     """(diffuse T_e, specular T_e, specular Phi_e) of one edge, by the small-light forms for
     rho < RHO_MAX or the LOBE form (:func:`_small_forms`), else by the plain edge form (one
     branch per edge); c0, the horizon point of
-    the light's side ``d`` (geometry.horizon_center), is formed only where a form needs it."""
+    the light's side ``d`` (arcs.horizon_center), is formed only where a form needs it."""
     return _if(
         _small_forms(rho, small_s),
         (R, N, d, pa, pb, n1, p, pn, rho, oa, ob, small_d, small_s, front),
@@ -634,7 +585,7 @@ def _edge_sums_adjoint(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol
     d(Σ dacc · acc)/dv of the per-lane and per-edge inputs v it depends on (docs/design.md §9.4).
 
     ``dacc`` (Color3f per lane, detached): the adjoint of ``acc``. A group's value is
-    rad (k_d |Td| + k_s I_s) / (2 pi), I_s = |Ts - winding| (geometry.close_polygon), with Td, Ts
+    rad (k_d |Td| + k_s I_s) / (2 pi), I_s = |Ts - winding| (arcs.close_polygon), with Td, Ts
     sums of per-edge terms. One detached loop (:func:`_adjoint_totals`) computes the values and
     the reservoir as :func:`_edge_sums_culled` does, and from each group's totals the adjoint's
     parts: dacc · rad |Td| / (2 pi) per lane (for k_d), dacc · rad I_s / (2 pi) (for k_s),
@@ -874,7 +825,7 @@ def _adjoint_close(done, acc, res, gkd, gks, gn1, Td, Ts, Ps, Sn, R, d, kd, ks, 
         if has_rad:
             dr.scatter_add(grad_rad, mi.Vector3f(dacc * (kd * aTd + ks * Is) * (0.5 / math.pi)), i)
         if tangent:
-            # dI_s/dTs = sign(Ts - winding), I_s = |closed_sum| (geometry.close_polygon)
+            # dI_s/dTs = sign(Ts - winding), I_s = |closed_sum| (arcs.close_polygon)
             s = closed_sum(Ts, Ps, R, d)
             gn1 = gn1 + dr.sum(w * ks) * dr.select(has_spec, dr.select(s >= 0, Sn, -Sn), 0)
         return acc + contrib, res, gkd + w * aTd, gks + w * Is, gn1

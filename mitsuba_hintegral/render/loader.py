@@ -1,6 +1,6 @@
 """Mitsuba 3.9.1 scene-loader workarounds for Python plugins (docs/design.md §5).
 
-``install()`` (called by :func:`mitsuba_hintegral.render.plugins.install`) replaces
+``install()`` (called by :func:`mitsuba_hintegral.register`) replaces
 ``mi.load_dict``, ``mi.load_file`` and ``mi.load_string`` with the functions of this module;
 everything not described below is passed through to Mitsuba's own functions unchanged.
 """

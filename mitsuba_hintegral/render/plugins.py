@@ -3,7 +3,12 @@
 Mitsuba registers plugins per variant and a Python plugin class must derive from the active
 variant's base classes, so each plugin module exposes ``define()`` which builds its class for the
 current variant (called after ``mi.set_variant``), and registration is repeated from a variant
-callback (docs/design.md §5). The scene-loader workaround is :mod:`.loader`.
+callback (docs/design.md §5). The scene-loader workaround is :mod:`.loader`, which reads
+:data:`PLUGINS` (both are installed by :func:`mitsuba_hintegral.register`).
+
+The plugin modules are named in :data:`PLUGINS`, not imported: :func:`plugin_class` imports one
+when its class is first needed, so that this module imports none of the renderer and the modules
+that ask for a plugin class (:mod:`.scene_support`) can import it.
 """
 import importlib
 
@@ -68,9 +73,6 @@ def install():
     global _installed
     if not _installed:
         mi.detail.add_variant_callback(_variant_callback)
-        from . import loader
-
-        loader.install()
         _installed = True
     if mi.variant() is not None:
         register()

@@ -6,6 +6,9 @@ rectangle is 4 edges, not 6; an L-shaped or star-shaped planar mesh is one loop)
 not coplanar with a neighbour are polygons of their own. Loops are oriented counter-clockwise
 about the group's front normal (the faces' winding, i.e. the side Mitsuba's area lights emit to);
 holes come out clockwise, so a group's loops sum to the region with holes removed.
+
+Also which of a mesh's own faces make up each group (:func:`group_triangle_faces`: the shadow
+term samples a light by its triangles). Used by :mod:`.edge_topology` (the edge buffer).
 """
 import hashlib
 from collections import OrderedDict
@@ -218,3 +221,51 @@ def reference_point(normal, loops):
     r = float(np.max(np.linalg.norm(V0 - c, axis=1))) * (1 + 1e-6)
     fan = absolute / abs(signed) if abs(signed) > 0 else float("inf")
     return c, r, fan
+
+
+def _inside_loops(pt, normal, loops):
+    """Even-odd test of a point of the group's plane against its boundary loops."""
+    u = np.cross(normal, [1.0, 0, 0] if abs(normal[0]) < 0.9 else [0, 1.0, 0])
+    u /= np.linalg.norm(u)
+    v = np.cross(normal, u)
+    px, py = pt @ u, pt @ v
+    inside = False
+    for V in loops:
+        x, y = V @ u, V @ v
+        x2, y2 = np.roll(x, -1), np.roll(y, -1)
+        for x0, y0, x1, y1 in zip(x, y, x2, y2):
+            if (y0 > py) != (y1 > py):
+                xc = x0 + (py - y0) * (x1 - x0) / (y1 - y0)
+                if xc > px:
+                    inside = not inside
+    return inside
+
+
+def group_triangle_faces(P, F, groups, dist_tol=1e-6):
+    """For each group ``(normal, loops)`` of :func:`polygons.boundary_polygons` (P, F), the indices
+    of the mesh's own faces that make it up (a face belongs to the group whose plane it lies in
+    and whose loops contain its centroid)."""
+    P = np.asarray(P, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    tri = P[F]                                   # (F, 3, 3)
+    c = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area2 = np.linalg.norm(c, axis=1)
+    scale = max(float(np.ptp(P, axis=0).max()) if len(P) else 1.0, 1e-30)
+    nf = c / np.where(area2 > 0, area2, 1)[:, None]
+    used = np.zeros(len(F), dtype=bool)
+    used[area2 <= 1e-12 * scale * scale] = True
+    cen = tri.mean(axis=1)
+    out = []
+    for normal, loops in groups:
+        off = float(normal @ loops[0][0])
+        cand = (~used) & (np.abs(nf @ normal) > 1 - 1e-4) & (np.abs(cen @ normal - off) <= dist_tol * scale)
+        mine = [f for f in np.nonzero(cand)[0] if _inside_loops(cen[f], normal, loops)]
+        used[mine] = True
+        out.append(np.asarray(mine, dtype=np.int64))
+    return out
+
+
+def group_triangles(P, F, groups, dist_tol=1e-6):
+    """For each group of :func:`group_triangle_faces`, the (T, 3, 3) array of its triangles."""
+    P, F = np.asarray(P, dtype=np.float64), np.asarray(F, dtype=np.int64)
+    return [P[F[f]] for f in group_triangle_faces(P, F, groups, dist_tol)]

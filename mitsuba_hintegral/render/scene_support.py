@@ -13,6 +13,7 @@ import mitsuba as mi
 
 from ..errors import SceneError
 from .emitter import emitted_radiance
+from .plugins import plugin_class
 
 __all__ = ["light_shapes", "emitting_shapes", "check_bsdfs"]
 
@@ -23,7 +24,6 @@ def _name(obj):
 
 
 def _is_plugin(obj, name):
-    from .plugins import plugin_class
     return isinstance(obj, plugin_class(name))
 
 

@@ -45,9 +45,9 @@ import math
 
 import drjit as dr
 import mitsuba as mi
-import numpy as np
 
 from ..errors import ParameterError
+from .edge_topology import NO_GROUP, _per_light
 from .spherical_sampling import (cosine_power_pdf, ray_triangle, sample_cosine_power,
                                  sample_spherical_triangle, solid_angle)
 
@@ -74,65 +74,12 @@ def check_params(mode, samples):
     return mode, k
 
 
-# ----------------------------------------------------------------------------------------------
-#  Host side: the triangles of every light group, in the order of the edge buffer's groups
-# ----------------------------------------------------------------------------------------------
-
-def _inside_loops(pt, normal, loops):
-    """Even-odd test of a point of the group's plane against its boundary loops."""
-    u = np.cross(normal, [1.0, 0, 0] if abs(normal[0]) < 0.9 else [0, 1.0, 0])
-    u /= np.linalg.norm(u)
-    v = np.cross(normal, u)
-    px, py = pt @ u, pt @ v
-    inside = False
-    for V in loops:
-        x, y = V @ u, V @ v
-        x2, y2 = np.roll(x, -1), np.roll(y, -1)
-        for x0, y0, x1, y1 in zip(x, y, x2, y2):
-            if (y0 > py) != (y1 > py):
-                xc = x0 + (py - y0) * (x1 - x0) / (y1 - y0)
-                if xc > px:
-                    inside = not inside
-    return inside
-
-
-def group_triangle_faces(P, F, groups, dist_tol=1e-6):
-    """For each group ``(normal, loops)`` of :func:`polygons.boundary_polygons` (P, F), the indices
-    of the mesh's own faces that make it up (a face belongs to the group whose plane it lies in
-    and whose loops contain its centroid)."""
-    P = np.asarray(P, dtype=np.float64)
-    F = np.asarray(F, dtype=np.int64)
-    tri = P[F]                                   # (F, 3, 3)
-    c = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    area2 = np.linalg.norm(c, axis=1)
-    scale = max(float(np.ptp(P, axis=0).max()) if len(P) else 1.0, 1e-30)
-    nf = c / np.where(area2 > 0, area2, 1)[:, None]
-    used = np.zeros(len(F), dtype=bool)
-    used[area2 <= 1e-12 * scale * scale] = True
-    cen = tri.mean(axis=1)
-    out = []
-    for normal, loops in groups:
-        off = float(normal @ loops[0][0])
-        cand = (~used) & (np.abs(nf @ normal) > 1 - 1e-4) & (np.abs(cen @ normal - off) <= dist_tol * scale)
-        mine = [f for f in np.nonzero(cand)[0] if _inside_loops(cen[f], normal, loops)]
-        used[mine] = True
-        out.append(np.asarray(mine, dtype=np.int64))
-    return out
-
-
-def group_triangles(P, F, groups, dist_tol=1e-6):
-    """For each group of :func:`group_triangle_faces`, the (T, 3, 3) array of its triangles."""
-    P, F = np.asarray(P, dtype=np.float64), np.asarray(F, dtype=np.int64)
-    return [P[F[f]] for f in group_triangle_faces(P, F, groups, dist_tol)]
-
-
 def shadow_buffers(plan, edges):
     """Kernel-side arrays for :func:`shadow_correction`: the triangles of all groups (flat,
     gathered from the lights' current vertex buffers, detached), each group's first triangle,
     count and radiance, and each edge's group. ``plan`` is the integrator's
     :class:`~mitsuba_hintegral.render.edge_topology.LightPlan` (made with triangles), ``edges``
     its edge buffer (each group's radiance is gathered from it, so it stays differentiable)."""
-    from .edge_topology import _per_light
     sd = plan.device["shadow"]
     with dr.suspend_grad():
         verts = [dr.unravel(mi.Vector3f, s.vertex_positions_buffer()) for s in plan.lights]
@@ -149,7 +96,6 @@ def shadow_buffers(plan, edges):
 def hit_group(pi, sb, active):
     """The light group whose face the preliminary intersection ``pi`` hit (UInt32), or
     ``NO_GROUP`` where it hit no light face (or nothing)."""
-    from .edge_topology import NO_GROUP
     valid = active & pi.is_valid()
     sid = dr.reinterpret_array(mi.UInt32, pi.shape)
     valid &= sid < dr.width(sb["face_offset"])      # shapes registered after the lights: no light

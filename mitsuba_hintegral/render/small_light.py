@@ -1,6 +1,6 @@
 """Lobe integrals of lights that subtend little: a fan quadrature with a proven error bound.
 
-The edge sum (:mod:`mitsuba_hintegral.geometry`) cancels: its terms are of the order of each edge's
+The edge sum (:mod:`.arcs`) cancels: its terms are of the order of each edge's
 angle (or azimuth span), the polygon's value of the order of its solid angle, so its float32 error
 (and the kernel tolerance ``tol`` of every term) grows like distance / size. For a light that is
 small compared with the lobe and with its distance to the horizons, this module integrates over
@@ -43,6 +43,9 @@ the light's area instead (docs/design.md §10):
   clipped at A.w = 0, the clip horizon ignored) both lie in [0, fan (1 + rho)^3 Omega max]; where
   (n + 1)/2 fan (1 + rho)^7 / (1 - rho) max is within the budget, the rule is used whatever the
   horizons (a specular lobe far from a small light, or a light straddling R's horizon).
+
+Also the edge terms in the lobe's frame (:func:`edge_lobe`, :func:`edge_rest`, docs/design.md
+§10.5), from :mod:`.arcs`. Used by :mod:`.geometry` and the renderer's edge forms.
 """
 import functools
 import math
@@ -51,6 +54,8 @@ import drjit as dr
 import numpy as np
 
 from ..kernel._jit import atan2_q1, exp_fast, expm1, log1p, log1p_fast, sin_arc, sincos_arc
+from ..kernel.arc import atan2
+from .arcs import _norm, arc_rest, arc_rest_only, arc_terms
 
 Q = 4                         # Gauss-Legendre points per direction
 DEGREE = 2 * Q - 2            # total polynomial degree the fan rule integrates exactly
@@ -182,7 +187,6 @@ def lambert_telescoped(A, p, oa, ob):
     t = theta / sin(theta) - 1, al = 2 p.o + |o|^2 (= |a|^2 - |p|^2), all without cancellation.
     Valid for a loop wholly above A's horizon (no clipping), as the plain n = 1 form.
     """
-    from ..kernel.arc import atan2
     c = dr.cross(p, ob - oa) + dr.cross(oa, ob)
     sc = dr.norm(c)
     pp = dr.squared_norm(p)
@@ -301,38 +305,33 @@ def edge_lobe(A, Axp, p, oa, ob, n1, tol=1e-5, method='arc'):
     * the arc position of a from the foot, atan2(m.(A x a), A.a) with A x a = Axp + A x oa.
 
     No clipping to a second horizon (the light must lie wholly above it). R_e, c_e: see
-    :func:`mitsuba_hintegral.render.geometry.arc_terms`.
+    :func:`mitsuba_hintegral.render.arcs.arc_terms`.
     """
-    from .geometry import arc_terms
     s, k, la, delta, ok = _lobe_frame(A, Axp, p, oa, ob)
     return arc_terms(s, k, la, delta, n1, tol, ok, method, rest=rest)
 
 
 def edge_rest(A, Axp, p, oa, ob, n1, tol=1e-5, method='arc'):
     """(T_e, R_e) of the edge p + oa -> p + ob in the lobe's frame (as :func:`edge_lobe`) by
-    :func:`mitsuba_hintegral.render.geometry.arc_rest`: R_e by :func:`rest` and T_e = Phi_e - R_e
-    where cos^(n+1) <= REST_C on the edge, else T_e by the kernel and R_e = geometry.NO_REST;
+    :func:`mitsuba_hintegral.render.arcs.arc_rest`: R_e by :func:`rest` and T_e = Phi_e - R_e
+    where cos^(n+1) <= REST_C on the edge, else T_e by the kernel and R_e = arcs.NO_REST;
     per edge only one integral is evaluated. Over a closed boundary wholly above the clip horizon
     whose sum of R_e is finite, sum_e T_e = 2 pi w - sum_e R_e, 2 pi w = 2 pi round(sum_e (T_e +
     R_e) / 2 pi) (docs/design.md §10.4)."""
-    from .geometry import arc_rest
     s, k, la, delta, ok = _lobe_frame(A, Axp, p, oa, ob)
     return arc_rest(s, k, la, delta, n1, tol, ok, rest, dr.opaque(type(n1), REST_C), method)
 
 
 def edge_rest_only(A, Axp, p, oa, ob, n1):
     """R_e of the edge p + oa -> p + ob in the lobe's frame (as :func:`edge_rest` gives it where
-    cos^(n+1) <= REST_C on the edge), by :func:`mitsuba_hintegral.render.geometry.arc_rest_only`:
+    cos^(n+1) <= REST_C on the edge), by :func:`mitsuba_hintegral.render.arcs.arc_rest_only`:
     for a light group whose value is known to be -sum_e R_e (the integrator's ``LOBE_R`` form)."""
-    from .geometry import arc_rest_only
     s, k, la, delta, ok = _lobe_frame(A, Axp, p, oa, ob)
     return arc_rest_only(s, k, la, delta, ok, n1, rest)
 
 
 def _lobe_frame(A, Axp, p, oa, ob):
     """(s = A.m, k, arc position of the start from the foot, angle, ok) of :func:`edge_lobe`."""
-    from ..kernel.arc import atan2
-    from .geometry import _norm
     a = p + oa
     e = ob - oa
     oxo = dr.cross(oa, ob)

@@ -11,7 +11,7 @@ from mitsuba_hintegral.render.edge_topology import NO_GROUP
 
 from mitsuba_hintegral import lobe_integral
 from mitsuba_hintegral.render import shadows
-from mitsuba_hintegral.render.integrator import _owned
+from mitsuba_hintegral.render.jit import _owned
 
 
 def _sb(tris, rgb=(1.0, 1.0, 1.0)):

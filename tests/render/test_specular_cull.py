@@ -41,7 +41,7 @@ from mitsuba_hintegral import reference
 from mitsuba_hintegral.analysis import compare
 from mitsuba_hintegral.io import exrio
 from mitsuba_hintegral.render import edge_topology, integrator, polygons, shadows
-from mitsuba_hintegral.render.integrator import _owned
+from mitsuba_hintegral.render.jit import _owned
 from mitsuba_hintegral.render.scene_support import light_shapes
 from helpers import bruteforce, light_rooms, paths
 from helpers.paths import ROOT
