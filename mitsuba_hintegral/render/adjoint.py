@@ -9,7 +9,7 @@ Mitsuba's radiative-backpropagation integrators instead (docs/design.md §9):
   differentiating only the splatting step (film block + develop) against the image gradient;
   then ``sample()`` runs once more with AD enabled and the traversal from its radiance with
   gradient dL pushes dL into the scene parameters. Inside ``sample()`` the edge loop runs the
-  integrator's own adjoint (:data:`EDGE_ADJOINT`, ``integrator._edge_sums_adjoint``): one detached
+  integrator's own adjoint (:data:`EDGE_ADJOINT`, ``adjoint_loop._edge_sums_adjoint``): one detached
   loop that forms the values and the adjoints of the loop's inputs (BSDF parameters, radiance,
   the lights' vertex buffers, N, R), which it hands back (:func:`add_gradient`) to be traversed
   from with the radiance's; the edge terms' derivatives come from a forward tangent in n
@@ -45,12 +45,12 @@ def symbolic_branches():
     return getattr(_state, "symbolic", False)
 
 
-# the edge loop's hand-written adjoint in the reverse pass (integrator._edge_sums_adjoint); False:
+# the edge loop's hand-written adjoint in the reverse pass (adjoint_loop._edge_sums_adjoint); False:
 # Dr.Jit's reverse-mode replay of the loop, as before (kept for comparison, docs/design.md §9.4)
 EDGE_ADJOINT = True
 
 # with EDGE_ADJOINT: also the passes in which the light geometry, N or R carry derivatives take the
-# integrator's adjoint (one loop, a local reverse pass per edge: integrator._edge_sums_adjoint);
+# integrator's adjoint (one loop, a local reverse pass per edge: adjoint_loop._edge_sums_adjoint);
 # False: Dr.Jit's reverse-mode replay of the loop for them (kept for comparison, design §9.4)
 EDGE_ADJOINT_GEOMETRY = True
 
@@ -65,7 +65,7 @@ def add_gradient(v, g):
     """Register the adjoint ``g`` (detached) of the AD variable ``v`` (an input of the edge loop:
     a BSDF parameter per lane, the edge buffer's radiance, a light's vertex buffer): the reverse
     pass accumulates it into v's gradient and traverses from v with the radiance's adjoint, in one
-    traversal (integrator._edge_sums_adjoint). No product with v and no reduction is formed, so
+    traversal (adjoint_loop._edge_sums_adjoint). No product with v and no reduction is formed, so
     nothing of the frame is evaluated for it (a scalar surrogate sum(g * v) made Dr.Jit evaluate
     v, and the radiance's sum the whole radiance with its shadow rays, before the traversal)."""
     _state.surrogates.append((v, g))

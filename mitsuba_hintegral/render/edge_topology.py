@@ -33,7 +33,7 @@ CULL_LIGHTS = True
 
 #: Error-bounded specular cull in the culled edge loop (docs/design.md §4.4.3): per lane and light
 #: group, the specular H-integrals are skipped (the diffuse ones kept) where an upper bound of the
-#: group's normalised lobe mass q (``integrator.specular_log_bound``) is at most 0.1 tol Y,
+#: group's normalised lobe mass q (``group_bounds.specular_log_bound``) is at most 0.1 tol Y,
 #: Y = min(1, 2 (1 - cos delta)) from the group's bounding cap (``specular_log_yardstick``), i.e.
 #: the dropped value is at most 0.1 tol k_s L_e Y. ``False`` restores the culled loop's images bit
 #: for bit. Only with :data:`CULL_LIGHTS` (the loop that visits every edge never drops anything).

@@ -1,4 +1,4 @@
-"""The edge loop's hand-written adjoints (integrator._edge_sums_adjoint, docs/design.md §9.4)
+"""The edge loop's hand-written adjoints (adjoint_loop._edge_sums_adjoint, docs/design.md §9.4)
 against Dr.Jit's reverse-mode loop replay, which they replace in ``render_backward``:
 
 * the tangent form (``adjoint.EDGE_ADJOINT = False`` for the replay): the same parameter
@@ -9,7 +9,7 @@ against Dr.Jit's reverse-mode loop replay, which they replace in ``render_backwa
   L-shaped mesh light's vertices next to a glossy sphere (shadows on), and for one light of a
   room with sixteen;
 * its premise, that a light group's signed sums Td and Ts - winding have the sign
-  ``integrator.ORIENTATION`` on every lane in front of it, counted on every closed (lane, group)
+  ``adjoint_loop.ORIENTATION`` on every lane in front of it, counted on every closed (lane, group)
   pair of six scenes (one, one mesh and sixteen lights, a small light, a mesh light with
   ``flip_normals`` and a mirrored rectangle, whose emitting sides are not their windings');
 * negative control: the opposite sign makes the geometry gradients disagree with the replay.
@@ -23,7 +23,7 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
-from mitsuba_hintegral.render import adjoint, integrator
+from mitsuba_hintegral.render import adjoint, adjoint_loop
 
 from helpers import light_rooms, paths
 
@@ -90,8 +90,8 @@ def _light_key(params, suffix):
 
 def _counting(monkeypatch):
     calls = []
-    real = integrator._edge_sums_adjoint
-    monkeypatch.setattr(integrator, "_edge_sums_adjoint",
+    real = adjoint_loop._edge_sums_adjoint
+    monkeypatch.setattr(adjoint_loop, "_edge_sums_adjoint",
                         lambda *a, **kw: calls.append(kw.get("local_reverse", False)) or real(*a, **kw))
     return calls
 
@@ -143,9 +143,9 @@ def test_local_reverse_matches_loop_replay(clean, monkeypatch, case):
                 if not k.startswith("light.bsdf")]   # (the light's own BSDF is never seen)
         move = [k for k in params.keys() if k.endswith("vertex_positions") and "light" in k][0]
     check = {"floor": 1e-6}
-    monkeypatch.setattr(integrator, "SIGN_CHECK", check)
+    monkeypatch.setattr(adjoint_loop, "SIGN_CHECK", check)
     hand = _backward(scene, params, keys, (True, True), move)
-    monkeypatch.setattr(integrator, "SIGN_CHECK", None)
+    monkeypatch.setattr(adjoint_loop, "SIGN_CHECK", None)
     assert calls == [True], "the local-reverse adjoint was not used"
     assert check["lanes"] > 100 and check["wrong"] == 0, check
     calls.clear()
@@ -191,7 +191,7 @@ def test_negative_control_wrong_orientation(clean, monkeypatch):
     scene, params = _plane_rect()
     move = _light_key(params, "to_world")
     replay = _backward(scene, params, [], (True, False), move)[0]
-    monkeypatch.setattr(integrator, "ORIENTATION", -integrator.ORIENTATION)
+    monkeypatch.setattr(adjoint_loop, "ORIENTATION", -adjoint_loop.ORIENTATION)
     wrong = _backward(scene, params, [], (True, True), move)[0]
     assert not np.allclose(wrong, replay, rtol=0.1)
 
@@ -249,7 +249,7 @@ def _first_light(params):
 def test_orientation_of_every_closed_group(clean, monkeypatch, make):
     scene, params = make()
     check = {"floor": 1e-6}
-    monkeypatch.setattr(integrator, "SIGN_CHECK", check)
+    monkeypatch.setattr(adjoint_loop, "SIGN_CHECK", check)
     _backward(scene, params, [], (True, True), _first_light(params))
     assert check["lanes"] > 100
     assert check["wrong"] == 0, check

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from mitsuba_hintegral import reference
-from mitsuba_hintegral.render import edge_topology, integrator
+from mitsuba_hintegral.render import edge_topology, group_bounds, reads
 from mitsuba_hintegral.render.scene_support import light_shapes
 from helpers import bruteforce, light_rooms
 from helpers.paths import ROOT
@@ -67,11 +67,11 @@ def test_small_lights_culled_equal_visiting_every_edge(clean):
 def test_negative_control_culling_straddling_lights_changes_the_image(clean, monkeypatch):
     """Culling also where only the light's centre is below the horizon (a light that straddles it
     still lights the point): the comparison above must fail."""
-    real = integrator._culled
+    real = group_bounds._culled
 
     def wrong(edges, i, shade, N, p, pn, nf, reads=None):
         return real(edges, i, shade, N, p, pn, nf, reads) | (dr.dot(N, p) < 0)
-    monkeypatch.setattr(integrator, "_culled", wrong)
+    monkeypatch.setattr(group_bounds, "_culled", wrong)
     scene = mi.load_dict(light_rooms.room(mi, 16, res=RES, shadows="none"))
     a, b = _pair(scene)
     assert np.mean(np.abs(a - b) > _rounding(a, b)) > 0.01
@@ -104,7 +104,7 @@ def test_cull_test_against_bruteforce(clean):
         i = mi.UInt32(np.full(K, s, np.uint32))
         p = dr.gather(mi.Vector3f, edges["center"], i) - x + dr.gather(mi.Vector3f, edges["center_lo"], i)
         nf = dr.gather(mi.Vector3f, edges["normal"], i)
-        c = np.array(integrator._culled(edges, i, mi.Bool(True), N, p, dr.norm(p), nf))
+        c = np.array(group_bounds._culled(edges, i, mi.Bool(True), N, p, dr.norm(p), nf))
         for k in np.flatnonzero(c)[:25]:      # a sample of the culled pairs, by brute force
             V = A[s:e] - X[k]
             behind = np.dot(-V[0], normals[s]) <= 0
@@ -131,8 +131,8 @@ def test_packed_reads_equal_the_edge_arrays(clean):
     lights of different sizes and orientations (a wrong row offset or column order fails)."""
     _, edges = _lights_edges(8)
     i = dr.arange(mi.UInt32, edges["E"])
-    sep = integrator._edge_reads(edges, i, False) + integrator._group_reads(edges, i, False)
-    packed = integrator._edge_reads(edges, i, True) + integrator._group_reads(edges, i, True)
+    sep = reads._edge_reads(edges, i, False) + reads._group_reads(edges, i, False)
+    packed = reads._edge_reads(edges, i, True) + reads._group_reads(edges, i, True)
     assert len(sep) == len(packed) == 10
     for k, (a, b) in enumerate(zip(sep, packed)):
         a, b = np.array(a), np.array(b)

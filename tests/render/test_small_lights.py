@@ -357,16 +357,16 @@ def _light_scene():
 
 def _renderer_values(edges, xv, Nv, Av, n1):
     """I = 2 pi acc / (n+1) of the integrator's loop (k_d = 0, k_s = 1, radiance 1) per lane."""
-    from mitsuba_hintegral.render import integrator
+    from mitsuba_hintegral.render import edge_loop
     L = dr.width(n1)
-    acc, _ = integrator._edge_sums(edges, None, None, xv, dr.full(mi.Bool, True, L), Nv, Av, n1,
+    acc, _ = edge_loop._edge_sums(edges, None, None, xv, dr.full(mi.Bool, True, L), Nv, Av, n1,
                                    mi.Color3f(0), mi.Color3f(1), dr.full(mi.Bool, True, L), TOL, "arc")
     return np.array(acc.x, np.float64) * 2 * math.pi / np.asarray(n1, np.float64)
 
 
 def _renderer_errors(cases):
     """|renderer (Float32) - lobe_integral (Float64) on the same inputs| / (I + 2/(n+1) I_1) per
-    lane: the integrator's loop (``integrator._edge_sums``, k_d = 0, k_s = 1, radiance 1, so
+    lane: the integrator's loop (``edge_loop._edge_sums``, k_d = 0, k_s = 1, radiance 1, so
     its value is (n+1) I / (2 pi)) against ``lobe_integral`` in Float64 on the reference point
     and the corner offsets the loop forms (float32)."""
     from mitsuba_hintegral.render import edge_topology, integrator
@@ -436,18 +436,18 @@ def _lobe_r_inputs(cases):
 
 
 def test_lobe_r_form_gives_the_lobe_forms_values(clean, monkeypatch):
-    """The LOBE_R form (integrator._rest_certain: -sum R_e without spans, docs/design.md §10.4)
+    """The LOBE_R form (group_bounds._rest_certain: -sum R_e without spans, docs/design.md §10.4)
     takes a fair share of the sweep's lanes (not all: the axes near the light must not) and gives
     the values the LOBE form gives there (the same R_e; w = 0 is what the spans would give)."""
-    from mitsuba_hintegral.render import integrator
+    from mitsuba_hintegral.render import group_bounds
     cases, labels = renderer_cases()
     args, (p, pn, rho) = _lobe_r_inputs(cases)
-    certain = np.array(integrator._rest_certain(args[3], args[4], p, pn, rho))
+    certain = np.array(group_bounds._rest_certain(args[3], args[4], p, pn, rho))
     near = np.array([lab[2] == "near" for lab in labels])
     assert 0.2 < certain.mean() < 0.9, certain.mean()
     assert certain[near].mean() < certain[~near].mean()
     on = _renderer_values(*args)
-    monkeypatch.setattr(integrator, "_rest_certain", lambda R, n1, p, pn, rho: rho > 1)
+    monkeypatch.setattr(group_bounds, "_rest_certain", lambda R, n1, p, pn, rho: rho > 1)
     off = _renderer_values(*args)
     np.testing.assert_allclose(on[certain], off[certain], rtol=1e-6, atol=0)
     assert np.array_equal(on[~certain], off[~certain])
@@ -456,8 +456,8 @@ def test_lobe_r_form_gives_the_lobe_forms_values(clean, monkeypatch):
 def test_lobe_r_form_negative_control(clean, monkeypatch):
     """The LOBE_R form on every LOBE group, the axis inside the light included (where the winding
     is 1, not 0): misses the renderer's target."""
-    from mitsuba_hintegral.render import integrator
-    monkeypatch.setattr(integrator, "_rest_certain", lambda R, n1, p, pn, rho: rho < 1)
+    from mitsuba_hintegral.render import group_bounds
+    monkeypatch.setattr(group_bounds, "_rest_certain", lambda R, n1, p, pn, rho: rho < 1)
     cases, labels = renderer_cases()
     e = _renderer_errors(cases)
     assert e.max() > 3 * TARGET, _worst_lane(e, labels)
@@ -471,8 +471,8 @@ def _worst_lane(e, labels):
 def test_renderer_specular_term_negative_control(clean, monkeypatch):
     """The same loop with the lobe's frame switched off (the clipped edge form, as before
     docs/design.md §10.4): misses the target there."""
-    from mitsuba_hintegral.render import integrator
-    monkeypatch.setattr(integrator, "RHO_FRAME", 0.0)
+    from mitsuba_hintegral.render import group
+    monkeypatch.setattr(group, "RHO_FRAME", 0.0)
     cases, labels = renderer_cases()
     e = _renderer_errors(cases)
     assert e.max() > 3 * TARGET, _worst_lane(e, labels)

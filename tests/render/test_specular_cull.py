@@ -1,7 +1,7 @@
 """The edge loop's error-bounded specular cull (docs/design.md §4.4.3).
 
 Per lane and light group, the culled loop drops the group's specular H-integrals (keeps the
-diffuse ones) where ``integrator.specular_log_bound`` -- an upper bound of the group's normalised
+diffuse ones) where ``group_bounds.specular_log_bound`` -- an upper bound of the group's normalised
 lobe mass q = (n+1)/(2 pi) int_{P, N.w >= 0, R.w >= 0} (R.w)^n dw from its bounding sphere -- is
 within 0.1 tol of the yardstick Y = min(1, 2 (1 - cos delta)) (``specular_log_yardstick``, delta
 the half-angle of the sphere's cap). The value dropped, k_s L_e q, is then at most
@@ -40,7 +40,7 @@ from mitsuba_hintegral.render.edge_topology import NO_GROUP
 from mitsuba_hintegral import reference
 from mitsuba_hintegral.analysis import compare
 from mitsuba_hintegral.io import exrio
-from mitsuba_hintegral.render import edge_topology, integrator, polygons, shadows
+from mitsuba_hintegral.render import edge_topology, group, group_bounds, polygons, shadows
 from mitsuba_hintegral.render.jit import _owned
 from mitsuba_hintegral.render.scene_support import light_shapes
 from helpers import bruteforce, light_rooms, paths
@@ -125,13 +125,13 @@ def _cases(seed, K):
 
 
 def _package_log_bound(cases):
-    """integrator.specular_log_bound in the loop's float32 arithmetic (p = c - x, rho = r / |p|)."""
+    """group_bounds.specular_log_bound in the loop's float32 arithmetic (p = c - x, rho = r / |p|)."""
     V3 = lambda key: mi.Vector3f(*(mi.Float(np.array([k[key][j] for k in cases])) for j in range(3)))
     p, R = V3("c"), V3("R")
     pn = dr.norm(p)
     rho = mi.Float(np.array([k["r"] for k in cases])) / pn
     n1 = mi.Float(np.array([k["n"] for k in cases])) + 1
-    return np.array(integrator.specular_log_bound(R, n1, p, pn, rho), dtype=np.float64)
+    return np.array(group_bounds.specular_log_bound(R, n1, p, pn, rho), dtype=np.float64)
 
 
 def _numpy_log_bound(k, cap_angle=True, normalised=True):
@@ -225,7 +225,7 @@ def _yardstick(rho):
 
 def test_yardstick_is_the_formula(variant_llvm_ad_rgb):
     rho = np.array([1e-6, 1e-3, 0.05, 0.3, 0.7, 0.99, 1.0, 3.0])
-    y = np.exp(np.array(integrator.specular_log_yardstick(mi.Float(rho)), dtype=np.float64))
+    y = np.exp(np.array(group_bounds.specular_log_yardstick(mi.Float(rho)), dtype=np.float64))
     assert np.allclose(y, [_yardstick(r) for r in rho], rtol=1e-5)
 
 
@@ -260,12 +260,12 @@ def test_group_entry_drops_only_negligible_groups(clean):
         nf = dr.gather(mi.Vector3f, edges["normal"], i)
         out = {}
         for sc in (False, True):
-            out[sc] = integrator._group_start(edges, i, x, mi.Bool(True), N, R, n1, oa, nf,
+            out[sc] = group._group_start(edges, i, x, mi.Bool(True), N, R, n1, oa, nf,
                                               cull=True, spec_cull=sc)
-        assert not np.any(np.array(out[False][4]) == integrator.SKIP)
+        assert not np.any(np.array(out[False][4]) == group.SKIP)
         form, skip = np.array(out[True][4]), np.array(out[True][5])
         assert np.array_equal(np.array(out[True][3]), np.array(out[False][3]))  # diffuse flags
-        drop = form == integrator.SKIP
+        drop = form == group.SKIP
         assert not np.any(drop & skip)                   # a culled light is not also dropped
         # elsewhere the form is the unculled one
         assert np.array_equal(form[~drop], np.array(out[False][4])[~drop])
@@ -346,8 +346,8 @@ def test_culled_images_within_the_budget(clean):
 def test_negative_control_a_too_large_budget_exceeds_it(clean, monkeypatch):
     """A cull whose bound is 1e4 times too small (budget 1e4 x 0.1 tol) changes the room's image by
     more than the proven budget: the comparison above can fail."""
-    real = integrator.specular_log_bound
-    monkeypatch.setattr(integrator, "specular_log_bound",
+    real = group_bounds.specular_log_bound
+    monkeypatch.setattr(group_bounds, "specular_log_bound",
                         lambda *a: real(*a) - math.log(1e4))
     integ = mi.load_dict({"type": "hintegral", "shadows": "none", "tol": TOL})
     scene = mi.load_dict(light_rooms.room(mi, 16, res=RES))
@@ -358,7 +358,7 @@ def test_negative_control_a_too_large_budget_exceeds_it(clean, monkeypatch):
 def test_negative_control_an_absolute_budget_loses_small_highlights(clean, monkeypatch):
     """The budget 0.1 tol k_s L_e without the cap's yardstick (Y = 1): on small_light.xml (tiny
     lights of radiance 1e8) it drops most of the highlights, far beyond the proven budget."""
-    monkeypatch.setattr(integrator, "specular_log_yardstick", lambda rho: mi.Float(0) * rho)
+    monkeypatch.setattr(group_bounds, "specular_log_yardstick", lambda rho: mi.Float(0) * rho)
     integ = mi.load_dict({"type": "hintegral", "shadows": "none", "tol": TOL})
     scene = reference.load_scene(paths.scene("small_light"), resolution=(RES, RES))
     a, b = _render(scene, integ, True), _render(scene, integ, False)
@@ -484,7 +484,7 @@ def test_off_switch_and_a_never_firing_cull_agree(clean, monkeypatch):
         off = [np.array(mi.render(sc, integrator=integ, seed=5, spp=1)) for sc in scenes]
         edge_topology.CULL_SPECULAR = True
         on = [np.array(mi.render(sc, integrator=integ, seed=5, spp=1)) for sc in scenes]
-        monkeypatch.setattr(integrator, "specular_log_bound", lambda *a: mi.Float(math.inf))
+        monkeypatch.setattr(group_bounds, "specular_log_bound", lambda *a: mi.Float(math.inf))
         never = [np.array(mi.render(sc, integrator=integ, seed=5, spp=1)) for sc in scenes]
     finally:
         edge_topology.CULL_SPECULAR = True
