@@ -7,6 +7,7 @@ Uses :mod:`.reads`, :mod:`.group_bounds` (culling and the cull's bounds), :mod:`
 (the fan rule's test) and :mod:`.jit`.
 """
 import contextlib
+import dataclasses
 import math
 import threading
 
@@ -16,6 +17,7 @@ import mitsuba as mi
 from . import group_bounds, small_light
 from .arcs import NO_REST
 from .jit import _if
+from .lanes import GroupState, without
 from .reads import _group_reads
 
 # The specular term's form per light group and lane (the loop's UInt32 ``small_su``): the clipped
@@ -63,10 +65,10 @@ def lobe_frame(on):
         _FRAME.on = old
 
 
-def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False, spec_cull=False, has_spec=None,
-                 reads=None):
+def _group_start(edges, i, sp, oa, nf, cull=False, spec_cull=False, reads=None):
     """(p, |p|, rho, fan rule for the diffuse term, the specular term's form) of the light group
-    starting at edge ``i``: p = c - x from c = center + center_lo (rounded about once, however
+    starting at edge ``i`` at the shading points ``sp`` (:class:`.lanes.ShadingPoint`, detached;
+    kd, ks unread): p = c - x from c = center + center_lo (rounded about once, however
     large |x| is), rho = radius / |p|; with ``cull``, also whether the group cannot reach the
     lane (:func:`.group_bounds._culled`; the fan-rule flags, which it would not use, are then not formed).
     ``reads``: the group's data at ``i`` as :func:`.reads._group_reads` gives it (None: read here).
@@ -79,16 +81,17 @@ def _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=False, spec_cull=Fal
     within ``edges["log_budget"]`` = log(0.1 tol) of the yardstick
     (:func:`.group_bounds.specular_log_yardstick`): the loop then forms no specular edge term of the group on
     that lane, and its value 0 is within 0.1 tol k_s L_e min(1, 2 (1 - cos delta)) of the true
-    one (docs/design.md §4.4.3). The bound is formed only on the lanes ``has_spec`` (None: all),
+    one (docs/design.md §4.4.3). The bound is formed only on the lanes ``sp.has_spec`` (None: all),
     in a conditional: lanes without a specular term never read their form's SKIP (it decides
     nothing else: their n + 1 = 2 keeps them off the LOBE form), so packets of diffuse surfaces
     skip its logarithms."""
+    x, N, R, n1, has_spec = sp.x, sp.N, sp.R, sp.n1, sp.has_spec
     g = _group_reads(edges, i) if reads is None else reads
     p = (g.center - x) + g.center_lo
     pn = dr.norm(p)
     rho = g.radius / pn
-    front = shade & (dr.dot(-(p + oa), nf) > 0)
-    skip = group_bounds._culled(edges, i, shade, N, p, pn, nf, g) if cull else mi.Bool(False)
+    front = sp.shade & (dr.dot(-(p + oa), nf) > 0)
+    skip = group_bounds._culled(edges, i, sp.shade, N, p, pn, nf, g) if cull else mi.Bool(False)
     # (every array the branches read is passed as an argument: Dr.Jit 1.5's reverse-mode AD
     # emitted invalid code for AD values captured by a conditional inside the edge loop)
     small_d, small_s = _if(
@@ -178,43 +181,51 @@ def _spec_kept(has_spec, small_su, edges):
     return has_spec & ~dropped, dropped
 
 
-def _group_entry(edges, i, first, shade, state, x, N, R, n1, oa, ad, has_spec):
-    """(p, |p|, rho, diffuse flag, specular flag, normal, jump) of the group that edge ``i``
-    belongs to: computed on the group's first edge (:func:`_group_start`, with the specular cull
-    where ``edges["spec_cull"]``), else ``state`` kept (detached); ``jump`` (UInt32) is nonzero
-    on a first edge the lane skips, and is then the next group's first edge (``edges["next"]``,
-    read with the group's data: :func:`.reads._group_reads`, packed where ``ad`` is false). ``has_spec``: the lanes with a specular term (the specular
+def _group_entry(edges, i, first, sp, g, oa, ad):
+    """(:class:`.lanes.GroupState`, jump) of the group that edge ``i`` belongs to: computed on the
+    group's first edge (:func:`_group_start`, with the specular cull where ``edges["spec_cull"]``),
+    else the state ``g`` kept (detached); ``jump`` (UInt32) is nonzero on a first edge the lane
+    skips, and is then the next group's first edge (``edges["next"]``, read with the group's
+    data: :func:`.reads._group_reads`, packed where ``ad`` is false). ``sp``: the shading points
+    (:class:`.lanes.ShadingPoint`; ``sp.has_spec``, the lanes with a specular term: the specular
     cull's bound is formed on those only)."""
     one = mi.UInt32(1)
     spec_cull = edges.get("spec_cull", False)
 
-    def enter(p, pn, rho, sd, ss, nf, i, oa, x, N, R, n1, has_spec):
-        g = _group_reads(edges, i, not ad)
-        nf = g.normal
-        p, pn, rho, sd, ss, skip = _group_start(edges, i, x, shade, N, R, n1, oa, nf, cull=True,
-                                                spec_cull=spec_cull, has_spec=has_spec, reads=g)
+    def enter(g, i, oa, pt):
+        r = _group_reads(edges, i, not ad)
+        nf = r.normal
+        p, pn, rho, sd, ss, skip = _group_start(edges, i, dataclasses.replace(pt, shade=sp.shade),
+                                                oa, nf, cull=True, spec_cull=spec_cull, reads=r)
         u = lambda f: dr.select(f, one, 0)
-        return p, pn, rho, u(sd), ss, nf, dr.select(skip, g.next, 0)
+        return p, pn, rho, u(sd), ss, nf, dr.select(skip, r.next, 0)
 
     with dr.suspend_grad():
-        # (see _if: differentiated renders evaluate both branches)
-        return _if(first, tuple(state) + (i, oa, x, N, R, n1, has_spec), enter,
-                   lambda p, pn, rho, sd, ss, nf, *a: (p, pn, rho, sd, ss, nf, mi.UInt32(0)),
-                   label="hintegral_group", both=ad)
+        # (see _if: differentiated renders evaluate both branches; the point's x, N, R, n1 enter
+        # detached, shade as the closure's)
+        pt = without(dr.detach(sp), "kd", "ks", "shade")
+        *state, jump = _if(first, (g, i, oa, pt), enter,
+                           lambda g, *a: (g.p, g.pn, g.rho, g.small_du, g.small_su, g.nf,
+                                          mi.UInt32(0)),
+                           label="hintegral_group", both=ad)
+    return GroupState(*state), jump
 
 
-def _group_state(edges, i, first, shade, p, pn, rho, small_du, small_su, x, N, R, n1, oa, nf, ad):
-    """(p, |p|, rho, diffuse flag, specular flag) of the group that edge ``i`` belongs to:
-    recomputed on the group's first edge (:func:`_group_start`), kept otherwise (detached)."""
+def _group_state(edges, i, first, sp, g, oa, ad):
+    """The :class:`.lanes.GroupState` (without its normal) of the group that edge ``i`` belongs
+    to: recomputed on the group's first edge (:func:`_group_start`; ``g.nf``: the normal gathered
+    at ``i``), kept otherwise (detached)."""
     one = mi.UInt32(1)
     with dr.suspend_grad():
-        # (see _if: differentiated renders evaluate both branches)
-        new = _if(first, (p, pn, rho, small_du, small_su, i, oa, nf, x, N, R, n1),
-                  lambda p, pn, rho, sd, ss, i, oa, nf, x, N, R, n1: _flags_as_uint(
-                      _group_start(edges, i, x, shade, N, R, n1, oa, nf), one),
-                  lambda p, pn, rho, sd, ss, i, oa, nf, x, N, R, n1: (p, pn, rho, sd, ss),
+        # (see _if: differentiated renders evaluate both branches; the point's x, N, R, n1 enter
+        # detached, shade as the closure's)
+        pt = without(dr.detach(sp), "kd", "ks", "has_spec", "shade")
+        new = _if(first, (without(g, "nf"), i, oa, g.nf, pt),
+                  lambda g, i, oa, nf, pt: _flags_as_uint(_group_start(
+                      edges, i, dataclasses.replace(pt, shade=sp.shade), oa, nf), one),
+                  lambda g, i, oa, nf, pt: (g.p, g.pn, g.rho, g.small_du, g.small_su),
                   label="hintegral_group", both=ad)
-    return new
+    return GroupState(*new)
 
 
 def _flags_as_uint(g, one):

@@ -132,6 +132,7 @@ from ..kernel.arc import level
 from . import adjoint, edge_topology, fallback, shadows
 from .edge_loop import _edge_sums
 from .jit import _rgb, _spectrum
+from .lanes import ShadingPoint
 from .scene_support import light_shapes
 
 METHODS = ("arc", "paper")
@@ -263,7 +264,8 @@ def define():
                    if sb is not None else None)
 
             # --- Sum over the light edges (one symbolic loop over a flat edge buffer) ------------
-            acc, res = _edge_sums(edges, sb, res, x, shade, N, R, n1, kd, ks, has_spec, tol, method)
+            sp = ShadingPoint(x, N, R, n1, kd, ks, has_spec, shade)
+            acc, res = _edge_sums(edges, sb, res, sp, tol, method)
             if sb is not None:  # --- Shadows: minus the occluded part of the chosen light --------
                 acc += shadows.shadow_correction(self.shadows, scene, sampler, si, N, R, n, kd, ks,
                                                  res, self.shadow_samples, sb, shade)

@@ -357,10 +357,11 @@ def _light_scene():
 
 def _renderer_values(edges, xv, Nv, Av, n1):
     """I = 2 pi acc / (n+1) of the integrator's loop (k_d = 0, k_s = 1, radiance 1) per lane."""
-    from mitsuba_hintegral.render import edge_loop
+    from mitsuba_hintegral.render import edge_loop, lanes
     L = dr.width(n1)
-    acc, _ = edge_loop._edge_sums(edges, None, None, xv, dr.full(mi.Bool, True, L), Nv, Av, n1,
-                                   mi.Color3f(0), mi.Color3f(1), dr.full(mi.Bool, True, L), TOL, "arc")
+    sp = lanes.ShadingPoint(xv, Nv, Av, n1, mi.Color3f(0), mi.Color3f(1), dr.full(mi.Bool, True, L),
+                            dr.full(mi.Bool, True, L))
+    acc, _ = edge_loop._edge_sums(edges, None, None, sp, TOL, "arc")
     return np.array(acc.x, np.float64) * 2 * math.pi / np.asarray(n1, np.float64)
 
 

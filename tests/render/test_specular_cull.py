@@ -40,7 +40,7 @@ from mitsuba_hintegral.render.edge_topology import NO_GROUP
 from mitsuba_hintegral import reference
 from mitsuba_hintegral.analysis import compare
 from mitsuba_hintegral.io import exrio
-from mitsuba_hintegral.render import edge_topology, group, group_bounds, polygons, shadows
+from mitsuba_hintegral.render import edge_topology, group, group_bounds, lanes, polygons, shadows
 from mitsuba_hintegral.render.jit import _owned
 from mitsuba_hintegral.render.scene_support import light_shapes
 from helpers import bruteforce, light_rooms, paths
@@ -260,7 +260,8 @@ def test_group_entry_drops_only_negligible_groups(clean):
         nf = dr.gather(mi.Vector3f, edges["normal"], i)
         out = {}
         for sc in (False, True):
-            out[sc] = group._group_start(edges, i, x, mi.Bool(True), N, R, n1, oa, nf,
+            sp = lanes.ShadingPoint(x, N, R, n1, None, None, None, mi.Bool(True))
+            out[sc] = group._group_start(edges, i, sp, oa, nf,
                                               cull=True, spec_cull=sc)
         assert not np.any(np.array(out[False][4]) == group.SKIP)
         form, skip = np.array(out[True][4]), np.array(out[True][5])
