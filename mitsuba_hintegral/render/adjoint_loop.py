@@ -147,7 +147,7 @@ def _adjoint_totals(cfg, res, sp, dacc, need):
         oa = dr.gather(mi.Vector3f, edges["oa"], i)
         ob = dr.gather(mi.Vector3f, edges["ob"], i)
         last = dr.gather(mi.Bool, edges["last"], i)
-        g, jump = _group_entry(edges, i, first_u != 0, sp, g, oa, False)
+        g, jump = _group_entry(cfg, i, first_u != 0, sp, g, oa)   # (cfg.ad is False)
         go = jump == 0
         pa, pb = g.p + oa, g.p + ob
         front = go & sp.shade & (dr.dot(-pa, g.nf) > 0)

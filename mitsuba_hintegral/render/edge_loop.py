@@ -74,7 +74,7 @@ def _edge_sums_culled(cfg, res, sp):
         # per group, on its first edge: its normal, the offset p of its reference point, the
         # fan-rule flags (docs/design.md §10) and whether to skip it; detached, since they only
         # choose the forms (every derivative flows through oa, ob, n1, N and R)
-        g, jump = _group_entry(edges, i, first_u != 0, sp, g, dr.detach(oa), ad)
+        g, jump = _group_entry(cfg, i, first_u != 0, sp, g, dr.detach(oa))
         go = jump == 0
         pa, pb = g.p + oa, g.p + ob
         front = go & sp.shade & (dr.dot(-pa, g.nf) > 0)
@@ -162,8 +162,8 @@ def _edge_sums_unculled(cfg, res, sp):
         # per group, on its first edge: the offset p of its reference point and the fan-rule
         # flags (docs/design.md §10); detached, since they only choose the forms (every
         # derivative flows through oa, ob, n1, N and R)
-        g = _group_state(edges, i, first, sp, dataclasses.replace(g, nf=nf), dr.detach(oa),
-                         dr.grad_enabled(oa, ob, sp.n1, sp.N, sp.R))
+        # (cfg.ad: whether oa, ob, n1, N or R carry derivatives)
+        g = _group_state(cfg, i, first, sp, dataclasses.replace(g, nf=nf), dr.detach(oa))
         pa, pb = g.p + oa, g.p + ob
         front = sp.shade & (dr.dot(-pa, nf) > 0)
         d = -nf

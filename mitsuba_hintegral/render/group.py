@@ -181,14 +181,16 @@ def _spec_kept(has_spec, small_su, edges):
     return has_spec & ~dropped, dropped
 
 
-def _group_entry(edges, i, first, sp, g, oa, ad):
+def _group_entry(cfg, i, first, sp, g, oa):
     """(:class:`.lanes.GroupState`, jump) of the group that edge ``i`` belongs to: computed on the
     group's first edge (:func:`_group_start`, with the specular cull where ``edges["spec_cull"]``),
     else the state ``g`` kept (detached); ``jump`` (UInt32) is nonzero on a first edge the lane
     skips, and is then the next group's first edge (``edges["next"]``, read with the group's
-    data: :func:`.reads._group_reads`, packed where ``ad`` is false). ``sp``: the shading points
+    data: :func:`.reads._group_reads`, packed where ``cfg.ad`` is false: the loop's
+    :class:`.lanes.LoopConfig`). ``sp``: the shading points
     (:class:`.lanes.ShadingPoint`; ``sp.has_spec``, the lanes with a specular term: the specular
     cull's bound is formed on those only)."""
+    edges, ad = cfg.edges, cfg.ad
     one = mi.UInt32(1)
     spec_cull = edges.get("spec_cull", False)
 
@@ -211,10 +213,11 @@ def _group_entry(edges, i, first, sp, g, oa, ad):
     return GroupState(*state), jump
 
 
-def _group_state(edges, i, first, sp, g, oa, ad):
+def _group_state(cfg, i, first, sp, g, oa):
     """The :class:`.lanes.GroupState` (without its normal) of the group that edge ``i`` belongs
     to: recomputed on the group's first edge (:func:`_group_start`; ``g.nf``: the normal gathered
-    at ``i``), kept otherwise (detached)."""
+    at ``i``), kept otherwise (detached; ``cfg``: the loop's :class:`.lanes.LoopConfig`)."""
+    edges, ad = cfg.edges, cfg.ad
     one = mi.UInt32(1)
     with dr.suspend_grad():
         # (see _if: differentiated renders evaluate both branches; the point's x, N, R, n1 enter
