@@ -207,12 +207,22 @@ def _opaque(x0):
     return [dr.opaque(F64, v) for v in x0]   # literals would recompile the kernel per value
 
 
+def _lanes(rows):
+    """Input j of every row as one Float64 array (a row per lane): many evaluations of the same
+    function in one kernel, compiled once (a loop of scalar calls would trace one per call)."""
+    rows = np.asarray(rows, dtype=np.float64)
+    return [F64(np.ascontiguousarray(rows[:, j])) for j in range(rows.shape[1])]
+
+
 @pytest.mark.parametrize("case", range(len(LOBE_CASES)))
 def test_lobe_integral_gradient_vs_central_differences(case):
+    """Reverse mode (all partials of one lane), forward mode (one partial per lane: lane k's
+    tangent is the unit vector of input fwd_idx[k]) and central differences at two step sizes
+    (one lane per input, step and sign), each one evaluation of the lobe integral."""
     P, A, C, n = LOBE_CASES[case]
     clip = C is not None
     x0 = [n, *A, *(c for v in P for c in v)] + (list(C) if clip else [])
-    K = len(P)
+    K, D = len(P), len(x0)
     xs = _opaque(x0)
     for x in xs:
         dr.enable_grad(x)
@@ -220,28 +230,29 @@ def test_lobe_integral_gradient_vs_central_differences(case):
     value = float(dr.detach(y)[0])
     dr.backward(y)
     g_rev = np.array([dr.grad(x)[0] for x in xs])
-    fwd_idx = [0, 1, 3, 4, 8, len(x0) - 1]   # n, the axis, two vertex coordinates, the last input
-    g_fwd = []
-    for i in fwd_idx:
-        xs = _opaque(x0)
-        dr.enable_grad(xs[i])
-        y = _lobe(xs, K, clip)
-        dr.forward(xs[i])
-        g_fwd.append(dr.grad(y)[0])
-    fd = []
-    for h in (1e-5, 2e-5):   # two step sizes: the difference quotient must have converged
-        d = []
-        for i in range(len(x0)):
-            xp, xm = list(x0), list(x0)
-            xp[i] += h
-            xm[i] -= h
-            d.append((_lobe(_opaque(xp), K, clip)[0] - _lobe(_opaque(xm), K, clip)[0]) / (2 * h))
-        fd.append(np.array(d))
+    fwd_idx = [0, 1, 3, 4, 8, D - 1]   # n, the axis, two vertex coordinates, the last input
+    xs = _lanes([x0] * len(fwd_idx))
+    for j, x in enumerate(xs):
+        dr.enable_grad(x)
+        dr.set_grad(x, F64([1.0 if i == j else 0.0 for i in fwd_idx]))
+    y = _lobe(xs, K, clip)
+    dr.forward_to(y)
+    g_fwd = np.array(dr.grad(y))
+    steps = (1e-5, 2e-5)   # two step sizes: the difference quotient must have converged
+    rows = []
+    for h in steps:
+        for i in range(D):
+            for sign in (1, -1):
+                r = list(x0)
+                r[i] += sign * h
+                rows.append(r)
+    v = np.array(_lobe(_lanes(rows), K, clip)).reshape(len(steps), D, 2)
+    fd = (v[:, :, 0] - v[:, :, 1]) / (2 * np.array(steps)[:, None])
     scale = np.abs(fd[0]).max()
     assert value > 1e-6 and scale > 1e-6
     assert np.abs(fd[0] - fd[1]).max() <= 1e-6 * scale
     assert np.abs(g_rev - fd[0]).max() <= 1e-6 * scale, (g_rev, fd[0])
-    assert np.abs(np.array(g_fwd) - fd[0][fwd_idx]).max() <= 1e-6 * scale
+    assert np.abs(g_fwd - fd[0][fwd_idx]).max() <= 1e-6 * scale, (g_fwd, fd[0][fwd_idx])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -280,7 +291,8 @@ def test_fuzz_L_and_L_arc_gradients_finite(name, mode):
 def test_fuzz_lobe_integral_gradients_finite():
     """Degenerate configurations: the axis in an edge's plane (sigma = 0), the axis along an
     edge's normal (an edge on the axis' horizon), a vertex on the axis, a zero-length edge, a
-    vertex on the clip horizon, the clip normal along the axis."""
+    vertex on the clip horizon, the clip normal along the axis. The cases of one shape (number
+    of corners, clipped or not) and every n are lanes of one evaluation per mode."""
     V = mi.Vector3f
     cases = [
         ((0, 0, 1), [(0, 0, 1), (1, 0, 1), (1, 1, 1)], None),            # vertex on the axis
@@ -291,27 +303,41 @@ def test_fuzz_lobe_integral_gradients_finite():
         ((0, 0, 1), [(-1, -1, 1), (1, -1, 1), (1, 1, 1), (-1, 1, 1)], (0, 0, 1)),    # N = axis
         ((0, 0, 1), [(-1, -1, -1), (1, -1, -1), (1, 1, -1), (-1, 1, -1)], (0, 0, 1)),  # below
     ]
-    for n in (1.0, 20.0, 1e4):
-        for A, P, C in cases:
-            for mode in ("reverse", "forward"):
-                ax = V(*A)
-                vs = [V(*v) for v in P]
-                nn = mi.Float(n)
-                params = [ax, nn, *vs]
-                for p in params:
-                    dr.enable_grad(p)
-                y = mh.lobe_integral(ax, nn, vs, tol=1e-5,
-                                     clip_normal=None if C is None else V(*C))
-                assert np.all(np.isfinite(np.asarray(dr.detach(y))))
-                if mode == "reverse":
-                    dr.backward(y)
-                    for p in params:
-                        assert np.all(np.isfinite(np.asarray(dr.grad(p)))), (A, P, C, n)
-                else:
-                    for p in params:
-                        dr.set_grad(p, 1.0)
-                    dr.forward_to(y)
-                    assert np.all(np.isfinite(np.asarray(dr.grad(y)))), (A, P, C, n)
+    shapes = {}
+    for A, P, C in cases:
+        shapes.setdefault((len(P), C is not None), []).append((A, P, C))
+    assert len(shapes) == 3 and sum(map(len, shapes.values())) == len(cases)
+    # every value opaque (not a literal: no constant folding, one kernel per shape)
+    col = lambda rows, j: mi.Float(np.ascontiguousarray(np.array([r[j] for r in rows], np.float32)))
+    vec = lambda rows: V(col(rows, 0), col(rows, 1), col(rows, 2))
+    one = lambda v: V(*(dr.opaque(mi.Float, c) for c in v))
+    for (K, clipped), group in shapes.items():
+        lanes = [(n, A, P, C) for n in (1.0, 20.0, 1e4) for A, P, C in group]
+        # forward mode: the shape's cases and every n as lanes of one evaluation
+        ax = vec([A for _, A, _, _ in lanes])
+        vs = [vec([P[k] for _, _, P, _ in lanes]) for k in range(K)]
+        nn = mi.Float(np.array([n for n, _, _, _ in lanes], np.float32))
+        params = [ax, nn, *vs]
+        for p in params:
+            dr.enable_grad(p)
+            dr.set_grad(p, 1.0)
+        y = mh.lobe_integral(ax, nn, vs, tol=1e-5,
+                             clip_normal=vec([C for _, _, _, C in lanes]) if clipped else None)
+        assert np.all(np.isfinite(np.asarray(dr.detach(y)))), (K, clipped)
+        dr.forward_to(y)
+        assert np.all(np.isfinite(np.asarray(dr.grad(y)))), (K, clipped, lanes)
+        # reverse mode one lane at a time (lobe_integral's reverse pass is limited to one lane:
+        # with more, Dr.Jit 1.5 refuses to evaluate a symbolic variable in its loops' replay)
+        for n, A, P, C in lanes:
+            ax, vs, nn = one(A), [one(v) for v in P], dr.opaque(mi.Float, n)
+            params = [ax, nn, *vs]
+            for p in params:
+                dr.enable_grad(p)
+            y = mh.lobe_integral(ax, nn, vs, tol=1e-5, clip_normal=None if C is None else one(C))
+            assert np.all(np.isfinite(np.asarray(dr.detach(y)))), (A, P, C, n)
+            dr.backward(y)
+            for p in params:
+                assert np.all(np.isfinite(np.asarray(dr.grad(p)))), (A, P, C, n)
 
 
 # A light wholly below the lobe's horizon (a glossy sphere's grazing point under a ceiling light,
