@@ -13,7 +13,8 @@ difference from the last commit's image relative to that image's maximum.
 
 Run ``python benchmarks/steps_bench.py --commits A B C [--lights 64] [--res 256] [--rounds 5]``
 (``make bench-steps`` runs the steps of issue 10's renderer pass); writes
-``results/steps.json``.
+``results/steps.json``, or ``results/OUT`` with ``--out OUT`` (a check of one change against its
+parent, kept beside the step table).
 """
 import argparse
 import json
@@ -60,9 +61,9 @@ def _export(commit, into):
     return full
 
 
-def run(commits, lights=64, res=256, rounds=5, reps=3):
-    """Time the commits interleaved; writes results/steps.json and returns it."""
-    machine = _util.machine()
+def run(commits, lights=64, res=256, rounds=5, reps=3, out="steps.json"):
+    """Time the commits interleaved; writes results/``out`` and returns it."""
+    machine, out_name = _util.machine(), out
     with tempfile.TemporaryDirectory(prefix="hintegral-steps-") as tmp:
         trees, hashes = [], []
         for j, c in enumerate(commits):
@@ -98,7 +99,7 @@ def run(commits, lights=64, res=256, rounds=5, reps=3):
     out = {"machine": machine, "lights": lights, "res": res, "rounds": rounds, "reps": reps,
            "load_avg_rounds": loads, "rows": rows,
            "command": " ".join(["python", "benchmarks/steps_bench.py"] + sys.argv[1:])}
-    _util.write_json(os.path.join(_util.RESULTS, "steps.json"), out)
+    _util.write_json(os.path.join(_util.RESULTS, out_name), out)
     return out
 
 
@@ -136,6 +137,9 @@ def main():
     ap.add_argument("--res", type=int, default=256)
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--out", default="steps.json",
+                    help="results file under benchmarks/results/ (default: steps.json, the one "
+                         "SUMMARY.md shows)")
     ap.add_argument("--row", help=argparse.SUPPRESS)
     ap.add_argument("--image", help=argparse.SUPPRESS)
     a = ap.parse_args()
@@ -144,7 +148,7 @@ def main():
         return
     if not a.commits:
         ap.error("--commits is required")
-    r = run(a.commits, a.lights, a.res, a.rounds, a.reps)
+    r = run(a.commits, a.lights, a.res, a.rounds, a.reps, a.out)
     print(markdown(r))
 
 
