@@ -257,8 +257,8 @@ def _adjoint_close(cfg, done, tot, end, dacc, grad_rad):
         if has_res:
             res = shadows.reservoir_step(
                 res, mi.Bool(True), dr.gather(mi.UInt32, sb["gid"], i),
-                contrib, rad * kd * aTd, rad * ks * Is, Is * (0.5 / math.pi),
-                dropped=end.dropped)
+                shadows.Offer(contrib, rad * kd * aTd, rad * ks * Is, Is * (0.5 / math.pi),
+                              dropped=end.dropped))
         w = dacc * rad * (0.5 / math.pi)
         if has_rad:
             dr.scatter_add(grad_rad, mi.Vector3f(dacc * (kd * aTd + ks * Is) * (0.5 / math.pi)), i)

@@ -120,9 +120,9 @@ def _close_group(cfg, done, acc, res, end):
             # (detached: the light choice is part of the sampling, not differentiated)
             res = shadows.reservoir_step(
                 res, mi.Bool(True), dr.gather(mi.UInt32, sb["gid"], end.i),
-                *dr.detach((contrib, rad * end.kd * dr.abs(s.Td), rad * end.ks * Is,
-                            Is * (0.5 / math.pi))),
-                dropped=end.dropped)
+                shadows.Offer(*dr.detach((contrib, rad * end.kd * dr.abs(s.Td), rad * end.ks * Is,
+                                          Is * (0.5 / math.pi))),
+                              dropped=end.dropped))
         return acc + contrib, res
 
     # (no None among a conditional's arguments: an absent res enters as ())
@@ -186,8 +186,8 @@ def _edge_sums_unculled(cfg, res, sp):
             # (detached: the light choice is part of the sampling, not differentiated)
             res = shadows.reservoir_step(
                 res, last & front, dr.gather(mi.UInt32, cfg.sb["gid"], i),
-                *dr.detach((contrib, rad * sp.kd * dr.abs(s.Td), rad * sp.ks * Is,
-                            Is * (0.5 / math.pi))))
+                shadows.Offer(*dr.detach((contrib, rad * sp.kd * dr.abs(s.Td), rad * sp.ks * Is,
+                                          Is * (0.5 / math.pi)))))
         s = Sums(dr.select(last, 0, s.Td), dr.select(last, 0, s.Ts), dr.select(last, 0, s.Ps))
         i += 1
     return acc, res

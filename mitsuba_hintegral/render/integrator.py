@@ -120,6 +120,7 @@ an ``mi.UInt32`` (a Python int re-records). docs/design.md §9.7.
         'integrator': {'type': 'hintegral', 'tol': 1e-5,
                        'shadows': 'residual', 'shadow_samples': 1}
 """
+import dataclasses
 import math
 
 import drjit as dr
@@ -267,8 +268,8 @@ def define():
             sp = ShadingPoint(x, N, R, n1, kd, ks, has_spec, shade)
             acc, res = _edge_sums(edges, sb, res, sp, tol, method)
             if sb is not None:  # --- Shadows: minus the occluded part of the chosen light --------
-                acc += shadows.shadow_correction(self.shadows, scene, sampler, si, N, R, n, kd, ks,
-                                                 res, self.shadow_samples, sb, shade)
+                cfg = shadows.ShadowConfig(self.shadows, scene, sb, self.shadow_samples)
+                acc += shadows.shadow_correction(cfg, sampler, si, dataclasses.replace(sp, n=n), res)
             result += dr.select(shade, acc, 0)
             if mc is not None:  # (its sampler dimensions come after the analytic path's)
                 result += _rgb(fallback.direct(scene, sampler, si, bsdf, mc))

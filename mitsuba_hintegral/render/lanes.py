@@ -29,7 +29,9 @@ class ShadingPoint:
     x: the point; N: the shading normal (mirrored for the back of a two-sided BSDF); R: the
     mirror direction of the view, the specular lobe's axis; n1: n + 1 (the lobe's exponent plus
     one); kd, ks: the diffuse and specular albedos (Color3f); has_spec: the lanes with a specular
-    term (None: all, where only the group decisions read it); shade: the lanes that are shaded.
+    term (None: all, where only the group decisions read it); shade: the lanes that are shaded;
+    n: the lobe's exponent, which the shadow estimator reads (:mod:`.shadows`; None in the edge
+    loop, which reads n1: n1 - 1 does not round back to n).
     """
     x: object
     N: object
@@ -39,6 +41,7 @@ class ShadingPoint:
     ks: object
     has_spec: object
     shade: object
+    n: object = None
 
 
 @dataclass

@@ -42,12 +42,14 @@ and a sample's weight is g / p (the balance heuristic of the one-sample model), 
 keeps the estimate unbiased.
 """
 import math
+from dataclasses import dataclass
 
 import drjit as dr
 import mitsuba as mi
 
 from ..errors import ParameterError
 from .edge_topology import NO_GROUP, _per_light
+from .lanes import ShadingPoint  # noqa: F401  (what these functions' ``sp`` is)
 from .spherical_sampling import (cosine_power_pdf, ray_triangle, sample_cosine_power,
                                  sample_spherical_triangle, solid_angle)
 
@@ -58,6 +60,39 @@ INV_PI = 1 / math.pi
 MIN_SOLID_ANGLE_SHARE = 0.1
 # lobe directions tried per lobe sample until one meets the light
 LOBE_TRIES = 8
+
+
+@dataclass(frozen=True)
+class ShadowConfig:
+    """What one render's shadow term reads that no lane changes: ``mode``, the estimator
+    ('residual' or 'ratio'); ``scene``, the occluders; ``sb``, the shadow buffers
+    (:func:`shadow_buffers`); ``K``, the light samples per ``sample()`` call (a Python int)."""
+    mode: str
+    scene: object
+    sb: dict
+    K: int
+
+
+@dataclass
+class LightChoice:
+    """The light group that the shadow samples go to (the reservoir's choice, :func:`reservoir_init`):
+    ``g``, its index; ``c_lobe``, the lobe technique's share; ``q``, the Phong lobe's mass on it."""
+    g: object
+    c_lobe: object
+    q: object
+
+
+@dataclass
+class Offer:
+    """A light group's value as offered to the reservoir (:func:`reservoir_step`): ``U``, its
+    analytic value (a Color3f), made of ``diffuse`` + ``specular``; ``q``, the Phong lobe's mass
+    on it; ``dropped`` (a mask, for a reservoir made with ``spec_flag``; None: nowhere): where the
+    specular cull left the group's specular part out of ``U`` (then ``specular`` and ``q`` are 0)."""
+    U: object
+    diffuse: object
+    specular: object
+    q: object
+    dropped: object = None
 
 
 def check_params(mode, samples):
@@ -129,13 +164,14 @@ def reservoir_init(u, spec_flag=False):
     return res + (mi.Float(0),) if spec_flag else res
 
 
-def reservoir_step(res, take, g, U, diffuse, specular, q, dropped=None):
-    """Offer light group ``g`` (analytic value ``U``, a Color3f, made of ``diffuse`` + ``specular``;
-    ``q`` the Phong lobe's mass on it) to the reservoir on lanes ``take``; keeps it with
-    probability w / (W + w), w = mean(U), and rescales the uniform so that one uniform serves
-    every light (streaming inverse CDF). ``dropped`` (a mask, for a reservoir made with
-    ``spec_flag``): where the specular cull left the group's specular part out of ``U`` (then
-    ``specular`` and ``q`` are 0)."""
+def reservoir_step(res, take, g, offer):
+    """Offer light group ``g`` (its :class:`Offer`: analytic value ``U``, a Color3f, made of
+    ``diffuse`` + ``specular``; ``q`` the Phong lobe's mass on it) to the reservoir on lanes
+    ``take``; keeps it with probability w / (W + w), w = mean(U), and rescales the uniform so
+    that one uniform serves every light (streaming inverse CDF). ``offer.dropped`` (a mask, for a
+    reservoir made with ``spec_flag``): where the specular cull left the group's specular part
+    out of ``U`` (then ``specular`` and ``q`` are 0)."""
+    U, diffuse, specular, q, dropped = offer.U, offer.diffuse, offer.specular, offer.q, offer.dropped
     if len(res) == 7:
         u, W, g_sel, U_sel, c_sel, q_sel, s_sel = res
     else:
@@ -177,11 +213,13 @@ def hit_light(x, w, N, g, sb, active):
 
 
 @dr.syntax
-def sample_light(x, N, R, n, c_lobe, q, g, sb, rng, active, uv=None):
+def sample_light(sp, light, sb, rng, active, uv=None):
     """One direction towards light group ``g`` from ``x`` (surface normal ``N``) by the mixture of
     solid-angle sampling (share 1 - c_lobe) and the Phong lobe about ``R`` of exponent ``n``
     restricted to the light (share c_lobe; ``q`` the lobe's mass on the light), see the module
-    docstring. ``uv`` is the sample's primary pair, drawn from ``rng`` (an ``mi.PCG32``) where not
+    docstring: ``x``, ``N``, ``R``, ``n`` are the shading point ``sp``'s
+    (:class:`.lanes.ShadingPoint`; its other fields unread), ``g``, ``c_lobe``, ``q`` the
+    :class:`LightChoice` ``light``'s. ``uv`` is the sample's primary pair, drawn from ``rng`` (an ``mi.PCG32``) where not
     given: its first number picks the technique (lobe below c_lobe) and, rescaled, the triangle
     (by solid angle), then it serves the lobe's first direction or Arvo's map, so that a
     stratified set of pairs gives each technique a stratified set and stays stratified over the
@@ -192,6 +230,8 @@ def sample_light(x, N, R, n, c_lobe, q, g, sb, rng, active, uv=None):
     angle measure) and whether a direction was found (false only where the light has no solid
     angle or the sampled point is not in front of ``x``).
     """
+    x, N, R, n = sp.x, sp.N, sp.R, sp.n
+    g, c_lobe, q = light.g, light.c_lobe, light.q
     if uv is None:
         uv = mi.Point2f(rng.next_float32(active), rng.next_float32(active))
     lobe = active & (uv.x < c_lobe)
@@ -269,16 +309,19 @@ def _frac(u):
     return dr.minimum(u - dr.floor(u), 0.99999994)
 
 
-def integrand(w, N, R, n, kd, ks, rad):
-    """g(w) = Le [kd/pi max(N.w,0) + ks (n+1)/(2 pi) max(R.w,0)^n [N.w >= 0]] (a Color3f)."""
+def integrand(w, sp, rad):
+    """g(w) = Le [kd/pi max(N.w,0) + ks (n+1)/(2 pi) max(R.w,0)^n [N.w >= 0]] (a Color3f), with
+    N, R, n, kd, ks the shading point ``sp``'s (:class:`.lanes.ShadingPoint`) and Le = ``rad``."""
+    N, R, n, kd, ks = sp.N, sp.R, sp.n, sp.kd, sp.ks
     cn = dr.dot(N, w)
     spec = dr.select(cn >= 0, cosine_power_pdf(R, n, w), 0)
     return rad * (kd * (INV_PI * dr.maximum(cn, 0)) + ks * spec)
 
 
 @dr.syntax
-def shadow_sums(scene, sampler, si, N, R, n, kd, ks, res, K, sb, active):
-    """Sums over K light samples of the chosen light, split by the terms of g (module docstring)
+def shadow_sums(cfg, sampler, si, sp, res, active):
+    """Sums over K = ``cfg.K`` light samples (:class:`ShadowConfig`) of the chosen light seen
+    from ``si`` (N, R, n, kd, ks: the shading point ``sp``'s), split by the terms of g (module docstring)
     so that the caller can attach the derivatives with respect to kd, ks, n and the radiance:
     ``(num, den)``, each a tuple ``(sum G_d X/p, sum G_s X/p, sum G_s log(R.w) X/p)`` with
     G_d = max(N.w, 0)/pi, G_s = (n+1)/(2 pi) max(R.w, 0)^n [N.w >= 0] and X = 1 - V for ``num``,
@@ -301,6 +344,8 @@ def shadow_sums(scene, sampler, si, N, R, n, kd, ks, res, K, sb, active):
     unbiased, while the K samples of one call spread over the light. The lobe's further tries
     and fallback draw from the PCG32 stream (independent of uv_k, so the tries still succeed
     with probability q each)."""
+    scene, sb, K = cfg.scene, cfg.sb, cfg.K
+    N, R, n, kd, ks = sp.N, sp.R, sp.n, sp.kd, sp.ks
     _, W, g, U, c_lobe, q = res[:6]
     rad = mi.Color3f(dr.gather(mi.Vector3f, sb["radiance"], g, active))
     x = si.p
@@ -315,11 +360,13 @@ def shadow_sums(scene, sampler, si, N, R, n, kd, ks, res, K, sb, active):
     nd, ns, nl = mi.Float(0), mi.Float(0), mi.Float(0)   # shadowed part: G_d, G_s, G_s log(R.w)
     dd, ds, dl = mi.Float(0), mi.Float(0), mi.Float(0)   # whole light: the same
     k = mi.UInt32(0)                                      # light samples taken
+    pt = ShadingPoint(x, N, R, None, None, None, None, None, n)   # what sample_light reads
+    light = LightChoice(g, c_lobe, q)
     while dr.hint(active & (k < K), label="hintegral_shadow_samples", max_iterations=K,
                   exclude=[sb, scene]):
         kf = mi.Float(k)
         uv = mi.Point2f(_frac(uv_pix.x + kf * inv_K), _frac(uv_pix.y + kf * PHI))
-        w, t, pdf, hit = sample_light(x, N, R, n, c_lobe, q, g, sb, rng, active, uv)
+        w, t, pdf, hit = sample_light(pt, light, sb, rng, active, uv)
         cn = dr.dot(N, w)
         Gd = INV_PI * dr.maximum(cn, 0)
         Gs = dr.select(cn >= 0, cosine_power_pdf(R, n, w), 0)
@@ -349,8 +396,11 @@ def _combine(sums, n, kd, ks, rad):
     return rad * (kd * Sd + ks * Ss)
 
 
-def shadow_correction(mode, scene, sampler, si, N, R, n, kd, ks, res, K, sb, active):
-    """The amount to add to the analytic value U (<= 0 in expectation): see the module docstring.
+def shadow_correction(cfg, sampler, si, sp, res):
+    """The amount to add to the analytic value U (<= 0 in expectation) at the lanes ``sp.shade``:
+    see the module docstring. ``cfg``: the :class:`ShadowConfig` (mode, scene, shadow buffers,
+    K); ``si``, ``sampler``: Mitsuba's, at the shading points ``sp`` (:class:`.lanes.ShadingPoint`:
+    N, R, n, kd, ks read); ``res``: the reservoir after the edge loop (:func:`reservoir_step`).
 
     Differentiable with respect to the shading parameters (kd, ks, n) and the chosen light's
     radiance through the integrand g; the sampling (directions, densities, light choice) and the
@@ -360,14 +410,18 @@ def shadow_correction(mode, scene, sampler, si, N, R, n, kd, ks, res, K, sb, act
     seventh entry, :func:`reservoir_init`), k_s is taken as 0 for it here too: the estimate is
     then of the occluded part of the diffuse integrand alone, unbiased for the value U_j that
     the analytic sum actually used (docs/design.md §4.4.3)."""
+    mode, sb, K = cfg.mode, cfg.sb, cfg.K
+    N, R, n, kd, ks, active = sp.N, sp.R, sp.n, sp.kd, sp.ks, sp.shade
     _, W, g, U, _, _ = res[:6]
     if len(res) == 7:
         ks = dr.select(res[6] > 0, 0, ks)
     w = dr.mean(U)
     active = active & (W > 0) & (w > 0)
     with dr.suspend_grad():
-        num, den = shadow_sums(scene, sampler, si, dr.detach(N), dr.detach(R), dr.detach(n),
-                               dr.detach(kd), dr.detach(ks), res, K, sb, active)
+        num, den = shadow_sums(cfg, sampler, si,
+                               ShadingPoint(None, dr.detach(N), dr.detach(R), None, dr.detach(kd),
+                                            dr.detach(ks), None, None, dr.detach(n)),
+                               res, active)
     rad = mi.Color3f(dr.gather(mi.Vector3f, sb["radiance"], g, active))
     num = _combine(num, n, kd, ks, rad)
     den = _combine(den, n, kd, ks, rad)

@@ -57,9 +57,10 @@ def test_light_sampler_is_unbiased_for_the_unshadowed_integral(x, n, c_lobe, nor
     rng = mi.PCG32(N_s, 7)
     xs = mi.Point3f(*[dr.full(mi.Float, float(c), N_s) for c in x])
     nf = mi.Float(n)
-    w, t, pdf, hit = shadows.sample_light(xs, N, R, nf, mi.Float(c_lobe), mi.Float(q), mi.UInt32(0),
+    sp = shadows.ShadingPoint(xs, N, R, None, kd, ks, None, mi.Bool(True), n=nf)
+    w, t, pdf, hit = shadows.sample_light(sp, shadows.LightChoice(mi.UInt32(0), mi.Float(c_lobe), mi.Float(q)),
                                           sb, rng, mi.Bool(True))
-    g = shadows.integrand(w, N, R, nf, kd, ks, mi.Color3f(1))
+    g = shadows.integrand(w, sp, mi.Color3f(1))
     f = dr.select(hit & (pdf > 0), g / dr.select(pdf > 0, pdf, 1), 0)
     est = np.array(f, dtype=np.float64)  # (3, N_s)
     mean, se = est.mean(axis=1), est.std(axis=1) / math.sqrt(N_s)
@@ -81,7 +82,7 @@ def test_reservoir_picks_lights_in_proportion_to_their_value():
     res = shadows.reservoir_init(mi.Float(u))
     for j, wj in enumerate(weights):
         U = mi.Color3f(wj, 0.5 * wj, 1.5 * wj)
-        res = shadows.reservoir_step(res, mi.Bool(True), mi.UInt32(j), U, U, 0 * U, mi.Float(0))
+        res = shadows.reservoir_step(res, mi.Bool(True), mi.UInt32(j), shadows.Offer(U, U, 0 * U, mi.Float(0)))
     g = np.array(res[2])
     counts = np.bincount(g, minlength=4)
     assert counts[1] == 0

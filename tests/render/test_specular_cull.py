@@ -407,8 +407,8 @@ def test_reservoir_flag_follows_the_chosen_group():
     flags = [False, True, True, False, True]
     for j, f in enumerate(flags):
         U = mi.Color3f(float(j + 1))
-        res = shadows.reservoir_step(res, mi.Bool(True), mi.UInt32(j), U, U, 0 * U, mi.Float(0),
-                                     dropped=mi.Bool(f))
+        res = shadows.reservoir_step(res, mi.Bool(True), mi.UInt32(j),
+                                     shadows.Offer(U, U, 0 * U, mi.Float(0), dropped=mi.Bool(f)))
     g, s = np.array(res[2]), np.array(res[6])
     assert set(np.unique(g)) == set(range(len(flags)))
     assert np.array_equal(s, np.array(flags, dtype=np.float32)[g])
@@ -456,8 +456,8 @@ def test_shadow_term_leaves_a_dropped_specular_out(clean, kd_value):
         U = mi.Color3f(1.0)
         res = (mi.Float(0.5), mi.Float(1.0), mi.UInt32(0), U, mi.Float(0), mi.Float(0),
                mi.Float(flag))
-        corr = shadows.shadow_correction("residual", scene, sampler, si, N, R, n, kd, ks, res, 4,
-                                         sb, si.is_valid())
+        corr = shadows.shadow_correction(shadows.ShadowConfig("residual", scene, sb, 4), sampler, si,
+                                         lanes.ShadingPoint(si.p, N, R, None, kd, ks, None, si.is_valid(), n=n), res)
         out[(flag, ks_value)] = np.array(corr)
         del scene
     assert np.array_equal(out[(1.0, 0.5)], out[(0.0, 0.0)])
