@@ -65,19 +65,20 @@ def lobe_frame(on):
         _FRAME.on = old
 
 
-def _group_start(edges, i, sp, oa, nf, cull=False, spec_cull=False, reads=None):
+def _group_start(edges, i, sp, oa, reads, cull=False):
     """(p, |p|, rho, fan rule for the diffuse term, the specular term's form) of the light group
     starting at edge ``i`` at the shading points ``sp`` (:class:`.lanes.ShadingPoint`, detached;
     kd, ks unread): p = c - x from c = center + center_lo (rounded about once, however
     large |x| is), rho = radius / |p|; with ``cull``, also whether the group cannot reach the
     lane (:func:`.group_bounds._culled`; the fan-rule flags, which it would not use, are then not formed).
-    ``reads``: the group's data at ``i`` as :func:`.reads._group_reads` gives it (None: read here).
+    ``reads``: the group's data at ``i`` as :func:`.reads._group_reads` gives it (its ``normal``,
+    nf, the group's front normal); ``oa``: the offset of edge ``i``'s first end.
 
     The specular form (UInt32): :data:`FAN` (the fan rule), :data:`LOBE` (the lobe's frame and
     the R-form, docs/design.md §10.4: primal renders only, see :func:`lobe_frame`; where no clip
     horizon cuts the light, rho < RHO_FRAME and n > N_FRAME - 1; :data:`LOBE_R` where, in
     addition, :func:`.group_bounds._rest_certain` holds), else :data:`EDGE` (the clipped edge form); with
-    ``spec_cull``, :data:`SKIP` where :func:`.group_bounds.specular_log_bound` is
+    the specular cull (with ``cull``, where ``edges["spec_cull"]``), :data:`SKIP` where :func:`.group_bounds.specular_log_bound` is
     within ``edges["log_budget"]`` = log(0.1 tol) of the yardstick
     (:func:`.group_bounds.specular_log_yardstick`): the loop then forms no specular edge term of the group on
     that lane, and its value 0 is within 0.1 tol k_s L_e min(1, 2 (1 - cos delta)) of the true
@@ -86,12 +87,13 @@ def _group_start(edges, i, sp, oa, nf, cull=False, spec_cull=False, reads=None):
     nothing else: their n + 1 = 2 keeps them off the LOBE form), so packets of diffuse surfaces
     skip its logarithms."""
     x, N, R, n1, has_spec = sp.x, sp.N, sp.R, sp.n1, sp.has_spec
-    g = _group_reads(edges, i) if reads is None else reads
+    g, nf = reads, reads.normal
+    spec_cull = cull and edges.get("spec_cull", False)
     p = (g.center - x) + g.center_lo
     pn = dr.norm(p)
     rho = g.radius / pn
     front = sp.shade & (dr.dot(-(p + oa), nf) > 0)
-    skip = group_bounds._culled(edges, i, sp.shade, N, p, pn, nf, g) if cull else mi.Bool(False)
+    skip = group_bounds._culled(g, sp.shade, N, p, pn) if cull else mi.Bool(False)
     # (every array the branches read is passed as an argument: Dr.Jit 1.5's reverse-mode AD
     # emitted invalid code for AD values captured by a conditional inside the edge loop)
     small_d, small_s = _if(
@@ -192,13 +194,12 @@ def _group_entry(cfg, i, first, sp, g, oa):
     cull's bound is formed on those only)."""
     edges, ad = cfg.edges, cfg.ad
     one = mi.UInt32(1)
-    spec_cull = edges.get("spec_cull", False)
 
     def enter(g, i, oa, pt):
         r = _group_reads(edges, i, not ad)
         nf = r.normal
         p, pn, rho, sd, ss, skip = _group_start(edges, i, dataclasses.replace(pt, shade=sp.shade),
-                                                oa, nf, cull=True, spec_cull=spec_cull, reads=r)
+                                                oa, r, cull=True)
         u = lambda f: dr.select(f, one, 0)
         return p, pn, rho, u(sd), ss, nf, dr.select(skip, r.next, 0)
 
@@ -225,7 +226,8 @@ def _group_state(cfg, i, first, sp, g, oa):
         pt = without(dr.detach(sp), "kd", "ks", "has_spec", "shade")
         new = _if(first, (without(g, "nf"), i, oa, g.nf, pt),
                   lambda g, i, oa, nf, pt: _flags_as_uint(_group_start(
-                      edges, i, dataclasses.replace(pt, shade=sp.shade), oa, nf), one),
+                      edges, i, dataclasses.replace(pt, shade=sp.shade), oa,
+                      _group_reads(edges, i)._replace(normal=nf)), one),
                   lambda g, i, oa, nf, pt: (g.p, g.pn, g.rho, g.small_du, g.small_su),
                   label="hintegral_group", both=ad)
     return GroupState(*new)

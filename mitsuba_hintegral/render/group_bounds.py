@@ -11,7 +11,6 @@ import math
 import drjit as dr
 
 from . import small_light
-from .reads import _group_reads
 
 # the specular cull's float32 allowance on cos(psi_min) (specular_log_bound): well above the
 # rounding of the dot and cross products that form it (a few ulp of 1)
@@ -94,9 +93,11 @@ def specular_log_yardstick(rho):
     return dr.minimum(0, math.log(2) + 2 * dr.log(s_d) - dr.log(1 + c_d))
 
 
-def _culled(edges, i, shade, N, p, pn, nf, reads=None):
-    """Lanes that the light group starting at edge ``i`` cannot reach, where the edge loop's value
-    of the group is exactly 0 (docs/design.md §4.4.1):
+def _culled(reads, shade, N, p, pn):
+    """Lanes that the light group whose data at its first edge are ``reads``
+    (:func:`.reads._group_reads`: its normal nf, radius r and last edge's oa) cannot reach, at
+    the lanes ``shade`` with normal ``N`` and the group's reference point p (|p| = ``pn``)
+    relative to them, where the edge loop's value of the group is exactly 0 (docs/design.md §4.4.1):
 
     * the shading point is not in front of the light's plane (a one-sided light seen from
       behind): the loop's own test on the group's last edge, ``front`` (the group's value is
@@ -107,8 +108,7 @@ def _culled(edges, i, shade, N, p, pn, nf, reads=None):
       below N's horizon in the loop's own arithmetic as well: every diffuse and specular edge term
       (clipped to N) is then 0, and so are the fan rule's diffuse nodes.
     """
-    g = _group_reads(edges, i) if reads is None else reads
-    last_oa, r = g.last_oa, g.radius
+    last_oa, r, nf = reads.last_oa, reads.radius, reads.normal
     facing = shade & (dr.dot(-(p + last_oa), nf) > 0)
     below = dr.dot(N, p) < -(r * 1.001 + 1e-5 * (pn + r))
     return ~facing | below

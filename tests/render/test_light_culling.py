@@ -69,8 +69,8 @@ def test_negative_control_culling_straddling_lights_changes_the_image(clean, mon
     still lights the point): the comparison above must fail."""
     real = group_bounds._culled
 
-    def wrong(edges, i, shade, N, p, pn, nf, reads=None):
-        return real(edges, i, shade, N, p, pn, nf, reads) | (dr.dot(N, p) < 0)
+    def wrong(reads, shade, N, p, pn):
+        return real(reads, shade, N, p, pn) | (dr.dot(N, p) < 0)
     monkeypatch.setattr(group_bounds, "_culled", wrong)
     scene = mi.load_dict(light_rooms.room(mi, 16, res=RES, shadows="none"))
     a, b = _pair(scene)
@@ -104,7 +104,7 @@ def test_cull_test_against_bruteforce(clean):
         i = mi.UInt32(np.full(K, s, np.uint32))
         p = dr.gather(mi.Vector3f, edges["center"], i) - x + dr.gather(mi.Vector3f, edges["center_lo"], i)
         nf = dr.gather(mi.Vector3f, edges["normal"], i)
-        c = np.array(group_bounds._culled(edges, i, mi.Bool(True), N, p, dr.norm(p), nf))
+        c = np.array(group_bounds._culled(reads._group_reads(edges, i)._replace(normal=nf), mi.Bool(True), N, p, dr.norm(p)))
         for k in np.flatnonzero(c)[:25]:      # a sample of the culled pairs, by brute force
             V = A[s:e] - X[k]
             behind = np.dot(-V[0], normals[s]) <= 0

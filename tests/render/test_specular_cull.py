@@ -261,8 +261,8 @@ def test_group_entry_drops_only_negligible_groups(clean):
         out = {}
         for sc in (False, True):
             sp = lanes.ShadingPoint(x, N, R, n1, None, None, None, mi.Bool(True))
-            out[sc] = group._group_start(edges, i, sp, oa, nf,
-                                              cull=True, spec_cull=sc)
+            out[sc] = group._group_start(dict(edges, spec_cull=sc), i, sp, oa,
+                                         group._group_reads(edges, i)._replace(normal=nf), cull=True)
         assert not np.any(np.array(out[False][4]) == group.SKIP)
         form, skip = np.array(out[True][4]), np.array(out[True][5])
         assert np.array_equal(np.array(out[True][3]), np.array(out[False][3]))  # diffuse flags
