@@ -229,16 +229,21 @@ def _interleave(cols):
     return out
 
 
-def _packs(oa, ob, last, center, center_lo, radius, fan, normal, nxt):
-    """The edge loop's per-edge and per-group reads as rows of 4-float packets (detached; primal
-    renders, docs/design.md §4.4.2): read with one packet gather per 4 floats
-    (``dr.gather(Array4f, ...)``), against one gather per float for the separate arrays.
+def _packs(edges):
+    """The edge loop's per-edge and per-group reads of the edge buffer ``edges`` (:func:`gather`'s
+    arrays: ``oa_detached``, ``ob``, ``last``, ``center``, ``center_lo``, ``radius``, ``fan``,
+    ``normal``, ``next``) as rows of 4-float packets (detached; primal renders, docs/design.md
+    §4.4.2): read with one packet gather per 4 floats (``dr.gather(Array4f, ...)``), against one
+    gather per float for the separate arrays.
 
     * ``edge_pack``, :data:`EDGE_ROW` floats per edge: oa, ``last`` (1 or 0); ob, 0.
     * ``group_pack``, :data:`GROUP_ROW` floats per edge (read on a group's first edge): center,
       radius; center_lo, fan; normal, ``next`` (its bits: :func:`drjit.reinterpret_array`); the
       oa of the group's last edge (the culling test's), 0.
     """
+    oa, ob, last, nxt = edges["oa_detached"], dr.detach(edges["ob"]), edges["last"], edges["next"]
+    center, center_lo, radius = edges["center"], edges["center_lo"], edges["radius"]
+    fan, normal = edges["fan"], edges["normal"]
     with dr.suspend_grad():
         zero = dr.zeros(mi.Float, dr.width(radius))
         lo = dr.gather(mi.Vector3f, oa, nxt - 1)
@@ -296,16 +301,17 @@ def gather(plan):
     oa_det = dr.detach(oa)
     dr.eval(oa_det)
     radius = _group_radius(oa_det, d["gstart"], d["next"]) * (1 + 1e-6)
-    edge_pack, group_pack = _packs(oa_det, dr.detach(ob), d["last"], center, center_lo, radius,
-                                   d["fan"], normal, d["next"])
-    dr.eval(a, b, oa, ob, rad, normal, center, center_lo, radius, group_rad, edge_pack, group_pack)
-    return dict(a=a, b=b, center=center, center_lo=center_lo, oa=oa, ob=ob, radius=radius,
-                edge_pack=edge_pack, group_pack=group_pack,
-                fan=d["fan"], oa_detached=oa_det, normal=normal, radiance=rad, last=d["last"],
-                count=dr.opaque(mi.UInt32, plan.E), E=plan.E, last_host=plan.last_host,
-                group_radiance=group_rad, next=d["next"], cull=bool(CULL_LIGHTS),
-                lights=lights, ia=d["ia"], ib=d["ib"], lid=d["lid"],
-                spec_cull=bool(CULL_SPECULAR))
+    edges = dict(a=a, b=b, center=center, center_lo=center_lo, oa=oa, ob=ob, radius=radius,
+                 edge_pack=None, group_pack=None,
+                 fan=d["fan"], oa_detached=oa_det, normal=normal, radiance=rad, last=d["last"],
+                 count=dr.opaque(mi.UInt32, plan.E), E=plan.E, last_host=plan.last_host,
+                 group_radiance=group_rad, next=d["next"], cull=bool(CULL_LIGHTS),
+                 lights=lights, ia=d["ia"], ib=d["ib"], lid=d["lid"],
+                 spec_cull=bool(CULL_SPECULAR))
+    edges["edge_pack"], edges["group_pack"] = _packs(edges)
+    dr.eval(a, b, oa, ob, rad, normal, center, center_lo, radius, group_rad, edges["edge_pack"],
+            edges["group_pack"])
+    return edges
 
 
 def gather_edges(lights):
