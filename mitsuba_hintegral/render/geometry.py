@@ -8,11 +8,50 @@ renderer does not use this module: its edge loop (:mod:`.edge_loop`) sums the sa
 flat edge buffer.
 """
 import math
+from dataclasses import dataclass
 
 import drjit as dr
 
 from . import small_light
 from .arcs import _vtypes, clipped_edge_terms, close_polygon, edge_term, horizon_center
+
+
+@dataclass
+class _Lobe:
+    """The lobe being integrated: A, its axis; N, the clip normal (None: no clip); n1, n + 1; c0,
+    the horizon point of the light's side (arcs.horizon_center; unread without N)."""
+    A: object
+    N: object
+    n1: object
+    c0: object = None
+
+
+@dataclass
+class _Light:
+    """A light polygon about its reference point c (relative to the shading point), as
+    :func:`_polygon_loop` reads it: p_hat = c / |c|, Axp = A x p_hat; corners, offsets and w (the
+    offsets / |c|) stacked by :func:`_stack` ((array, W)); K, its corner count; rel, the lanes
+    whose edge terms are formed in the lobe's frame (with ``frame``)."""
+    c: object
+    p_hat: object
+    Axp: object
+    corners: tuple
+    offsets: tuple
+    w: tuple
+    K: int
+    rel: object
+
+
+@dataclass(frozen=True)
+class _Forms:
+    """Which forms :func:`_polygon_loop` takes: tol and method, the kernel's; lambert, the
+    telescoped n = 1 terms; diffuse, the fan rule's power-free n = 1 form; frame, the lobe's
+    frame where ``rel``."""
+    tol: float
+    method: str
+    lambert: bool
+    diffuse: bool
+    frame: bool
 
 
 def polygon_normal(vertices):
@@ -90,8 +129,9 @@ def lobe_integral(axis, n, vertices, tol=1e-5, clip_normal=None, center=None, me
     if N is not None:
         rel &= dr.dot(N, c) > margin * pn
     total, phi, tele, fan_sum, rest, cmax = _polygon_loop(
-        A, N, c0, n1, tol, c, p_hat, Axp, _stack(V, corners), _stack(V, offsets), _stack(V, w), K,
-        lambert, diffuse, rel, method, frame)
+        _Lobe(A, N, n1, c0),
+        _Light(c, p_hat, Axp, _stack(V, corners), _stack(V, offsets), _stack(V, w), K, rel),
+        _Forms(tol, method, lambert, diffuse, frame))
     if frame:
         # R-form (design §10.5): where cos^(n+1) is small on the whole boundary, the edge terms
         # are T_e = Phi_e - R_e, the spans Phi_e sum to the winding exactly, and only the R_e
@@ -165,13 +205,17 @@ def _stack(V, vs):
 
 
 @dr.syntax
-def _polygon_loop(A, N, c0, n1, tol, c, p_hat, Axp, corners, offsets, w, K, lambert, diffuse,
-                  rel, method, frame):
-    """Sums over the K edges of a polygon: edge terms T_e and Phi_e (clipped to N when given; in
-    the lobe's frame where ``rel`` if ``frame``), the R_e and the largest cos^(n+1) on the
-    boundary (where ``rel``, if ``frame``), the telescoped n = 1 terms, and the fan rule's
+def _polygon_loop(lobe, light, forms):
+    """Sums over the K edges of a polygon (``light``, a :class:`_Light`; ``lobe``, a
+    :class:`_Lobe`; ``forms``, :class:`_Forms`): edge terms T_e and Phi_e (clipped to N when
+    given; in the lobe's frame where ``rel`` if ``frame``), the R_e and the largest cos^(n+1) on
+    the boundary (where ``rel``, if ``frame``), the telescoped n = 1 terms, and the fan rule's
     triangles (see :func:`lobe_integral`)."""
-    (P, W), (O, _), (Wn, _) = corners, offsets, w
+    A, N, c0, n1 = lobe.A, lobe.N, lobe.c0, lobe.n1
+    c, p_hat, Axp, K, rel = light.c, light.p_hat, light.Axp, light.K, light.rel
+    tol, method, lambert, diffuse, frame = (forms.tol, forms.method, forms.lambert, forms.diffuse,
+                                            forms.frame)
+    (P, W), (O, _), (Wn, _) = light.corners, light.offsets, light.w
     T = type(n1)
     UInt = dr.uint32_array_t(T)
     lane = dr.arange(UInt, W)
@@ -204,9 +248,11 @@ def _polygon_loop(A, N, c0, n1, tol, c, p_hat, Axp, corners, offsets, w, K, lamb
     return total, phi, tele, fan_sum, rest, cmax
 
 
-def _small_light(A, n1, c, offsets, tol, clip, diffuse=False):
+def _small_light(lobe, c, offsets, tol, diffuse=False):
     """(lanes where the fan rule's bound holds, its value) for reference point ``c`` and corner
-    offsets ``offsets``: see :mod:`mitsuba_hintegral.render.small_light`."""
+    offsets ``offsets``: see :mod:`mitsuba_hintegral.render.small_light`. ``lobe``: a
+    :class:`_Lobe` (its N the clip normal, None: none; c0 unread)."""
+    A, n1, clip = lobe.A, lobe.n1, lobe.N
     T = type(n1)
     K = len(offsets)
     pn, ok, p_hat, w, rho, fan = _fan_setup(c, offsets)

@@ -109,6 +109,6 @@ def fan_rule_used(cases, tol=1e-5):
     Vec = mi.Vector3f
     n = mi.Float(cases["n"])
     offs = [_vec(Vec, cases["off"][:, k]) for k in range(4)]
-    use, _ = geometry._small_light(dr.normalize(_vec(Vec, cases["A"])), n + 1, _vec(Vec, cases["p"]),
-                                   offs, tol, dr.normalize(_vec(Vec, cases["N"])))
+    use, _ = geometry._small_light(geometry._Lobe(dr.normalize(_vec(Vec, cases["A"])), dr.normalize(_vec(Vec, cases["N"])), n + 1),
+                                   _vec(Vec, cases["p"]), offs, tol)
     return np.array(use)

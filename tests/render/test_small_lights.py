@@ -132,8 +132,8 @@ def test_fan_rule_within_its_bound_against_bruteforce():
         Vec = Array3f64
         verts = [_v3(v) for v in V]
         c = sum(verts[1:], verts[0]) * (1 / len(verts))
-        use, _ = geometry._small_light(dr.normalize(_v3(A)), dr.llvm.ad.Float64(n + 1), c,
-                                       [v - c for v in verts], TOL, dr.normalize(_v3(N)))
+        use, _ = geometry._small_light(geometry._Lobe(dr.normalize(_v3(A)), dr.normalize(_v3(N)), dr.llvm.ad.Float64(n + 1)),
+                                       c, [v - c for v in verts], TOL)
         got = float(geometry.lobe_integral(_v3(A), n, verts, tol=TOL, clip_normal=_v3(N))[0])
         ref, rerr = bf.lobe_reference(V, A, n, N, rtol=1e-12)
         I1, _ = bf.lobe_reference(V, unit(V.mean(0)), 1.0, rtol=1e-12)
