@@ -22,8 +22,11 @@ $(STAMP): pyproject.toml constraints.txt
 
 venv: $(STAMP)
 
+# Two pytest workers, a test file per worker (pytest-xdist): Dr.Jit compiles a process's kernels
+# one at a time, and a fresh clone's run is mostly compiling. TEST_WORKERS=0 runs in one process.
+TEST_WORKERS ?= 2
 test: $(STAMP)
-	@$(RUN) $(PY) -m pytest -q
+	@$(RUN) $(PY) -m pytest -q $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile)
 
 demo: $(STAMP)
 	@$(RUN) $(VENV)/bin/hintegral demo -o demo-out
