@@ -11,6 +11,7 @@ import drjit as dr
 
 from ..errors import ParameterError
 from ._jit import atan2_q1, float_type, opaque, sin_arc, sincos_arc
+from . import baselines, paper
 from . import grad as _grad
 from .arc import arc_core, level
 
@@ -132,7 +133,6 @@ def L(n, alpha, beta1, beta2, method="auto", tol=1e-5, order=8, check=False,
             raise ParameterError(
                 f"method={method!r} is not differentiable, but gradients are enabled on its "
                 "inputs; use method='arc' or 'auto' (exact partials, docs/design.md §9)")
-        from . import baselines, paper
         nn = T(n) if not _is_scalar(n) else opaque(T, float(n))
         if method == "paper":
             return paper.L_paper(nn, alpha, beta1, beta2, dbeta, horizon)

@@ -16,6 +16,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from ._jit import array2_t
+
 MMAX = 32
 
 
@@ -98,7 +100,6 @@ def node_weight(T, index, active=True):
         u = dr.gather(dr.uint64_array_t(T), words(T), index, active)
         U32 = dr.uint32_array_t(T)
         return dr.reinterpret_array(T, U32(u & 0xFFFFFFFF)), dr.reinterpret_array(T, U32(u >> 32))
-    from ._jit import array2_t
     return dr.gather(array2_t(T), pairs(T), index, active)
 
 

@@ -46,7 +46,7 @@ import drjit as dr
 
 from . import gauss
 from ._jit import expm1, log1p, opaque
-from .arc import S
+from .arc import S, arc_core
 
 ORDER = 20          # Gauss-Legendre nodes of the moment integrals (tol < 1e-7)
 CUT = 1e-13         # relative cut of y^(n+1) on the interval (tol < 1e-7)
@@ -276,7 +276,6 @@ def arc_core_ad(n1, sigma, k, lam1, dlam, tol):
     The renderer's entry point: without the kernel's dual form (docs/design.md §2.12), which its
     pieces seldom take (the lobe's frame handles the edges near the axis) and whose setup made
     the 64-light room 11 % slower (194 vs 174 ms at 256², one process, interleaved)."""
-    from .arc import arc_core
     if not any_grad(n1, sigma, lam1, dlam):
         return arc_core(n1, sigma, k, lam1, dlam, None, tol, dual=False)
 

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import HIntegralError, ParameterError, SceneError, root_cause
+from ..io.exrio import image_channels
 from .integrators import integrator_spec, make_integrator
 from .passes import accumulate, default_spp_per_pass, pass_seed
 from .sampling import MomentSums
@@ -41,8 +42,6 @@ class Image:
 
     def channels(self):
         """Channel dict for :func:`mitsuba_hintegral.io.exrio.write_exr`."""
-        from ..io.exrio import image_channels
-
         return image_channels(self.mean, self.variance)
 
 
