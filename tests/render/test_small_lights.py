@@ -99,7 +99,8 @@ STAR = np.stack([np.where(np.arange(10) % 2 == 0, 1.0, 0.4) * np.cos(np.arange(1
 
 
 def _v3(v):
-    return Array3f64(*[float(t) for t in v])
+    """A Float64 vector of opaque components: a literal would trace one kernel per case."""
+    return Array3f64(*[dr.opaque(dr.llvm.ad.Float64, float(t)) for t in v])
 
 
 def _place(xy, C, nrm, scale):
@@ -132,7 +133,7 @@ def test_fan_rule_within_its_bound_against_bruteforce():
         Vec = Array3f64
         verts = [_v3(v) for v in V]
         c = sum(verts[1:], verts[0]) * (1 / len(verts))
-        use, _ = geometry._small_light(geometry._Lobe(dr.normalize(_v3(A)), dr.normalize(_v3(N)), dr.llvm.ad.Float64(n + 1)),
+        use, _ = geometry._small_light(geometry._Lobe(dr.normalize(_v3(A)), dr.normalize(_v3(N)), dr.opaque(dr.llvm.ad.Float64, n + 1)),
                                        c, [v - c for v in verts], TOL)
         got = float(geometry.lobe_integral(_v3(A), n, verts, tol=TOL, clip_normal=_v3(N))[0])
         ref, rerr = bf.lobe_reference(V, A, n, N, rtol=1e-12)
