@@ -79,7 +79,7 @@ def edge_lambert(A, a, b):
     c = dr.cross(a, b - a)   # = a x b; b - a keeps float32 precision for small/far edges
     sc = _norm(c)
     ok = sc > 0
-    # atan2 with a Newton step (kernel/arc.py): Dr.Jit's float32 atan2 errs by up to 8e-7,
+    # kernel.arc.atan2 (a polynomial, 1.5e-7): Dr.Jit's float32 atan2 errs by up to 8e-7,
     # which the cancelling sum of a small light amplifies (docs/design.md §10)
     return dr.select(ok, dr.dot(A, c) / dr.select(ok, sc, 1) * atan2(sc, dr.dot(a, b)), 0)
 
