@@ -13,9 +13,9 @@ import drjit as dr
 import mitsuba as mi
 
 from . import adjoint, shadows
-from .arcs import close_polygon, closed_sum
+from .arcs import closed_sum
 from .edge_forms import _edge_form, _no_edge
-from .group import _group_entry, _spec_kept
+from .group import _group_entry, _spec_kept, group_value_parts
 from .jit import _if
 from .lanes import Edge, GroupEnd, GroupState, Sums, Totals, without
 
@@ -107,15 +107,6 @@ ORIENTATION = -1.0
 #: was above ``check["floor"]`` (the sign opposite to the one the adjoint assumes): the premise
 #: of :func:`_edge_sums_adjoint`'s local reverse
 SIGN_CHECK = None
-
-
-def _group_value_parts(rad, end):
-    """(|Td|, I_s, the group's value rad (k_d |Td| + k_s I_s) / (2 pi)) of the group ``end``
-    (:class:`.lanes.GroupEnd`) at the radiance ``rad``."""
-    s = end.sums
-    Is = dr.select(end.has_spec, close_polygon(s.Ts, s.Ps, end.R, end.d), 0)
-    aTd = dr.abs(s.Td)
-    return aTd, Is, rad * (end.kd * aTd + end.ks * Is) * (0.5 / math.pi)
 
 
 @dr.syntax
@@ -252,7 +243,7 @@ def _adjoint_close(cfg, done, tot, end, dacc, grad_rad):
     def close(tot, end, dacc):
         i = end.i
         rad = mi.Color3f(dr.gather(mi.Vector3f, edges["radiance"], i))
-        aTd, Is, contrib = _group_value_parts(rad, end)
+        aTd, Is, contrib = group_value_parts(rad, end)
         kd, ks, res, gn1 = end.kd, end.ks, tot.res, tot.gn1
         if has_res:
             res = shadows.reservoir_step(

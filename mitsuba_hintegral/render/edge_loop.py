@@ -13,9 +13,10 @@ import drjit as dr
 import mitsuba as mi
 
 from . import adjoint, adjoint_loop, shadows
-from .arcs import close_polygon, horizon_center
+from .arcs import horizon_center
 from .edge_forms import _edge_form, _no_edge, _plain_edge, _small_light_edge
-from .group import _group_entry, _group_state, _small_forms, _spec_kept, _with_winding, lobe_frame
+from .group import (_group_entry, _group_state, _small_forms, _spec_kept, _with_winding,
+                    group_value_parts, lobe_frame)
 from .jit import _if
 from .lanes import Edge, GroupEnd, GroupState, LoopConfig, Sums
 from .reads import _edge_reads
@@ -112,15 +113,13 @@ def _close_group(cfg, done, acc, res, end):
     has_res, has_rad = res is not None, end.rad is not None
 
     def close(acc, res, end):
-        s = end.sums
         rad = end.rad if has_rad else mi.Color3f(dr.gather(mi.Vector3f, edges["radiance"], end.i))
-        Is = dr.select(end.has_spec, close_polygon(s.Ts, s.Ps, end.R, end.d), 0)
-        contrib = rad * (end.kd * dr.abs(s.Td) + end.ks * Is) * (0.5 / math.pi)
+        aTd, Is, contrib = group_value_parts(rad, end)
         if has_res:
             # (detached: the light choice is part of the sampling, not differentiated)
             res = shadows.reservoir_step(
                 res, mi.Bool(True), dr.gather(mi.UInt32, sb["gid"], end.i),
-                shadows.Offer(*dr.detach((contrib, rad * end.kd * dr.abs(s.Td), rad * end.ks * Is,
+                shadows.Offer(*dr.detach((contrib, rad * end.kd * aTd, rad * end.ks * Is,
                                           Is * (0.5 / math.pi))),
                               dropped=end.dropped))
         return acc + contrib, res
@@ -179,14 +178,15 @@ def _edge_sums_unculled(cfg, res, sp):
             label="hintegral_edge_form")
         s = Sums(s.Td + td, s.Ts + ts, s.Ps + ps)
         rad = mi.Color3f(dr.gather(mi.Vector3f, edges["radiance"], i))
-        Is = dr.select(sp.has_spec, close_polygon(*_with_winding(s.Ts, s.Ps, g.small_su), sp.R, d), 0)
-        contrib = rad * (sp.kd * dr.abs(s.Td) + sp.ks * Is) * (0.5 / math.pi)
+        end = GroupEnd(rad, Sums(s.Td, *_with_winding(s.Ts, s.Ps, g.small_su)), sp.R, d, sp.kd,
+                       sp.ks, sp.has_spec, i)
+        aTd, Is, contrib = group_value_parts(rad, end)
         acc += dr.select(last & front, contrib, 0)
         if dr.hint(res is not None, mode="scalar"):
             # (detached: the light choice is part of the sampling, not differentiated)
             res = shadows.reservoir_step(
                 res, last & front, dr.gather(mi.UInt32, cfg.sb["gid"], i),
-                shadows.Offer(*dr.detach((contrib, rad * sp.kd * dr.abs(s.Td), rad * sp.ks * Is,
+                shadows.Offer(*dr.detach((contrib, rad * sp.kd * aTd, rad * sp.ks * Is,
                                           Is * (0.5 / math.pi)))))
         s = Sums(dr.select(last, 0, s.Td), dr.select(last, 0, s.Ts), dr.select(last, 0, s.Ps))
         i += 1

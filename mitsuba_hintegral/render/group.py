@@ -15,7 +15,7 @@ import drjit as dr
 import mitsuba as mi
 
 from . import group_bounds, small_light
-from .arcs import NO_REST
+from .arcs import NO_REST, close_polygon
 from .jit import _if
 from .lanes import GroupState, without
 from .reads import _group_reads
@@ -129,6 +129,17 @@ def _small_flags(N, R, p_hat, rho, fan, n1, log_budget):
     small_d, _ = small_light.usable(N, mi.Float(2), p_hat, rho, fan, log_budget)
     small_s, _ = small_light.usable(R, n1, p_hat, rho, fan, log_budget, clip=N)
     return small_d, small_s
+
+
+def group_value_parts(rad, end):
+    """(|Td|, I_s, the group's value rad (k_d |Td| + k_s I_s) / (2 pi)) of the group ``end``
+    (:class:`.lanes.GroupEnd`) at the radiance ``rad``: the one formula of a light group's value,
+    which the primal loops (:mod:`.edge_loop`) and the adjoint loop (:mod:`.adjoint_loop`) close
+    a group with."""
+    s = end.sums
+    Is = dr.select(end.has_spec, close_polygon(s.Ts, s.Ps, end.R, end.d), 0)
+    aTd = dr.abs(s.Td)
+    return aTd, Is, rad * (end.kd * aTd + end.ks * Is) * (0.5 / math.pi)
 
 
 def _is_lobe(ss):

@@ -57,7 +57,7 @@ def specular_log_bound(R, n1, p, pn, rho):
 
         q = (n + 1)/(2 pi) int_{P, N.w >= 0, R.w >= 0} (R.w)^n dw   (= I_s / (2 pi)),
 
-    the very quantity whose k_s L_e q the group's specular term adds (:func:`.adjoint_loop._group_value_parts`:
+    the very quantity whose k_s L_e q the group's specular term adds (:func:`.group.group_value_parts`:
     rad k_s I_s / (2 pi)); q <= 1 (the whole normalised lobe). From the group's bounding sphere
     (centre c, p = c - x, |p| = d, radius r, rho = r / d): for d > r every direction w to the light
     is within delta = asin(rho) of p^ = p / d, so by the triangle inequality on the sphere
