@@ -130,6 +130,7 @@ class LightPlan:
         self.lights, self.key = list(lights), key
         ia, ib, light, last, gstart, ref, uv, sign, fan, glight, tris = ([] for _ in range(11))
         face_group = []       # per light: the group of each face (NO_GROUP: in none)
+        self.group_outlines = []   # per group: (front normal, corner loops), host side
         for j, shape in enumerate(self.lights):
             P, F, Nv = polygons.mesh_arrays(shape)
             face_group.append(np.full(len(F), NO_GROUP, dtype=np.int64))
@@ -152,10 +153,12 @@ class LightPlan:
                 sign.extend([1.0 if float(cr @ normal) >= 0 else -1.0] * n_e)
                 fan.extend([fr] * n_e)
                 glight.append(j)
+                self.group_outlines.append((np.asarray(normal, dtype=np.float64), loops))
                 if with_triangles:
                     tris.append(F[faces[g]])
                     face_group[j][faces[g]] = len(glight) - 1
         self.E, self.G = len(ia), len(glight)
+        self.face_group_host = face_group
         self.last_host = np.asarray(last, dtype=bool)
         if self.E == 0:
             self.device = None

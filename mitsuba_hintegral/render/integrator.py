@@ -130,7 +130,7 @@ from ..errors import ParameterError, SceneError
 from ..kernel import gauss
 from ..kernel._jit import shared_opaques
 from ..kernel.arc import level
-from . import adjoint, edge_topology, fallback, shadows
+from . import adjoint, edge_topology, exact_shadows, fallback, occluders, shadows
 from .edge_loop import _edge_sums
 from .jit import _rgb, _spectrum
 from .lanes import ShadingPoint
@@ -194,9 +194,16 @@ def define():
                 plan = {"key": key, "scene": id(scene),
                         "lights": edge_topology.LightPlan(lights, key, self.shadows != "none")}
             plan["fallback"] = table
+            if self.shadows == "exact":
+                okey = occluders.scene_key(scene)
+                occ = plan.get("occluders")
+                if occ is None or occ.key != (okey, key):
+                    occ = occluders.OccluderPlan(scene, plan["lights"], (okey, key))
+                plan["occluders"] = occ
             self._plan = plan
             # what dr.freeze must see as the integrator's inputs (it traverses __dict__)
-            self._plan_arrays = {"lights": plan["lights"].device, "fallback": table}
+            self._plan_arrays = {"lights": plan["lights"].device, "fallback": table,
+                                 "occluders": plan["occluders"].device if "occluders" in plan else None}
             return plan
 
         def _edges(self, plan):
@@ -260,14 +267,23 @@ def define():
             # shadows: a reservoir picks one light by its analytic value as the loop produces it
             # (with the specular cull, it also keeps whether the chosen group's specular part was
             # kept: group._spec_kept)
+            exact = sb is not None and self.shadows == "exact"
             res = (shadows.reservoir_init(sampler.next_1d(shade),
                                           spec_flag=edges["cull"] and edges["spec_cull"])
-                   if sb is not None else None)
+                   if sb is not None and not exact else None)
 
             # --- Sum over the light edges (one symbolic loop over a flat edge buffer) ------------
             sp = ShadingPoint(x, N, R, n1, kd, ks, has_spec, shade)
             acc, res = _edge_sums(edges, sb, res, sp, tol, method)
-            if sb is not None:  # --- Shadows: minus the occluded part of the chosen light --------
+            if exact:  # --- Exact shadows: minus the covered part of every light, plus R -------
+                # (the lights are meshes, so there is always an occluder tree)
+                occ = plan["occluders"]
+                ob = dict(occ.device, n_nodes=dr.opaque(mi.UInt32, occ.n_nodes))
+                cfg = exact_shadows.ExactConfig(scene, ob, sb, exact_shadows.light_groups(edges),
+                                                self.shadow_samples, tol, method,
+                                                bool(occ.uncounted))
+                acc += exact_shadows.exact_correction(cfg, sampler, si, dataclasses.replace(sp, n=n))
+            elif sb is not None:  # --- Shadows: minus the occluded part of the chosen light ------
                 cfg = shadows.ShadowConfig(self.shadows, scene, sb, self.shadow_samples)
                 acc += shadows.shadow_correction(cfg, sampler, si, dataclasses.replace(sp, n=n), res)
             result += dr.select(shade, acc, 0)

@@ -53,7 +53,7 @@ from .lanes import ShadingPoint  # noqa: F401  (what these functions' ``sp`` is)
 from .spherical_sampling import (cosine_power_pdf, ray_triangle, sample_cosine_power,
                                  sample_spherical_triangle, solid_angle)
 
-MODES = ("residual", "ratio", "none")
+MODES = ("residual", "ratio", "none", "exact")
 INV_PI = 1 / math.pi
 # at least this share of samples goes to solid-angle sampling where a light has a specular part
 # (the lobe alone misses a light much smaller than the lobe)

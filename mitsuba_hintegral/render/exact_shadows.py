@@ -1,0 +1,479 @@
+"""``shadows="exact"``: the covered part of every light by edge sums, Monte Carlo only where two
+counted layers overlap (docs/design.md §8.4).
+
+For a shading point x and light group j (polygon P, integrand g of :func:`.shadows.integrand`),
+with D(w) the number of *counted* crossings of the segment from x towards P along w (faces of a
+closed mesh that face x, every face of an open one; :mod:`.occluders`) and V the visibility,
+
+    int_P g V = U_j - I_cov + R,    I_cov = int_P g D,    R = int_P g (V - 1 + D).
+
+I_cov is a sum of the renderer's own edge terms E(u, v) (:func:`.arcs.clipped_edge_terms`: the
+diffuse and specular terms, clipped to the surface's hemisphere, the same kernel and ``tol``):
+
+    I_cov = sum_e m_e [ w(c_e) E(c_e, d_e) - sum_x s_x E(x, d_e) ]
+          + sum_{light edges a -> b} [ D(a) E(a, b) + sum_x m s_x E(x, b) ],
+
+e = c_e -> d_e the counted edges with multiplicity m_e (:mod:`.occluders`) clipped to the slab
+between x and the light's plane, w(c) = 1 where c's projection from x lies inside P (a crossing
+number in P's plane), x their crossings with P's edges (s_x = +1 where the light edge enters the
+counted region), D(a) the counted crossings of the segment x -> a (one multi-hit ray,
+:func:`count_layers`). The candidates come from the occluder tree (:mod:`.occluders`): a lane
+visits the nodes whose bounding sphere meets the cone from x around the light's bounding sphere,
+short of its plane, and skips nodes whose faces all face x or all face away (no silhouette) and
+flat nodes that no segment to the light crosses.
+
+R is estimated with light samples as :mod:`.shadows` draws them (solid-angle sampling of the
+chosen light's triangles), D counted along each shadow ray by the same rule: a sample's value is
+g (D - B) / p, B = 1 where the ray is blocked. It is exactly 0 wherever the ray crosses at most
+one counted layer and nothing uncounted: such pixels carry no shadow noise. The light is chosen
+by its covered value (the edge sums' I_cov), plus, where Monte Carlo must see more (a light an
+occluder touches, a lane whose ray counts disagree, a scene with shapes that are no mesh), a
+share by its size, so the estimate stays unbiased everywhere.
+
+Differentiable with respect to k_d and k_s (the edge sums and R are linear in them); the covered
+part's dependence on n, the radiance and the geometry is held fixed (docs/design.md §8.4).
+"""
+import math
+from dataclasses import dataclass
+
+import drjit as dr
+import mitsuba as mi
+
+from .arcs import clipped_edge_terms, closed_sum, horizon_center
+from .edge_topology import NO_GROUP
+from .lanes import ShadingPoint
+from .shadows import PHI, INV_PI, LightChoice, _frac, sample_light
+from .spherical_sampling import cosine_power_pdf
+
+#: Hits a layer-counting ray follows at most (a lane that needs more falls back to Monte Carlo).
+MAX_LAYERS = 32
+
+#: The light's boundary winds negatively in the edge terms' sense seen from its front: the sign
+#: that turns the sums of covered edges into the covered integral (checked by the tests).
+ORIENT = -1.0
+
+#: Test hooks (tests/render/test_exact_shadows.py): ``flip_crossings`` gives every crossing the
+#: wrong sign and ``drop_silhouettes`` leaves the occluders' edges out (negative controls);
+#: ``no_residual`` leaves R out (the value is then U - I_cov, which the tests check exactly).
+CONTROL = {"flip_crossings": False, "drop_silhouettes": False, "no_residual": False}
+
+
+@dataclass(frozen=True)
+class ExactConfig:
+    """What the exact shadow term reads that no lane changes: ``scene``; ``ob``, the occluder
+    buffers (:class:`.occluders.OccluderPlan`'s ``device``, with ``n_nodes``); ``sb``, the shadow
+    buffers (:func:`.shadows.shadow_buffers`); ``lg``, the light groups' arrays
+    (:func:`light_groups`); ``K``, the light samples per ``sample()`` call; ``tol``, ``method``,
+    the kernel's; ``uncounted``, whether the scene has occluders that are no mesh."""
+    scene: object
+    ob: dict
+    sb: dict
+    lg: dict
+    K: int
+    tol: float
+    method: str
+    uncounted: bool
+
+
+@dataclass
+class Plane:
+    """A light group at the lanes: ``C`` its reference point, ``nf`` its front normal, ``rho`` its
+    bounding radius, ``h`` the lanes' height above its plane, ``t1``, ``t2`` a frame of the plane
+    (right-handed about nf), ``first``, ``end`` its edges in the edge buffer, ``g`` its index."""
+    C: object
+    nf: object
+    rho: object
+    h: object
+    t1: object
+    t2: object
+    first: object
+    end: object
+    g: object
+
+
+@dataclass
+class Cover:
+    """A light group's covered sums at the lanes: Td (diffuse), Ts, Ps (specular T and azimuth
+    spans), any (1 where an occluder's bounds meet the light's shadow cone)."""
+    Td: object
+    Ts: object
+    Ps: object
+    any: object
+
+
+def light_groups(edges):
+    """Per light group (device arrays): its first edge, one past its last, front normal,
+    reference point and bounding radius, from the edge buffer ``edges`` (detached)."""
+    import numpy as np
+    last = edges["last_host"]
+    ends = np.flatnonzero(last) + 1
+    firsts = np.concatenate([[0], ends[:-1]])
+    U = lambda x: mi.UInt32(np.asarray(x, dtype=np.uint32))
+    f = U(firsts)
+    with dr.suspend_grad():
+        C = dr.gather(mi.Vector3f, dr.detach(edges["center"] + edges["center_lo"]), f)
+        nf = dr.gather(mi.Vector3f, dr.detach(edges["normal"]), f)
+        rho = dr.gather(mi.Float, dr.detach(edges["radius"]), f)
+        a, b = dr.detach(edges["a"]), dr.detach(edges["b"])
+    lg = dict(first=f, end=U(ends), C=C, nf=nf, rho=rho, a=a, b=b, G=len(ends))
+    dr.eval(lg["C"], lg["nf"], lg["rho"], a, b)
+    return lg
+
+
+def _eps(x):
+    """The dead zone of the side tests at x: a face whose plane passes closer than this to x is
+    seen edge-on (s = 0: it counts nowhere)."""
+    return 2e-6 * (1 + dr.max(dr.abs(x)))
+
+
+def _side(ob, f, x, g, eps, active):
+    """s_f in {-1, 0, +1}: the side of face f's plane that x lies on (0 in the dead zone, for no
+    face, and for faces of light group g itself)."""
+    ok = active & (f != 0xFFFFFFFF)
+    n = dr.gather(mi.Vector3f, ob["fn"], f, ok)
+    p = dr.gather(mi.Vector3f, ob["fp"], f, ok)
+    ok &= dr.gather(mi.UInt32, ob["fgroup"], f, ok) != g
+    v = dr.dot(n, x - p)
+    return dr.select(ok & (v > eps), 1.0, dr.select(ok & (v < -eps), -1.0, 0.0))
+
+
+@dr.syntax
+def count_layers(cfg, x, ray, g, active):
+    """Along ``ray`` (a segment towards light group ``g``): (D, blocked, ok), D the counted
+    crossings (as :mod:`.occluders` counts them, seen from the shading point ``x``), blocked
+    whether anything but group g's own faces is hit, ok false where the closed meshes' entries
+    and exits differ (x or the end inside a closed mesh) or more than :data:`MAX_LAYERS` hits."""
+    ob = cfg.ob
+    eps = _eps(x)
+    D = mi.Float(0)
+    bal = mi.Float(0)
+    blocked = mi.Bool(False)
+    length = dr.norm(ray.d)
+    o, d = mi.Point3f(ray.o), mi.Vector3f(ray.d / dr.maximum(length, 1e-30))
+    maxt = mi.Float(ray.maxt * length)
+    hits = mi.UInt32(0)
+    go = mi.Bool(active)
+    while dr.hint(go, label="hintegral_exact_layers", exclude=[cfg]):
+        pi = cfg.scene.ray_intersect_preliminary(mi.Ray3f(o, d, maxt), active=go)
+        hit = go & pi.is_valid()
+        sid = dr.reinterpret_array(mi.UInt32, pi.shape)
+        known = hit & (sid < dr.width(ob["face_offset"]))
+        off = dr.gather(mi.UInt32, ob["face_offset"], sid, known)
+        counted = known & (off != NO_GROUP)
+        f = off + pi.prim_index
+        own = counted & (dr.gather(mi.UInt32, ob["fgroup"], f, counted) == g)
+        s = _side(ob, f, x, g, eps, counted & ~own)
+        closed = dr.gather(mi.Bool, ob["fclosed"], f, counted)
+        D += dr.select(counted & ~own & dr.select(closed, s > 0, s != 0), 1.0, 0.0)
+        bal += dr.select(counted & closed, s, 0.0)
+        blocked |= hit & ~own
+        step = pi.t + 1e-5 * (1 + dr.max(dr.abs(o)))
+        o = dr.fma(d, step, o)
+        maxt = maxt - step
+        hits += 1
+        go = hit & (maxt > 0) & (hits < MAX_LAYERS)
+    return D, blocked, active & (bal == 0) & (hits < MAX_LAYERS)
+
+
+def _E(sp, c0, u, v, active, cfg):
+    """(Td, Ts, Ps): the edge terms of the arc u -> v (relative to the shading point) by the
+    renderer's clipped edge form (diffuse about N; specular about R where the lane has one)."""
+    td = clipped_edge_terms(sp.N, sp.N, c0, u, v, None, cfg.tol, active, lambert=True)
+    ts, ps = dr.if_stmt(
+        args=(sp.R, sp.N, c0, u, v, sp.n1), cond=active & sp.has_spec,
+        true_fn=lambda R, N, c0, u, v, n1: clipped_edge_terms(R, N, c0, u, v, n1, cfg.tol, True,
+                                                              method=cfg.method),
+        false_fn=lambda R, N, c0, u, v, n1: (mi.Float(0), mi.Float(0)),
+        label="hintegral_exact_specular")
+    return td, ts, ps
+
+
+def _to_plane(pl, x, y):
+    """The 2-D coordinates in light group ``pl``'s plane of the central projection from x of the
+    point y (in the slab between x and the plane)."""
+    v = y - x
+    k = pl.h / dr.maximum(-dr.dot(pl.nf, v), 1e-30)
+    z = v * k + (x - pl.C)
+    return mi.Point2f(dr.dot(z, pl.t1), dr.dot(z, pl.t2))
+
+
+def _cross2(a, b):
+    return a.x * b.y - a.y * b.x
+
+
+@dr.syntax
+def _edge_cover(cfg, sp, pl, c0, ca, cb, m, cov, active):
+    """Cover after the counted edge ca -> cb (world points, multiplicity m) of the light group
+    ``pl``: clipped to the slab between x and the light's plane, its part inside the light and
+    its crossings with the light's edges (module docstring)."""
+    lg = cfg.lg
+    x = sp.x
+    da, db = dr.dot(pl.nf, ca - pl.C), dr.dot(pl.nf, cb - pl.C)
+    lo = 1e-6 * (1 + pl.rho) + 1e-7 * dr.max(dr.abs(pl.C))
+    hi = pl.h * (1 - 1e-4)
+    # the parameter interval of the segment within lo <= dist <= hi
+    dd = db - da
+    inv = dr.select(dd != 0, 1 / dr.select(dd != 0, dd, 1), 0)
+    t_lo = (lo - da) * inv
+    t_hi = (hi - da) * inv
+    t0 = dr.select(dd > 0, dr.maximum(t_lo, 0), dr.select(dd < 0, dr.maximum(t_hi, 0), 0))
+    t1 = dr.select(dd > 0, dr.minimum(t_hi, 1), dr.select(dd < 0, dr.minimum(t_lo, 1), 1))
+    inside = dr.select(dd == 0, (da >= lo) & (da <= hi), t1 > t0)
+    go = active & inside
+    c = dr.fma(cb - ca, t0, ca)
+    d = dr.fma(cb - ca, t1, ca)
+    qc, qd = _to_plane(pl, x, c), _to_plane(pl, x, d)
+    sdir = qd - qc
+    w = mi.Float(0)                       # winding of P about qc (the +u ray's crossings)
+    sign = -1.0 if CONTROL["flip_crossings"] else 1.0
+    k = mi.UInt32(pl.first)
+    while dr.hint(go & (k < pl.end), label="hintegral_exact_light_edges", exclude=[cfg]):
+        A = dr.gather(mi.Vector3f, lg["a"], k, go)
+        B = dr.gather(mi.Vector3f, lg["b"], k, go)
+        qa = mi.Point2f(dr.dot(A - pl.C, pl.t1), dr.dot(A - pl.C, pl.t2))
+        qb = mi.Point2f(dr.dot(B - pl.C, pl.t1), dr.dot(B - pl.C, pl.t2))
+        ya, yb = qa.y > qc.y, qb.y > qc.y
+        dy = qb.y - qa.y
+        xi = qa.x + (qc.y - qa.y) * (qb.x - qa.x) / dr.select(dy != 0, dy, 1)
+        w += dr.select((ya != yb) & (xi > qc.x), dr.select(yb, 1.0, -1.0), 0.0)
+        r = qb - qa
+        den = _cross2(r, sdir)
+        inv_den = 1 / dr.select(den != 0, den, 1)
+        tl = _cross2(qc - qa, sdir) * inv_den
+        uo = _cross2(qc - qa, r) * inv_den
+        hx = go & (den != 0) & (tl >= 0) & (tl < 1) & (uo >= 0) & (uo < 1)
+        if dr.hint(hx, exclude=[cfg]):
+            X = dr.fma(B - A, tl, A) - x
+            s = sign * m * dr.select(den > 0, -1.0, 1.0)
+            t_b, s_b, p_b = _E(sp, c0, X, B - x, hx, cfg)
+            t_d, s_d, p_d = _E(sp, c0, X, d - x, hx, cfg)
+            cov = Cover(cov.Td + s * (t_b - t_d), cov.Ts + s * (s_b - s_d),
+                        cov.Ps + s * (p_b - p_d), cov.any)
+        k += 1
+    if dr.hint(go & (w != 0), exclude=[cfg]):
+        t_c, s_c, p_c = _E(sp, c0, c - x, d - x, go & (w != 0), cfg)
+        cov = Cover(cov.Td + m * w * t_c, cov.Ts + m * w * s_c, cov.Ps + m * w * p_c, cov.any)
+    return cov
+
+
+def _node_test(ob, i, sp, pl, eps):
+    """(overlap, facing_skip, leaf) of tree node i for light group ``pl``: whether its bounding
+    sphere meets the cone from x around the light's bounding sphere short of the light's plane
+    (and a flat node is crossed by some segment to the light), and whether all its faces face x
+    or all face away (no record of it has m != 0)."""
+    x = sp.x
+    c = dr.gather(mi.Vector3f, ob["center"], i)
+    r = dr.gather(mi.Float, ob["radius"], i)
+    v = c - x
+    vn = dr.norm(v)
+    u = pl.C - x
+    un = dr.norm(u)
+    sa = dr.minimum(pl.rho / dr.maximum(un, 1e-30), 1)
+    ca = dr.safe_sqrt(1 - sa * sa)
+    sd = dr.minimum(r / dr.maximum(vn, 1e-30), 1)
+    cd = dr.safe_sqrt(1 - sd * sd)
+    cos_b = dr.dot(v, u) / dr.maximum(vn * un, 1e-30)
+    in_cone = (vn <= r) | (un <= pl.rho) | (cos_b >= ca * cd - sa * sd)
+    beyond = dr.dot(pl.nf, c - pl.C) < -r
+    flat = dr.gather(mi.Bool, ob["flat"], i)
+    pn = dr.gather(mi.Vector3f, ob["plane_n"], i)
+    pd = dr.gather(mi.Float, ob["plane_d"], i)
+    dp = dr.dot(pn, x) - pd
+    dc = dr.dot(pn, pl.C) - pd
+    one_side = flat & (((dp >= -eps) & (dc - pl.rho >= 0)) | ((dp <= eps) & (dc + pl.rho <= 0)))
+    overlap = in_cone & ~beyond & ~one_side
+    # facing bounds: n_f . (x - a_e) within vn cos(gamma -+ theta) +- r
+    axis = dr.gather(mi.Vector3f, ob["axis"], i)
+    ct = dr.gather(mi.Float, ob["cos_cone"], i)
+    st = dr.safe_sqrt(1 - ct * ct)
+    cg = dr.dot(axis, -v) / dr.maximum(vn, 1e-30)
+    sg = dr.safe_sqrt(1 - cg * cg)
+    cos_minus = dr.select(cg >= ct, 1.0, cg * ct + sg * st)          # cos(max(0, gamma - theta))
+    cos_plus = dr.select(cg * ct - sg * st <= -1, -1.0, cg * ct - sg * st)
+    cos_plus = dr.select((ct <= -1) | (cg <= -ct), -1.0, cos_plus)   # gamma + theta >= pi
+    all_back = vn * cos_minus + r < -eps
+    all_front = vn * cos_plus - r > eps
+    skip = dr.gather(mi.Bool, ob["skip"], i) & (ct > -1) & (all_back | all_front)
+    leaf = dr.gather(mi.UInt32, ob["count"], i) > 0
+    return overlap, skip, leaf
+
+
+@dr.syntax
+def _cover_group(cfg, sp, pl, c0, active):
+    """The occluders' part of light group ``pl``'s Cover at the lanes ``active``: a stackless
+    traversal of the occluder tree, the records of the leaves it reaches (:func:`_edge_cover`)."""
+    ob = cfg.ob
+    x = sp.x
+    eps = _eps(x)
+    cov = Cover(mi.Float(0), mi.Float(0), mi.Float(0), mi.Bool(False))
+    i = mi.UInt32(0)
+    n_nodes = ob["n_nodes"]
+    keep = mi.Bool(not CONTROL["drop_silhouettes"])
+    while dr.hint(active & (i < n_nodes), label="hintegral_exact_tree", exclude=[cfg]):
+        overlap, skip, leaf = _node_test(ob, i, sp, pl, eps)
+        cov = Cover(cov.Td, cov.Ts, cov.Ps, cov.any | (overlap & (leaf | skip)))
+        visit = overlap & leaf & ~skip & keep
+        if dr.hint(visit, exclude=[cfg]):
+            k = dr.gather(mi.UInt32, ob["start"], i)
+            kend = k + dr.gather(mi.UInt32, ob["count"], i)
+            while dr.hint(k < kend, label="hintegral_exact_records", exclude=[cfg]):
+                f1 = dr.gather(mi.UInt32, ob["f1"], k)
+                f2 = dr.gather(mi.UInt32, ob["f2"], k)
+                s1 = _side(ob, f1, x, pl.g, eps, True)
+                s2 = _side(ob, f2, x, pl.g, eps, True)
+                o1 = dr.gather(mi.Float, ob["o1"], k)
+                o2 = dr.gather(mi.Float, ob["o2"], k)
+                closed = dr.gather(mi.Bool, ob["closed"], k)
+                m = dr.select(closed, dr.select(s1 > 0, o1, 0.0) + dr.select(s2 > 0, o2, 0.0),
+                              o1 * s1 + o2 * s2)
+                if dr.hint(m != 0, exclude=[cfg]):
+                    cov = _edge_cover(cfg, sp, pl, c0, dr.gather(mi.Vector3f, ob["a"], k),
+                                      dr.gather(mi.Vector3f, ob["b"], k), m, cov, m != 0)
+                k += 1
+        i = dr.select(overlap & ~leaf & ~skip, i + 1, dr.gather(mi.UInt32, ob["escape"], i))
+    return cov
+
+
+@dr.syntax
+def _vertex_cover(cfg, si, sp, pl, c0, cov, active):
+    """The light's own edges' part of the Cover: D(a) E(a, b) for every edge a -> b of group
+    ``pl``, D(a) by :func:`count_layers` (also whether every count was consistent)."""
+    lg = cfg.lg
+    x = sp.x
+    ok = mi.Bool(active)
+    k = mi.UInt32(pl.first)
+    while dr.hint(active & (k < pl.end), label="hintegral_exact_vertices", exclude=[cfg]):
+        A = dr.gather(mi.Vector3f, lg["a"], k)
+        B = dr.gather(mi.Vector3f, lg["b"], k)
+        D, _, good = count_layers(cfg, x, si.spawn_ray_to(A), pl.g, active)
+        ok &= good
+        if dr.hint(D != 0, exclude=[cfg]):
+            t_, s_, p_ = _E(sp, c0, A - x, B - x, D != 0, cfg)
+            cov = Cover(cov.Td + D * t_, cov.Ts + D * s_, cov.Ps + D * p_, cov.any)
+        k += 1
+    return cov, ok
+
+
+def _plane(cfg, gi, x):
+    lg = cfg.lg
+    C = dr.gather(mi.Vector3f, lg["C"], gi)
+    nf = dr.gather(mi.Vector3f, lg["nf"], gi)
+    rho = dr.gather(mi.Float, lg["rho"], gi)
+    t1 = dr.normalize(dr.cross(nf, dr.select(dr.abs(nf.x) < 0.9, mi.Vector3f(1, 0, 0), mi.Vector3f(0, 1, 0))))
+    t2 = dr.cross(nf, t1)
+    return Plane(C, nf, rho, dr.dot(nf, x - C), t1, t2, dr.gather(mi.UInt32, lg["first"], gi),
+                 dr.gather(mi.UInt32, lg["end"], gi), mi.UInt32(gi))
+
+
+@dataclass
+class Choice:
+    """The exact term's light reservoir: ``u`` its uniform, ``W`` the weights so far, ``g`` the
+    chosen group, ``w`` its weight, ``valid`` 1 where its covered part was subtracted."""
+    u: object
+    W: object
+    g: object
+    w: object
+    valid: object
+
+
+@dr.syntax
+def covered(cfg, si, sp, u):
+    """(cd, cs, choice): the covered sums sum_j rad_j I_d,j and sum_j rad_j I_s,j (Color3f,
+    detached; the value subtracted is (k_d cd + k_s cs) / (2 pi)) over every light group at the
+    lanes ``sp.shade``, and the reservoir's choice for R (:class:`Choice`)."""
+    sb, lg = cfg.sb, cfg.lg
+    x = sp.x
+    cd, cs = mi.Color3f(0), mi.Color3f(0)
+    ch = Choice(mi.Float(u), mi.Float(0), mi.UInt32(0), mi.Float(0), mi.Float(0))
+    gi = mi.UInt32(0)
+    G = lg["G"]
+    while dr.hint(sp.shade & (gi < G), label="hintegral_exact_groups", exclude=[cfg]):
+        pl = _plane(cfg, gi, x)
+        d = -pl.nf
+        front = sp.shade & (pl.h > 0) & (dr.dot(sp.N, pl.C - x) > -pl.rho)
+        c0 = horizon_center(sp.N, d)
+        cov = _cover_group(cfg, sp, pl, c0, front)
+        good = mi.Bool(front)
+        if dr.hint(front & cov.any, exclude=[cfg]):
+            cov, good = _vertex_cover(cfg, si, sp, pl, c0, cov, front & cov.any)
+        rad = mi.Color3f(dr.gather(mi.Vector3f, sb["radiance"], gi))
+        valid = good & (dr.gather(mi.Float, cfg.ob["exact_ok"], gi) > 0)
+        Id = ORIENT * cov.Td
+        Is = dr.select(sp.has_spec, ORIENT * closed_sum(cov.Ts, cov.Ps, sp.R, d), 0)
+        cd += dr.select(valid, rad * Id, 0)
+        cs += dr.select(valid, rad * Is, 0)
+        # the weight for R: the covered value, plus a share by size where Monte Carlo sees more
+        w = dr.select(valid, dr.maximum(dr.mean(rad * (sp.kd * Id + sp.ks * Is)), 0) * (0.5 / math.pi), 0)
+        if dr.hint(cfg.uncounted, mode="scalar"):
+            mc = front
+        else:
+            mc = front & ~valid & cov.any
+        dist2 = dr.squared_norm(pl.C - x)
+        size = dr.mean(rad * (sp.kd + sp.ks)) * dr.minimum(pl.rho * pl.rho / dr.maximum(dist2, 1e-30), 1)
+        w += dr.select(mc, size, 0)
+        ch = _offer(ch, w, gi, dr.select(valid, 1.0, 0.0))
+        gi += 1
+    return cd, cs, ch
+
+
+def _offer(ch, w, g, valid):
+    """The reservoir after offering group g with weight w (one uniform for every light:
+    streaming inverse CDF, as :func:`.shadows.reservoir_step`)."""
+    W1 = ch.W + w
+    p = w / dr.select(W1 > 0, W1, 1)
+    keep = (w > 0) & (ch.u < p)
+    u = dr.select(keep, ch.u / dr.select(p > 0, p, 1), (ch.u - p) / dr.select(p < 1, 1 - p, 1))
+    return Choice(dr.clip(u, 0, 0.99999994), W1, dr.select(keep, g, ch.g), dr.select(keep, w, ch.w),
+                  dr.select(keep, valid, ch.valid))
+
+
+@dr.syntax
+def residual_sums(cfg, sampler, si, sp, ch, active):
+    """(Sd, Ss): sums over K light samples of the chosen group of G_d (D - B) / p and
+    G_s (D - B) / p (D counted only where the group's covered part was subtracted), as
+    :func:`.shadows.shadow_sums` draws them (solid-angle sampling, a lattice over the call)."""
+    scene, sb, K = cfg.scene, cfg.sb, cfg.K
+    N, R, n = sp.N, sp.R, sp.n
+    x = si.p
+    uv_pix = sampler.next_2d(active)
+    inv_K = dr.opaque(mi.Float, 1.0 / K)
+    h0, h1 = mi.sample_tea_32(dr.reinterpret_array(mi.UInt32, uv_pix.x),
+                              dr.reinterpret_array(mi.UInt32, uv_pix.y), 8)
+    rng = mi.PCG32(dr.width(x), (mi.UInt64(h0) << 32) | mi.UInt64(h1))
+    Sd, Ss = mi.Float(0), mi.Float(0)
+    pt = ShadingPoint(x, N, R, None, None, None, None, None, n)
+    light = LightChoice(ch.g, mi.Float(0), mi.Float(0))
+    k = mi.UInt32(0)
+    while dr.hint(active & (k < K), label="hintegral_exact_samples", exclude=[cfg]):
+        kf = mi.Float(k)
+        uv = mi.Point2f(_frac(uv_pix.x + kf * inv_K), _frac(uv_pix.y + kf * PHI))
+        w, t, pdf, hit = sample_light(pt, light, sb, rng, active, uv)
+        cn = dr.dot(N, w)
+        Gd = INV_PI * dr.maximum(cn, 0)
+        Gs = dr.select(cn >= 0, cosine_power_pdf(R, n, w), 0)
+        hit &= (pdf > 0) & ((Gd > 0) | (Gs > 0))
+        D, blocked, _ = count_layers(cfg, x, si.spawn_ray_to(x + t * w), ch.g, hit)
+        X = dr.select(ch.valid > 0, D, 0.0) - dr.select(blocked, 1.0, 0.0)
+        inv_p = dr.select(hit, X / dr.select(hit, pdf, 1), 0)
+        Sd += Gd * inv_p
+        Ss += Gs * inv_p
+        k += 1
+    return Sd, Ss
+
+
+def exact_correction(cfg, sampler, si, sp):
+    """The amount to add to the analytic value U at the lanes ``sp.shade``: minus the covered
+    part of every light plus the estimate of R (module docstring). ``sp``: the shading points
+    (:class:`.lanes.ShadingPoint`, ``n`` set)."""
+    active = sp.shade
+    u = sampler.next_1d(active)
+    with dr.suspend_grad():
+        spd = ShadingPoint(dr.detach(sp.x), dr.detach(sp.N), dr.detach(sp.R), dr.detach(sp.n1),
+                           dr.detach(sp.kd), dr.detach(sp.ks), sp.has_spec, active, dr.detach(sp.n))
+        cd, cs, ch = covered(cfg, si, spd, u)
+        go = active & (ch.W > 0) & (ch.w > 0) & (not CONTROL["no_residual"])
+        Sd, Ss = residual_sums(cfg, sampler, si, spd, ch, go)
+        rad = mi.Color3f(dr.gather(mi.Vector3f, cfg.sb["radiance"], ch.g, go))
+        scale = dr.select(go, ch.W / dr.select(go, ch.w, 1) / cfg.K, 0)
+    value = -(sp.kd * cd + sp.ks * cs) * (0.5 / math.pi) + rad * scale * (sp.kd * Sd + sp.ks * Ss)
+    return dr.select(active, value, 0)

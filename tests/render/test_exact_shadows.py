@@ -1,0 +1,311 @@
+"""``shadows="exact"`` (docs/design.md §8.4) against independent references in Float64.
+
+* Occluder meshes: closed or open as decided on welded vertices, against an independent check
+  (tests/helpers/exact_visibility.py), for Mitsuba's own ``cube`` (24 vertices for 12 faces),
+  ``rectangle``, the shipped PLY occluders and broken variants (a face missing, a face flipped,
+  an edge with three faces).
+* The covered integral: the renderer's value with R left out is U - I_cov; at random points it
+  is compared with I_cov from exact polygon clipping (every counted triangle cut by the light's
+  plane and clipped to the cone of each light triangle, integrated by
+  ``helpers.bruteforce.lobe_reference``), for a closed convex mesh, a closed non-convex one (its
+  own faces shaded too: it shadows itself), an open plate with a hole, two meshes whose shadows
+  overlap, and a non-convex light. Negative controls: a wrong crossing sign, the silhouettes left
+  out.
+* The shadowed value with R: where layers overlap, the mean over independent calls against a
+  midpoint rule over the light with true visibility; where they do not, R is exactly 0 (the
+  image with and without R is the same: no shadow noise).
+* Fallbacks: a light that an occluder pierces, a shading point inside a closed mesh, a shape that
+  is no mesh (a sphere): still the shadowed value, by Monte Carlo there.
+"""
+import os
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+import pytest
+
+from helpers import exact_visibility as ev
+from helpers.paths import ROOT
+from mitsuba_hintegral.render import exact_shadows, occluders, polygons
+
+T = mi.ScalarTransform4f
+MESHES = os.path.join(ROOT, "scenes", "meshes")
+KD, KS, RAD, EXP = np.full(3, 0.5), np.full(3, 0.3), np.array([5.0, 4.0, 3.0]), 20.0
+
+
+def _floor():
+    return {"type": "rectangle", "to_world": T().scale(3),
+            "bsdf": {"type": "ttphong", "diffuse_reflectance": {"type": "rgb", "value": KD.tolist()},
+                     "specular_reflectance": {"type": "rgb", "value": KS.tolist()}, "exponent": EXP}}
+
+
+def _light(star=False):
+    if star:
+        return {"type": "ply", "filename": os.path.join(MESHES, "star.ply"), "face_normals": True,
+                "to_world": T().translate([0.1, 0.0, 2.0]).rotate([1, 0, 0], 180).scale(0.7),
+                "emitter": {"type": "ttarea", "radiance": {"type": "rgb", "value": RAD.tolist()}}}
+    return {"type": "rectangle", "to_world": T().translate([0.2, 0.1, 2.0]).rotate([1, 0, 0], 180).scale(0.6),
+            "emitter": {"type": "ttarea", "radiance": {"type": "rgb", "value": RAD.tolist()}}}
+
+
+def _ttphong():
+    return {"type": "ttphong", "diffuse_reflectance": {"type": "rgb", "value": KD.tolist()},
+            "specular_reflectance": {"type": "rgb", "value": KS.tolist()}, "exponent": EXP}
+
+
+OCCLUDERS = {
+    "cube": {"occ": {"type": "cube", "to_world": T().translate([0.1, 0.0, 0.9]).rotate([1, 1, 0], 30).scale(0.3),
+                     "bsdf": {"type": "diffuse"}}},
+    "u_block": {"occ": {"type": "ply", "filename": os.path.join(MESHES, "u_block.ply"), "face_normals": True,
+                        "to_world": T().translate([0.0, 0.1, 0.6]).rotate([0, 0, 1], 20).scale(0.35),
+                        "bsdf": _ttphong()}},
+    "plate": {"occ": {"type": "ply", "filename": os.path.join(MESHES, "star_hole_plate.ply"), "face_normals": True,
+                      "to_world": T().translate([0.15, 0.05, 1.1]).rotate([1, 0, 0], 15).scale(0.8),
+                      "bsdf": {"type": "twosided", "bsdf": {"type": "diffuse"}}}},
+    "overlap": {"occ": {"type": "cube", "to_world": T().translate([0.1, 0.0, 0.7]).rotate([1, 1, 0], 30).scale(0.25),
+                        "bsdf": {"type": "diffuse"}},
+                "occ2": {"type": "rectangle", "to_world": T().translate([0.3, 0.2, 1.4]).rotate([0, 1, 0], 20).scale(0.35),
+                         "bsdf": {"type": "diffuse"}}},
+}
+
+
+def _scene(occ, mode="exact", star=False, samples=1):
+    d = {"type": "scene", "integrator": {"type": "hintegral", "shadows": mode, "shadow_samples": samples},
+         "floor": _floor(), "light": _light(star)}
+    d.update(occ)
+    return mi.load_dict(d)
+
+
+def _arrays(shape):
+    P, F, _ = polygons.mesh_arrays(shape)
+    return P, F
+
+
+def _geometry(scene):
+    """(light triangles, light front normal, [(P, F, closed)] of the occluder meshes)."""
+    light = [s for s in scene.shapes() if s.is_emitter()][0]
+    LP, LF = _arrays(light)
+    tris = LP[LF]
+    n = np.cross(tris[0][1] - tris[0][0], tris[0][2] - tris[0][0])
+    n /= np.linalg.norm(n)
+    meshes = []
+    for s in scene.shapes():
+        if s.is_mesh() and not s.is_emitter():
+            P, F = ev.weld(*_arrays(s))
+            meshes.append((P, F, ev.is_closed(F)))
+    return tris, n, meshes
+
+
+def _points(scene, count, seed, on_occluder=False):
+    """Random points on the floor (normal +z) and, with ``on_occluder``, on the occluders' upward
+    faces, away from the occluders' own edges."""
+    rng = np.random.default_rng(seed)
+    P = np.c_[rng.uniform(-1.3, 1.3, (count, 2)), np.zeros(count)]
+    N = np.tile([0.0, 0.0, 1.0], (count, 1))
+    if on_occluder:
+        _, _, meshes = _geometry(scene)
+        pts, nrm = [], []
+        for Pm, Fm, _ in meshes:
+            for f in Fm:
+                a, b, c = Pm[f]
+                n = np.cross(b - a, c - a)
+                if np.linalg.norm(n) < 1e-9 or a[2] + b[2] + c[2] == 0:
+                    continue
+                n /= np.linalg.norm(n)
+                if n[2] < 0.2:
+                    continue
+                for _ in range(2):
+                    u, v = rng.dirichlet([2, 2, 2])[:2]
+                    pts.append(a + u * (b - a) + v * (c - a))
+                    nrm.append(n)
+        P, N = np.concatenate([P, pts]), np.concatenate([N, nrm])
+    return P, N
+
+
+def _references(scene, P, N):
+    """(U, I_cov) per point, exact (Float64), with R = N (seen along the normal)."""
+    tris, nl, meshes = _geometry(scene)
+    U, C = [], []
+    for p, n in zip(P, N):
+        counted = np.concatenate([ev.counted_triangles(Pm, Fm, cl, p) for Pm, Fm, cl in meshes])
+        U.append(ev.unshadowed_reference(p, n, n, EXP, KD, KS, RAD, tris))
+        C.append(ev.covered_reference(p, n, n, EXP, KD, KS, RAD, tris, counted, nl))
+    return np.array(U), np.array(C)
+
+
+@pytest.fixture
+def control():
+    """exact_shadows.CONTROL for one test, restored afterwards."""
+    old = dict(exact_shadows.CONTROL)
+    yield exact_shadows.CONTROL
+    exact_shadows.CONTROL.update(old)
+
+
+# ------------------------------------------------------------------------------------------------
+#  Closed or open
+# ------------------------------------------------------------------------------------------------
+
+def _closed(P, F):
+    Pw, Fw, _ = occluders.weld(P, F)
+    return occluders.edge_records(Fw)[1]
+
+
+def test_closed_or_open_on_welded_vertices(clean):
+    """Mitsuba's cube (24 vertices) is closed once welded; a rectangle and the plate are open;
+    a U block and an icosphere closed; broken variants open: by the package and by the tests'
+    own check."""
+    scene = mi.load_dict({"type": "scene", "cube": {"type": "cube"}, "rect": {"type": "rectangle"},
+                          "u": {"type": "ply", "filename": os.path.join(MESHES, "u_block.ply")},
+                          "ball": {"type": "ply", "filename": os.path.join(MESHES, "icosphere5120.ply")},
+                          "plate": {"type": "ply", "filename": os.path.join(MESHES, "star_hole_plate.ply")}})
+    got = {}
+    for s in scene.shapes():
+        P, F = _arrays(s)
+        got[(len(P), len(F))] = _closed(P, F)
+        assert _closed(P, F) == ev.is_closed(ev.weld(P, F)[1])
+    cube = [s for s in scene.shapes() if s.face_count() == 12][0]
+    P, F = _arrays(cube)
+    assert len(P) == 24 and not ev.is_closed(F)          # by index it looks open
+    assert got[(24, 12)] and got[(2562, 5120)] and got[(20, 36)]
+    assert not got[(4, 2)] and not got[(20, 20)]
+    assert not _closed(P, F[1:])                          # a face missing
+    assert not _closed(P, np.concatenate([F[:1, ::-1], F[1:]]))   # a face flipped
+    extra = np.concatenate([F, F[:1] + 0])                # an edge with three (here: a doubled face)
+    assert not _closed(P, extra)
+
+
+def test_tree_holds_every_edge():
+    """Every record is in exactly one leaf; every node's sphere holds its records' ends."""
+    V, Fv = [], []
+    rng = np.random.default_rng(0)
+    P = rng.normal(size=(300, 3))
+    F = rng.integers(0, 300, (500, 3))
+    F = F[(F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 0] != F[:, 2])]
+    (ia, ib, f1, o1, f2, o2), _ = occluders.edge_records(F)
+    fn = np.cross(P[F[:, 1]] - P[F[:, 0]], P[F[:, 2]] - P[F[:, 0]])
+    fn /= np.linalg.norm(fn, axis=1)[:, None]
+    fd = np.einsum("ij,ij->i", fn, P[F[:, 0]])
+    order, nodes = occluders.build_tree(P[ia], P[ib], fn, fd, np.stack([f1, f2], 1),
+                                        (f2 != occluders.NO_FACE) & (o1 + o2 == 0), leaf=8)
+    assert sorted(order.tolist()) == list(range(len(ia)))
+    A, B = P[ia][order], P[ib][order]
+    for i in range(len(nodes["count"])):
+        lo, hi = i, nodes["escape"][i]
+        leaves = [j for j in range(lo, hi) if nodes["count"][j] > 0]
+        ids = np.concatenate([np.arange(nodes["start"][j], nodes["start"][j] + nodes["count"][j]) for j in leaves])
+        for X in (A[ids], B[ids]):
+            assert np.all(np.linalg.norm(X - nodes["center"][i], axis=1) <= nodes["radius"][i])
+
+
+# ------------------------------------------------------------------------------------------------
+#  The covered integral against exact clipping
+# ------------------------------------------------------------------------------------------------
+
+CASES = [("cube", False, False), ("u_block", False, True), ("plate", False, False),
+         ("overlap", False, False), ("cube", True, False)]
+
+
+@pytest.mark.parametrize("name,star,on_occ", CASES,
+                         ids=[f"{n}{'-star_light' if s else ''}{'-self' if o else ''}" for n, s, o in CASES])
+def test_covered_integral_against_clipping(clean, control, name, star, on_occ):
+    """U - I_cov (R left out) at random points equals the exact reference to float32 accuracy,
+    where a tenth of the points or more are covered."""
+    control["no_residual"] = True
+    scene = _scene(OCCLUDERS[name], star=star)
+    P, N = _points(scene, 40, seed=len(name), on_occluder=on_occ)
+    got = ev.renderer_values(scene, P, N)
+    U, C = _references(scene, P, N)
+    covered = C[:, 0] > 1e-3 * U[:, 0].max()
+    assert covered.mean() > 0.1
+    err = np.abs(got - (U - C))
+    assert err.max() < 2e-5 * U.max(), (err.max(), U.max())
+
+
+@pytest.mark.parametrize("hook", ["flip_crossings", "drop_silhouettes"])
+def test_negative_controls_fail(clean, control, hook):
+    """A wrong crossing sign or missing silhouettes: the same check fails by far."""
+    control["no_residual"] = True
+    control[hook] = True
+    scene = _scene(OCCLUDERS["cube"])
+    P, N = _points(scene, 40, seed=4)
+    got = ev.renderer_values(scene, P, N)
+    U, C = _references(scene, P, N)
+    assert np.abs(got - (U - C)).max() > 100 * 2e-5 * U.max()
+
+
+# ------------------------------------------------------------------------------------------------
+#  The shadowed value with R
+# ------------------------------------------------------------------------------------------------
+
+def _mean_over_calls(scene, P, N, calls):
+    vals = np.array([ev.renderer_values(scene, P, N, seed=s) for s in range(calls)])
+    return vals.mean(0), vals.std(0, ddof=1) / np.sqrt(calls)
+
+
+@pytest.mark.parametrize("name", ["overlap", "u_block"])
+def test_shadowed_value_where_layers_overlap(clean, name):
+    """Where two counted layers overlap, U - I_cov + R (mean of 64 calls of 4 light samples) is
+    the shadowed value of a midpoint rule with true visibility, within 4 standard errors plus the
+    rule's error."""
+    scene = _scene(OCCLUDERS[name], samples=4)
+    P, N = _points(scene, 12, seed=7)
+    tris, _, meshes = _geometry(scene)
+    occ_tris = np.concatenate([Pm[Fm] for Pm, Fm, _ in meshes])
+    ref = np.array([ev.visible_reference(p, n, n, EXP, KD, KS, RAD, tris, occ_tris, M=300)
+                    for p, n in zip(P, N)])
+    mean, se = _mean_over_calls(scene, P, N, 64)
+    assert np.all(np.abs(mean - ref) <= 4 * se + 3e-3 * ref.max())
+    # and R was needed somewhere: some point has noise
+    assert se.max() > 0
+
+
+def test_no_shadow_noise_without_overlaps(clean, control):
+    """A closed convex occluder and an open plate (no two layers): the renderer's value is the
+    same with and without R at every point, i.e. R's samples are exactly 0."""
+    for name in ("cube", "plate"):
+        scene = _scene(OCCLUDERS[name], samples=4)
+        P, N = _points(scene, 40, seed=11)
+        a = ev.renderer_values(scene, P, N, seed=1)
+        control["no_residual"] = True
+        scene = _scene(OCCLUDERS[name], samples=4)
+        b = ev.renderer_values(scene, P, N, seed=1)
+        control["no_residual"] = False
+        np.testing.assert_array_equal(a, b)
+
+
+# ------------------------------------------------------------------------------------------------
+#  Fallbacks
+# ------------------------------------------------------------------------------------------------
+
+def _check_mean(scene, P, N, occ_tris, calls=64):
+    tris, _, _ = _geometry(scene)
+    ref = np.array([ev.visible_reference(p, n, n, EXP, KD, KS, RAD, tris, occ_tris, M=300)
+                    for p, n in zip(P, N)])
+    mean, se = _mean_over_calls(scene, P, N, calls)
+    assert np.all(np.abs(mean - ref) <= 4 * se + 3e-3 * ref.max())
+
+
+def test_pierced_light_falls_back(clean):
+    """A box that pierces the light: the light is marked as touched (so exact falls back to Monte
+    Carlo for it) and the value stays the shadowed one."""
+    occ = {"occ": {"type": "cube", "to_world": T().translate([0.3, 0.1, 2.0]).scale([0.15, 0.15, 0.4]),
+                   "bsdf": {"type": "diffuse"}}}
+    scene = _scene(occ, samples=4)
+    P, N = _points(scene, 10, seed=5)
+    integ = scene.integrator()
+    ev.renderer_values(scene, P, N)
+    assert integ._plan["occluders"].touching == [True]
+    _, _, meshes = _geometry(scene)
+    _check_mean(scene, P, N, np.concatenate([Pm[Fm] for Pm, Fm, _ in meshes]))
+
+
+def test_analytic_sphere_is_left_to_monte_carlo(clean):
+    """A sphere (no mesh) occludes through R alone: the mean is the shadowed value of a fine
+    polygonal sphere."""
+    occ = {"occ": {"type": "sphere", "center": [0.1, 0.0, 1.0], "radius": 0.3, "bsdf": {"type": "diffuse"}}}
+    scene = _scene(occ, samples=4)
+    P, N = _points(scene, 10, seed=6)
+    ball = mi.load_dict({"type": "ply", "filename": os.path.join(MESHES, "icosphere5120.ply"),
+                         "to_world": T().translate([0.1, 0.0, 1.0]).scale(0.3)})
+    BP, BF = _arrays(ball)
+    _check_mean(scene, P, N, BP[BF])
