@@ -39,8 +39,10 @@ from dataclasses import dataclass
 import drjit as dr
 import mitsuba as mi
 
+from . import group_bounds
 from .arcs import clipped_edge_terms, closed_sum, horizon_center
 from .edge_topology import NO_GROUP
+from .jit import _packets
 from .lanes import ShadingPoint
 from .shadows import PHI, INV_PI, LightChoice, _frac, sample_light
 from .spherical_sampling import cosine_power_pdf
@@ -64,7 +66,8 @@ class ExactConfig:
     buffers (:class:`.occluders.OccluderPlan`'s ``device``, with ``n_nodes``); ``sb``, the shadow
     buffers (:func:`.shadows.shadow_buffers`); ``lg``, the light groups' arrays
     (:func:`light_groups`); ``K``, the light samples per ``sample()`` call; ``tol``, ``method``,
-    the kernel's; ``uncounted``, whether the scene has occluders that are no mesh."""
+    the kernel's; ``uncounted``, whether the scene has occluders that are no mesh; ``log_budget``,
+    the edge buffer's log(0.1 tol) (the specular cull's, :mod:`.group_bounds`)."""
     scene: object
     ob: dict
     sb: dict
@@ -73,13 +76,15 @@ class ExactConfig:
     tol: float
     method: str
     uncounted: bool
+    log_budget: object
 
 
 @dataclass
 class Plane:
     """A light group at the lanes: ``C`` its reference point, ``nf`` its front normal, ``rho`` its
     bounding radius, ``h`` the lanes' height above its plane, ``t1``, ``t2`` a frame of the plane
-    (right-handed about nf), ``first``, ``end`` its edges in the edge buffer, ``g`` its index."""
+    (right-handed about nf), ``first``, ``end`` its edges in the edge buffer, ``g`` its index,
+    ``box`` its outline's bounding box in the frame (:func:`light_groups`)."""
     C: object
     nf: object
     rho: object
@@ -89,6 +94,7 @@ class Plane:
     first: object
     end: object
     g: object
+    box: object
 
 
 @dataclass
@@ -101,22 +107,46 @@ class Cover:
     any: object
 
 
-def light_groups(edges):
-    """Per light group (device arrays): its first edge, one past its last, front normal,
-    reference point and bounding radius, from the edge buffer ``edges`` (detached)."""
+def _frame(nf):
+    """A frame (t1, t2) of the plane with normal nf, right-handed about it."""
+    t1 = dr.normalize(dr.cross(nf, dr.select(dr.abs(nf.x) < 0.9, mi.Vector3f(1, 0, 0),
+                                             mi.Vector3f(0, 1, 0))))
+    return t1, dr.cross(nf, t1)
+
+
+def light_groups(edges, sb):
+    """Per light group (device arrays, detached, no host reads): its first edge and one past its
+    last, front normal ``nf``, reference point ``C``, bounding radius ``rho``, plane frame ``t1``,
+    ``t2`` and the bounding box of its outline in that frame (``box``: x_min, y_min, x_max,
+    y_max); per edge its ends ``a``, ``b`` and their plane coordinates as one packed row of 4
+    floats (``q``: a.x, a.y, b.x, b.y; read by one packet gather). From the edge buffer
+    ``edges`` and its shadow buffers ``sb`` (each edge's group)."""
     import numpy as np
+    from .edge_topology import _interleave
     last = edges["last_host"]
     ends = np.flatnonzero(last) + 1
     firsts = np.concatenate([[0], ends[:-1]])
     U = lambda x: mi.UInt32(np.asarray(x, dtype=np.uint32))
     f = U(firsts)
+    G = len(ends)
     with dr.suspend_grad():
         C = dr.gather(mi.Vector3f, dr.detach(edges["center"] + edges["center_lo"]), f)
         nf = dr.gather(mi.Vector3f, dr.detach(edges["normal"]), f)
         rho = dr.gather(mi.Float, dr.detach(edges["radius"]), f)
+        t1, t2 = _frame(nf)
         a, b = dr.detach(edges["a"]), dr.detach(edges["b"])
-    lg = dict(first=f, end=U(ends), C=C, nf=nf, rho=rho, a=a, b=b, G=len(ends))
-    dr.eval(lg["C"], lg["nf"], lg["rho"], a, b)
+        gid = sb["gid"]
+        Ce, t1e, t2e = (dr.gather(mi.Vector3f, v, gid) for v in (C, t1, t2))
+        qa = mi.Point2f(dr.dot(a - Ce, t1e), dr.dot(a - Ce, t2e))
+        qb = mi.Point2f(dr.dot(b - Ce, t1e), dr.dot(b - Ce, t2e))
+        q = _interleave([qa.x, qa.y, qb.x, qb.y])
+        box = [dr.full(mi.Float, v, G) for v in (math.inf, math.inf, -math.inf, -math.inf)]
+        for k, (v, op) in enumerate(((qa.x, dr.ReduceOp.Min), (qa.y, dr.ReduceOp.Min),
+                                     (qa.x, dr.ReduceOp.Max), (qa.y, dr.ReduceOp.Max))):
+            dr.scatter_reduce(op, box[k], v, gid)
+    lg = dict(first=f, end=U(ends), C=C, nf=nf, rho=rho, t1=t1, t2=t2, a=a, b=b, q=q,
+              box=mi.Vector4f(*box), G=G)
+    dr.eval(lg["C"], lg["nf"], lg["rho"], t1, t2, a, b, q, lg["box"])
     return lg
 
 
@@ -223,15 +253,19 @@ def _edge_cover(cfg, sp, pl, c0, ca, cb, m, cov, active):
     c = dr.fma(cb - ca, t0, ca)
     d = dr.fma(cb - ca, t1, ca)
     qc, qd = _to_plane(pl, x, c), _to_plane(pl, x, d)
+    # a segment whose box misses the outline's box neither crosses it nor starts inside it
+    go &= ((dr.maximum(qc.x, qd.x) >= pl.box.x) & (dr.minimum(qc.x, qd.x) <= pl.box.z)
+           & (dr.maximum(qc.y, qd.y) >= pl.box.y) & (dr.minimum(qc.y, qd.y) <= pl.box.w))
     sdir = qd - qc
     w = mi.Float(0)                       # winding of P about qc (the +u ray's crossings)
     sign = -1.0 if CONTROL["flip_crossings"] else 1.0
+    # a light point from its plane coordinates, relative to x (the light's corners lie in its
+    # plane, so no gather of the 3-D corners is needed)
+    at = lambda q: pl.t1 * q.x + pl.t2 * q.y + (pl.C - x)
     k = mi.UInt32(pl.first)
     while dr.hint(go & (k < pl.end), label="hintegral_exact_light_edges", exclude=[cfg]):
-        A = dr.gather(mi.Vector3f, lg["a"], k, go)
-        B = dr.gather(mi.Vector3f, lg["b"], k, go)
-        qa = mi.Point2f(dr.dot(A - pl.C, pl.t1), dr.dot(A - pl.C, pl.t2))
-        qb = mi.Point2f(dr.dot(B - pl.C, pl.t1), dr.dot(B - pl.C, pl.t2))
+        qq = _packets(lg["q"], k, 4)[0]
+        qa, qb = mi.Point2f(qq[0], qq[1]), mi.Point2f(qq[2], qq[3])
         ya, yb = qa.y > qc.y, qb.y > qc.y
         dy = qb.y - qa.y
         xi = qa.x + (qc.y - qa.y) * (qb.x - qa.x) / dr.select(dy != 0, dy, 1)
@@ -243,12 +277,17 @@ def _edge_cover(cfg, sp, pl, c0, ca, cb, m, cov, active):
         uo = _cross2(qc - qa, r) * inv_den
         hx = go & (den != 0) & (tl >= 0) & (tl < 1) & (uo >= 0) & (uo < 1)
         if dr.hint(hx, exclude=[cfg]):
-            X = dr.fma(B - A, tl, A) - x
+            # the crossing x: +s E(x -> b) along the light edge, -s E(x -> d) along the
+            # occluder's (one edge term per step of a two-step loop: one place in the code)
+            X = at(qa + r * tl)
             s = sign * m * dr.select(den > 0, -1.0, 1.0)
-            t_b, s_b, p_b = _E(sp, c0, X, B - x, hx, cfg)
-            t_d, s_d, p_d = _E(sp, c0, X, d - x, hx, cfg)
-            cov = Cover(cov.Td + s * (t_b - t_d), cov.Ts + s * (s_b - s_d),
-                        cov.Ps + s * (p_b - p_d), cov.any)
+            step = mi.UInt32(0)
+            while dr.hint(step < 2, label="hintegral_exact_crossing", exclude=[cfg]):
+                v = dr.select(step == 0, at(qb), d - x)
+                wt = dr.select(step == 0, s, -s)
+                t_, s_, p_ = _E(sp, c0, X, v, hx, cfg)
+                cov = Cover(cov.Td + wt * t_, cov.Ts + wt * s_, cov.Ps + wt * p_, cov.any)
+                step += 1
         k += 1
     if dr.hint(go & (w != 0), exclude=[cfg]):
         t_c, s_c, p_c = _E(sp, c0, c - x, d - x, go & (w != 0), cfg)
@@ -355,14 +394,14 @@ def _vertex_cover(cfg, si, sp, pl, c0, cov, active):
 
 
 def _plane(cfg, gi, x):
+    """Light group ``gi`` at the lanes x (:class:`Plane`)."""
     lg = cfg.lg
     C = dr.gather(mi.Vector3f, lg["C"], gi)
     nf = dr.gather(mi.Vector3f, lg["nf"], gi)
-    rho = dr.gather(mi.Float, lg["rho"], gi)
-    t1 = dr.normalize(dr.cross(nf, dr.select(dr.abs(nf.x) < 0.9, mi.Vector3f(1, 0, 0), mi.Vector3f(0, 1, 0))))
-    t2 = dr.cross(nf, t1)
-    return Plane(C, nf, rho, dr.dot(nf, x - C), t1, t2, dr.gather(mi.UInt32, lg["first"], gi),
-                 dr.gather(mi.UInt32, lg["end"], gi), mi.UInt32(gi))
+    return Plane(C, nf, dr.gather(mi.Float, lg["rho"], gi), dr.dot(nf, x - C),
+                 dr.gather(mi.Vector3f, lg["t1"], gi), dr.gather(mi.Vector3f, lg["t2"], gi),
+                 dr.gather(mi.UInt32, lg["first"], gi), dr.gather(mi.UInt32, lg["end"], gi),
+                 mi.UInt32(gi), dr.gather(mi.Vector4f, lg["box"], gi))
 
 
 @dataclass
@@ -392,14 +431,22 @@ def covered(cfg, si, sp, u):
         d = -pl.nf
         front = sp.shade & (pl.h > 0) & (dr.dot(sp.N, pl.C - x) > -pl.rho)
         c0 = horizon_center(sp.N, d)
-        cov = _cover_group(cfg, sp, pl, c0, front)
+        # the lanes where the edge loop's specular cull dropped this group's specular term drop
+        # its covered part too (the same bound, group_bounds.specular_log_bound)
+        p = pl.C - x
+        pn = dr.norm(p)
+        rho = pl.rho / dr.maximum(pn, 1e-30)
+        drop = (group_bounds.specular_log_bound(sp.R, sp.n1, p, pn, rho)
+                <= cfg.log_budget + group_bounds.specular_log_yardstick(rho))
+        spj = ShadingPoint(x, sp.N, sp.R, sp.n1, sp.kd, sp.ks, sp.has_spec & ~drop, sp.shade, sp.n)
+        cov = _cover_group(cfg, spj, pl, c0, front)
         good = mi.Bool(front)
         if dr.hint(front & cov.any, exclude=[cfg]):
-            cov, good = _vertex_cover(cfg, si, sp, pl, c0, cov, front & cov.any)
+            cov, good = _vertex_cover(cfg, si, spj, pl, c0, cov, front & cov.any)
         rad = mi.Color3f(dr.gather(mi.Vector3f, sb["radiance"], gi))
         valid = good & (dr.gather(mi.Float, cfg.ob["exact_ok"], gi) > 0)
         Id = ORIENT * cov.Td
-        Is = dr.select(sp.has_spec, ORIENT * closed_sum(cov.Ts, cov.Ps, sp.R, d), 0)
+        Is = dr.select(spj.has_spec, ORIENT * closed_sum(cov.Ts, cov.Ps, sp.R, d), 0)
         cd += dr.select(valid, rad * Id, 0)
         cs += dr.select(valid, rad * Is, 0)
         # the weight for R: the covered value, plus a share by size where Monte Carlo sees more

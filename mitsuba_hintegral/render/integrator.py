@@ -279,9 +279,9 @@ def define():
                 # (the lights are meshes, so there is always an occluder tree)
                 occ = plan["occluders"]
                 ob = dict(occ.device, n_nodes=dr.opaque(mi.UInt32, occ.n_nodes))
-                cfg = exact_shadows.ExactConfig(scene, ob, sb, exact_shadows.light_groups(edges),
+                cfg = exact_shadows.ExactConfig(scene, ob, sb, exact_shadows.light_groups(edges, sb),
                                                 self.shadow_samples, tol, method,
-                                                bool(occ.uncounted))
+                                                bool(occ.uncounted), edges["log_budget"])
                 acc += exact_shadows.exact_correction(cfg, sampler, si, dataclasses.replace(sp, n=n))
             elif sb is not None:  # --- Shadows: minus the occluded part of the chosen light ------
                 cfg = shadows.ShadowConfig(self.shadows, scene, sb, self.shadow_samples)

@@ -129,8 +129,25 @@ def _hits(o, dirs, tmax, tris):
     return hit
 
 
-def visible_reference(p, N, R, n, kd, ks, rad, light_tris, occluder_tris, M=400):
-    """int_P g V (RGB) at p by an M x M midpoint rule on each light triangle."""
+def _sphere_hits(o, dirs, spheres):
+    """Per direction: whether the segment o + t d, 0 < t < 1, meets one of the (centre, radius)
+    ``spheres``."""
+    hit = np.zeros(len(dirs), dtype=bool)
+    for c, r in spheres:
+        oc = o - np.asarray(c, float)
+        a = np.einsum("ij,ij->i", dirs, dirs)
+        b = dirs @ oc
+        disc = b * b - a * (oc @ oc - r * r)
+        ok = disc > 0
+        sq = np.sqrt(np.where(ok, disc, 0))
+        t0, t1 = (-b - sq) / a, (-b + sq) / a
+        hit |= ok & (t1 > 0) & (t0 < 1)
+    return hit
+
+
+def visible_reference(p, N, R, n, kd, ks, rad, light_tris, occluder_tris, M=400, spheres=()):
+    """int_P g V (RGB) at p by an M x M midpoint rule on each light triangle; V from the
+    triangles ``occluder_tris`` and the (centre, radius) ``spheres``."""
     total = np.zeros(3)
     g1, g2 = np.meshgrid((np.arange(M) + 0.5) / M, (np.arange(M) + 0.5) / M)
     u, v = g1.ravel(), g2.ravel()
@@ -150,7 +167,7 @@ def visible_reference(p, N, R, n, kd, ks, rad, light_tris, occluder_tris, M=400)
         cn = w @ N
         gd = np.maximum(cn, 0) / math.pi
         gs = np.where(cn >= 0, (n + 1) / (2 * math.pi) * np.maximum(w @ R, 0) ** n, 0)
-        vis = ~_hits(p, d, 1.0, occluder_tris)
+        vis = ~(_hits(p, d, 1.0, occluder_tris) | _sphere_hits(p, d, spheres))
         total += rad * (kd * np.sum(gd * vis * dw) + ks * np.sum(gs * vis * dw))
     return total
 

@@ -238,25 +238,24 @@ def test_negative_controls_fail(clean, control, hook):
 # ------------------------------------------------------------------------------------------------
 
 def _mean_over_calls(scene, P, N, calls):
-    vals = np.array([ev.renderer_values(scene, P, N, seed=s) for s in range(calls)])
+    """Mean and standard error of ``calls`` independent evaluations at each point (one
+    ``sample()`` call over the points repeated: each lane has its own random stream)."""
+    k = len(P)
+    vals = ev.renderer_values(scene, np.tile(P, (calls, 1)), np.tile(N, (calls, 1)), seed=3)
+    vals = vals.reshape(calls, k, 3)
     return vals.mean(0), vals.std(0, ddof=1) / np.sqrt(calls)
 
 
 @pytest.mark.parametrize("name", ["overlap", "u_block"])
 def test_shadowed_value_where_layers_overlap(clean, name):
-    """Where two counted layers overlap, U - I_cov + R (mean of 64 calls of 4 light samples) is
+    """Where two counted layers overlap, U - I_cov + R (mean of 256 calls of 4 light samples) is
     the shadowed value of a midpoint rule with true visibility, within 4 standard errors plus the
     rule's error."""
     scene = _scene(OCCLUDERS[name], samples=4)
-    P, N = _points(scene, 12, seed=7)
-    tris, _, meshes = _geometry(scene)
-    occ_tris = np.concatenate([Pm[Fm] for Pm, Fm, _ in meshes])
-    ref = np.array([ev.visible_reference(p, n, n, EXP, KD, KS, RAD, tris, occ_tris, M=300)
-                    for p, n in zip(P, N)])
-    mean, se = _mean_over_calls(scene, P, N, 64)
-    assert np.all(np.abs(mean - ref) <= 4 * se + 3e-3 * ref.max())
-    # and R was needed somewhere: some point has noise
-    assert se.max() > 0
+    P, N = _points(scene, 8, seed=7)
+    _, _, meshes = _geometry(scene)
+    se = _check_mean(scene, P, N, np.concatenate([Pm[Fm] for Pm, Fm, _ in meshes]))
+    assert se.max() > 0                  # R was needed at some point (two layers there)
 
 
 def test_no_shadow_noise_without_overlaps(clean, control):
@@ -277,12 +276,13 @@ def test_no_shadow_noise_without_overlaps(clean, control):
 #  Fallbacks
 # ------------------------------------------------------------------------------------------------
 
-def _check_mean(scene, P, N, occ_tris, calls=64):
+def _check_mean(scene, P, N, occ_tris, calls=256, spheres=()):
     tris, _, _ = _geometry(scene)
-    ref = np.array([ev.visible_reference(p, n, n, EXP, KD, KS, RAD, tris, occ_tris, M=300)
-                    for p, n in zip(P, N)])
+    ref = np.array([ev.visible_reference(p, n, n, EXP, KD, KS, RAD, tris, occ_tris, M=200,
+                                         spheres=spheres) for p, n in zip(P, N)])
     mean, se = _mean_over_calls(scene, P, N, calls)
     assert np.all(np.abs(mean - ref) <= 4 * se + 3e-3 * ref.max())
+    return se
 
 
 def test_pierced_light_falls_back(clean):
@@ -291,7 +291,7 @@ def test_pierced_light_falls_back(clean):
     occ = {"occ": {"type": "cube", "to_world": T().translate([0.3, 0.1, 2.0]).scale([0.15, 0.15, 0.4]),
                    "bsdf": {"type": "diffuse"}}}
     scene = _scene(occ, samples=4)
-    P, N = _points(scene, 10, seed=5)
+    P, N = _points(scene, 8, seed=5)
     integ = scene.integrator()
     ev.renderer_values(scene, P, N)
     assert integ._plan["occluders"].touching == [True]
@@ -300,12 +300,12 @@ def test_pierced_light_falls_back(clean):
 
 
 def test_analytic_sphere_is_left_to_monte_carlo(clean):
-    """A sphere (no mesh) occludes through R alone: the mean is the shadowed value of a fine
-    polygonal sphere."""
-    occ = {"occ": {"type": "sphere", "center": [0.1, 0.0, 1.0], "radius": 0.3, "bsdf": {"type": "diffuse"}}}
+    """A sphere (no mesh) occludes through R alone, beside a cube that the edge sums cover: the
+    mean is the shadowed value of the midpoint rule with the true sphere."""
+    occ = dict(OCCLUDERS["cube"])
+    occ["ball"] = {"type": "sphere", "center": [-0.3, 0.2, 1.2], "radius": 0.25, "bsdf": {"type": "diffuse"}}
     scene = _scene(occ, samples=4)
-    P, N = _points(scene, 10, seed=6)
-    ball = mi.load_dict({"type": "ply", "filename": os.path.join(MESHES, "icosphere5120.ply"),
-                         "to_world": T().translate([0.1, 0.0, 1.0]).scale(0.3)})
-    BP, BF = _arrays(ball)
-    _check_mean(scene, P, N, BP[BF])
+    P, N = _points(scene, 8, seed=6)
+    _, _, meshes = _geometry(scene)
+    _check_mean(scene, P, N, np.concatenate([Pm[Fm] for Pm, Fm, _ in meshes]),
+                spheres=[([-0.3, 0.2, 1.2], 0.25)])
