@@ -6,19 +6,31 @@ icosphere of 5120 faces)
 """
 import math
 import os
+import struct
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
-def write_ply(path, vertices, faces):
-    lines = ["ply", "format ascii 1.0", f"element vertex {len(vertices)}",
+def write_ply(path, vertices, faces, binary=False):
+    """An ASCII (or, with ``binary``, little-endian binary) PLY file, written to a temporary
+    file and renamed."""
+    fmt = "binary_little_endian" if binary else "ascii"
+    lines = ["ply", f"format {fmt} 1.0", f"element vertex {len(vertices)}",
              "property float x", "property float y", "property float z",
              f"element face {len(faces)}", "property list uchar int vertex_indices", "end_header"]
-    lines += [" ".join(f"{c:.7g}" for c in v) for v in vertices]
-    lines += [f"{len(f)} " + " ".join(str(i) for i in f) for f in faces]
     tmp = path + ".tmp"
-    with open(tmp, "w") as fh:
-        fh.write("\n".join(lines) + "\n")
+    if binary:
+        with open(tmp, "wb") as fh:
+            fh.write(("\n".join(lines) + "\n").encode("ascii"))
+            for v in vertices:
+                fh.write(struct.pack("<3f", *v))
+            for f in faces:
+                fh.write(struct.pack(f"<B{len(f)}i", len(f), *f))
+    else:
+        lines += [" ".join(f"{c:.7g}" for c in v) for v in vertices]
+        lines += [f"{len(f)} " + " ".join(str(i) for i in f) for f in faces]
+        with open(tmp, "w") as fh:
+            fh.write("\n".join(lines) + "\n")
     os.replace(tmp, path)
 
 
@@ -122,5 +134,5 @@ if __name__ == "__main__":
     write_ply(os.path.join(HERE, "meshes", "lshape.ply"), *lshape())
     write_ply(os.path.join(HERE, "meshes", "star_hole_plate.ply"), *star_hole_plate())
     write_ply(os.path.join(HERE, "meshes", "u_block.ply"), *u_block())
-    write_ply(os.path.join(HERE, "meshes", "icosphere5120.ply"), *icosphere(4))
+    write_ply(os.path.join(HERE, "meshes", "icosphere5120.ply"), *icosphere(4), binary=True)
     print("wrote scenes/meshes/{star,lshape,star_hole_plate,u_block,icosphere5120}.ply")

@@ -184,7 +184,9 @@ def count_layers(cfg, x, ray, g, active):
     hits = mi.UInt32(0)
     go = mi.Bool(active)
     while dr.hint(go, label="hintegral_exact_layers", exclude=[cfg]):
-        pi = cfg.scene.ray_intersect_preliminary(mi.Ray3f(o, d, maxt), active=go)
+        seg = mi.Ray3f(o, d)
+        seg.maxt = maxt        # (Ray3f(o, d, x) would take x as the time)
+        pi = cfg.scene.ray_intersect_preliminary(seg, active=go)
         hit = go & pi.is_valid()
         sid = dr.reinterpret_array(mi.UInt32, pi.shape)
         known = hit & (sid < dr.width(ob["face_offset"]))

@@ -66,6 +66,11 @@ OCCLUDERS = {
                         "bsdf": {"type": "diffuse"}},
                 "occ2": {"type": "rectangle", "to_world": T().translate([0.3, 0.2, 1.4]).rotate([0, 1, 0], 20).scale(0.35),
                          "bsdf": {"type": "diffuse"}}},
+    # an occluder and, beyond the light, a ceiling that must not count
+    "beyond": {"occ": {"type": "cube", "to_world": T().translate([0.1, 0.0, 0.9]).rotate([1, 1, 0], 30).scale(0.3),
+                       "bsdf": {"type": "diffuse"}},
+               "ceiling": {"type": "rectangle", "to_world": T().translate([0.0, 0.0, 2.6]).rotate([1, 0, 0], 180).scale(2.0),
+                           "bsdf": {"type": "diffuse"}}},
 }
 
 
@@ -202,7 +207,7 @@ def test_tree_holds_every_edge():
 # ------------------------------------------------------------------------------------------------
 
 CASES = [("cube", False, False), ("u_block", False, True), ("plate", False, False),
-         ("overlap", False, False), ("cube", True, False)]
+         ("overlap", False, False), ("cube", True, False), ("beyond", False, False)]
 
 
 @pytest.mark.parametrize("name,star,on_occ", CASES,

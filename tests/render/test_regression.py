@@ -28,14 +28,15 @@ REFS = paths.REFERENCES
 # Scenes with occluders: shadow samples per sample() call for their analytic render (its own
 # noise must be small against the reference's for the bias test to mean anything).
 OCCLUDED = {"ball_over_floor": 16, "box_two_lights": 16, "coloured_lights": 16,
-            "light_hides_light": 16, "shelf": 16, "star_slot": 16, "metal_ball": 16}
+            "light_hides_light": 16, "shelf": 16, "star_slot": 16, "metal_ball": 16,
+            "plate_hole": 16, "u_block": 16, "mesh_ball": 16}
 
 
 def names():
     return [os.path.splitext(os.path.basename(s))[0] for s in SCENES]
 
 
-def analytic(scene_path, resolution, shadows="residual"):
+def analytic(scene_path, resolution, shadows="residual", spp=256):
     """The analytic render, its pixel footprints integrated by a stratified 16 x 16 sampler (so
     its own antialiasing error is well below the reference's noise); its variance estimate (from
     the samples as if independent) over-estimates that error, which keeps the z-test fair. With
@@ -43,7 +44,7 @@ def analytic(scene_path, resolution, shadows="residual"):
     name = os.path.splitext(os.path.basename(scene_path))[0]
     scene = reference.load_scene(scene_path, resolution=resolution, params={"sampler": "stratified"})
     integ = {"type": "hintegral", "shadows": shadows, "shadow_samples": OCCLUDED.get(name, 1)}
-    return reference.render(scene, integrator=integ, spp=256, variance=True)
+    return reference.render(scene, integrator=integ, spp=spp, variance=True)
 
 
 

@@ -29,18 +29,18 @@ def _render(path, shadows, res=32):
 
 
 def test_every_scene_is_classified():
-    assert len(UNOCCLUDED) == 9 and len(OCCLUDED) == 7
+    assert len(UNOCCLUDED) == 9 and len(OCCLUDED) == 10
     assert set(OCCLUDED) <= set(names())
 
 
 @pytest.mark.parametrize("path", UNOCCLUDED, ids=[os.path.basename(p) for p in UNOCCLUDED])
 def test_unoccluded_variance_equals_none(clean, path):
-    """Default (residual) and ratio renders against shadows="none": per-pixel variance within
+    """Default (residual), ratio and exact renders against shadows="none": per-pixel variance within
     10 % (here in fact equal, since no sample is ever occluded), and the same image up to float32
     rounding (the modes compile to different kernels, whose fused multiply-adds may differ by an
     ulp: measured differences ~3e-8 relative, flaky between runs)."""
     none = _render(path, "none")
-    for mode in ("residual", "ratio"):
+    for mode in ("residual", "ratio", "exact"):
         img = _render(path, mode)
         assert np.all(np.abs(img.variance - none.variance) <= 0.1 * none.variance + 1e-12), mode
         np.testing.assert_allclose(img.mean, none.mean, rtol=1e-6, atol=0, err_msg=mode)
