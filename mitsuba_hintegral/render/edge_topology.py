@@ -120,7 +120,7 @@ class LightPlan:
     first edge), ``r0``, ``r1``, ``r2`` (reference triangle), ``uv`` (centroid in it), ``sign``
     (+-1: the normal's side against cross(P[r1] - P[r0], P[r2] - P[r0])), ``fan`` (fan ratio),
     and per group ``glight``; ``shadow`` (per light triangle of each group, for the shadow term:
-    ``t0``, ``t1``, ``t2`` vertex indices, ``tlight``, and per group ``first``, ``count``, plus
+    ``t0``, ``t1``, ``t2`` vertex indices, ``tlight``, and per group ``first``, ``count`` (its triangles), ``group_first``, ``group_end`` (its edges), plus
     ``gid`` per edge, and ``face_offset`` (by shape registry id: the start of its faces in
     ``face_group``, :data:`NO_GROUP` for shapes that are no light) and ``face_group`` (each
     light face's group)) when ``with_triangles``.
@@ -190,7 +190,9 @@ class LightPlan:
                                count=U(counts),
                                gid=U(np.concatenate([[0], np.cumsum(self.last_host)[:-1]])),
                                face_offset=U(offset),
-                               face_group=U(np.concatenate(face_group + [[NO_GROUP]])))
+                               face_group=U(np.concatenate(face_group + [[NO_GROUP]])),
+                               group_first=U(np.concatenate([[0], ends[:-1] + 1])),
+                               group_end=U(ends + 1))
             self.max_count = int(counts.max())
         dr.eval(d)
         self.device = d

@@ -30,8 +30,12 @@ by its covered value (the edge sums' I_cov), plus, where Monte Carlo must see mo
 occluder touches, a lane whose ray counts disagree, a scene with shapes that are no mesh), a
 share by its size, so the estimate stays unbiased everywhere.
 
-Differentiable with respect to k_d and k_s (the edge sums and R are linear in them); the covered
-part's dependence on n, the radiance and the geometry is held fixed (docs/design.md §8.4).
+Derivatives: exact with respect to k_d and k_s (the edge sums and R are linear in them); with
+respect to n and the lights' radiance, those of the residual estimator (:mod:`.shadows`, whose
+correction has the same expectation as -I_cov + R: the integrator adds its derivative, not its
+value, in differentiated renders), so exactly what ``residual`` gives; the covered part's
+dependence on the geometry (the occluders', the lights' own) is held fixed, as in ``residual``
+(docs/design.md §8.4).
 """
 import math
 from dataclasses import dataclass
@@ -114,21 +118,32 @@ def _frame(nf):
     return t1, dr.cross(nf, t1)
 
 
+@dr.syntax
+def _outline_box(q, first, end):
+    """Per group (lanes): the bounding box (x_min, y_min, x_max, y_max) of its edges' plane
+    coordinates ``q`` (packed rows a.x, a.y, b.x, b.y), one loop over its edges."""
+    k = mi.UInt32(first)
+    lo = mi.Point2f(math.inf, math.inf)
+    hi = mi.Point2f(-math.inf, -math.inf)
+    while k < end:
+        qq = _packets(q, k, 4)[0]
+        lo = dr.minimum(lo, mi.Point2f(qq[0], qq[1]))
+        hi = dr.maximum(hi, mi.Point2f(qq[0], qq[1]))
+        k += 1
+    return mi.Vector4f(lo.x, lo.y, hi.x, hi.y)
+
+
 def light_groups(edges, sb):
-    """Per light group (device arrays, detached, no host reads): its first edge and one past its
-    last, front normal ``nf``, reference point ``C``, bounding radius ``rho``, plane frame ``t1``,
-    ``t2`` and the bounding box of its outline in that frame (``box``: x_min, y_min, x_max,
-    y_max); per edge its ends ``a``, ``b`` and their plane coordinates as one packed row of 4
-    floats (``q``: a.x, a.y, b.x, b.y; read by one packet gather). From the edge buffer
-    ``edges`` and its shadow buffers ``sb`` (each edge's group)."""
-    import numpy as np
+    """Per light group (device arrays, detached): its first edge and one past its last
+    (``first``, ``end``, made on the host with the light plan: ``sb["group_first"]``,
+    ``sb["group_end"]``), front normal ``nf``, reference point ``C``, bounding radius ``rho``,
+    plane frame ``t1``, ``t2`` and the bounding box of its outline in that frame (``box``: x_min,
+    y_min, x_max, y_max); per edge its ends ``a``, ``b`` and their plane coordinates as one packed
+    row of 4 floats (``q``: a.x, a.y, b.x, b.y; read by one packet gather). From the edge buffer
+    ``edges`` and its shadow buffers ``sb``; device operations only (so a frozen function can
+    record them)."""
     from .edge_topology import _interleave
-    last = edges["last_host"]
-    ends = np.flatnonzero(last) + 1
-    firsts = np.concatenate([[0], ends[:-1]])
-    U = lambda x: mi.UInt32(np.asarray(x, dtype=np.uint32))
-    f = U(firsts)
-    G = len(ends)
+    f, e = sb["group_first"], sb["group_end"]
     with dr.suspend_grad():
         C = dr.gather(mi.Vector3f, dr.detach(edges["center"] + edges["center_lo"]), f)
         nf = dr.gather(mi.Vector3f, dr.detach(edges["normal"]), f)
@@ -140,13 +155,10 @@ def light_groups(edges, sb):
         qa = mi.Point2f(dr.dot(a - Ce, t1e), dr.dot(a - Ce, t2e))
         qb = mi.Point2f(dr.dot(b - Ce, t1e), dr.dot(b - Ce, t2e))
         q = _interleave([qa.x, qa.y, qb.x, qb.y])
-        box = [dr.full(mi.Float, v, G) for v in (math.inf, math.inf, -math.inf, -math.inf)]
-        for k, (v, op) in enumerate(((qa.x, dr.ReduceOp.Min), (qa.y, dr.ReduceOp.Min),
-                                     (qa.x, dr.ReduceOp.Max), (qa.y, dr.ReduceOp.Max))):
-            dr.scatter_reduce(op, box[k], v, gid)
-    lg = dict(first=f, end=U(ends), C=C, nf=nf, rho=rho, t1=t1, t2=t2, a=a, b=b, q=q,
-              box=mi.Vector4f(*box), G=G)
-    dr.eval(lg["C"], lg["nf"], lg["rho"], t1, t2, a, b, q, lg["box"])
+        box = _outline_box(q, f, e)
+    lg = dict(first=f, end=e, C=C, nf=nf, rho=rho, t1=t1, t2=t2, a=a, b=b, q=q, box=box,
+              G=sb["groups"])
+    dr.eval(lg["C"], lg["nf"], lg["rho"], t1, t2, a, b, q, box)
     return lg
 
 
@@ -323,7 +335,8 @@ def _node_test(ob, i, sp, pl, eps):
     dc = dr.dot(pn, pl.C) - pd
     one_side = flat & (((dp >= -eps) & (dc - pl.rho >= 0)) | ((dp <= eps) & (dc + pl.rho <= 0)))
     overlap = in_cone & ~beyond & ~one_side
-    # facing bounds: n_f . (x - a_e) within vn cos(gamma -+ theta) +- r
+    # facing bounds: s_f = n_f . (x - c) + n_f . (c - p_f), the first within vn cos(gamma -+
+    # theta) (n_f in the node's normal cone), the second within [e_min, e_max]
     axis = dr.gather(mi.Vector3f, ob["axis"], i)
     ct = dr.gather(mi.Float, ob["cos_cone"], i)
     st = dr.safe_sqrt(1 - ct * ct)
@@ -332,8 +345,8 @@ def _node_test(ob, i, sp, pl, eps):
     cos_minus = dr.select(cg >= ct, 1.0, cg * ct + sg * st)          # cos(max(0, gamma - theta))
     cos_plus = dr.select(cg * ct - sg * st <= -1, -1.0, cg * ct - sg * st)
     cos_plus = dr.select((ct <= -1) | (cg <= -ct), -1.0, cos_plus)   # gamma + theta >= pi
-    all_back = vn * cos_minus + r < -eps
-    all_front = vn * cos_plus - r > eps
+    all_back = vn * cos_minus + dr.gather(mi.Float, ob["e_max"], i) < -eps
+    all_front = vn * cos_plus + dr.gather(mi.Float, ob["e_min"], i) > eps
     skip = dr.gather(mi.Bool, ob["skip"], i) & (ct > -1) & (all_back | all_front)
     leaf = dr.gather(mi.UInt32, ob["count"], i) > 0
     return overlap, skip, leaf

@@ -268,9 +268,12 @@ def define():
             # (with the specular cull, it also keeps whether the chosen group's specular part was
             # kept: group._spec_kept)
             exact = sb is not None and self.shadows == "exact"
+            # a differentiated exact render takes the derivatives of its covered part with
+            # respect to n and the radiance from the residual estimator (exact_shadows docstring)
+            exact_ad = exact and dr.grad_enabled(n, edges["group_radiance"])
             res = (shadows.reservoir_init(sampler.next_1d(shade),
                                           spec_flag=edges["cull"] and edges["spec_cull"])
-                   if sb is not None and not exact else None)
+                   if sb is not None and (not exact or exact_ad) else None)
 
             # --- Sum over the light edges (one symbolic loop over a flat edge buffer) ------------
             sp = ShadingPoint(x, N, R, n1, kd, ks, has_spec, shade)
@@ -283,6 +286,12 @@ def define():
                                                 self.shadow_samples, tol, method,
                                                 bool(occ.uncounted), edges["log_budget"])
                 acc += exact_shadows.exact_correction(cfg, sampler, si, dataclasses.replace(sp, n=n))
+                if exact_ad:
+                    rcfg = shadows.ShadowConfig("residual", scene, sb, self.shadow_samples)
+                    corr = shadows.shadow_correction(
+                        rcfg, sampler, si, dataclasses.replace(sp, n=n, kd=dr.detach(kd),
+                                                               ks=dr.detach(ks)), res)
+                    acc += corr - dr.detach(corr)
             elif sb is not None:  # --- Shadows: minus the occluded part of the chosen light ------
                 cfg = shadows.ShadowConfig(self.shadows, scene, sb, self.shadow_samples)
                 acc += shadows.shadow_correction(cfg, sampler, si, dataclasses.replace(sp, n=n), res)

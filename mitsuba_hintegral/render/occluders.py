@@ -113,13 +113,15 @@ def _normal_cone(normals):
     return axis, c
 
 
-def build_tree(A, B, face_n, face_d, rec_faces, consistent, leaf=LEAF):
+def build_tree(A, B, face_n, face_d, rec_faces, consistent, leaf=LEAF, face_p=None):
     """A bounding-volume tree over edges with ends ``A``, ``B`` (m x 3), in depth-first order.
 
-    ``face_n``, ``face_d``: every face's unit normal and plane offset; ``rec_faces``: per record
+    ``face_n``, ``face_d``: every face's unit normal and plane offset (n_f . p for its points p);
+    ``rec_faces``: per record
     its faces (m x 2, NO_FACE for none); ``consistent``: per record, whether it is a pair of
     opposite orientation. Returns (order of the records, node arrays dict): ``center``,
-    ``radius``, ``axis``, ``cos_cone``, ``skip_ok`` (all records consistent), ``flat`` with
+    ``radius``, ``axis``, ``cos_cone``, ``e_min``, ``e_max`` (the range of n_f . (c - p_f) over
+    its faces: their sides s_f(x) = n_f . (x - c) + that), ``skip_ok`` (all records consistent), ``flat`` with
     ``plane_n``, ``plane_d`` (all its faces in one plane), ``escape`` (the node after its
     subtree), ``start``, ``count`` (its records in the new order; count 0 for inner nodes)."""
     mid = 0.5 * (A + B)
@@ -136,8 +138,11 @@ def build_tree(A, B, face_n, face_d, rec_faces, consistent, leaf=LEAF):
         ns = face_n[fs]
         axis, cc = _normal_cone(ns)
         flat = bool(cc > 1 - 1e-9 and np.ptp(face_d[fs]) <= 1e-7 * max(1.0, float(np.abs(face_d[fs]).max())))
+        # the faces' plane offsets from the centre, n_f . (c - p_f): s_f(x) = n_f . (x - c) + that
+        e = (face_n[fs] @ c - face_d[fs]) if len(fs) else np.zeros(1)
         me = len(nodes)
         nodes.append(dict(center=c, radius=r, axis=axis, cos_cone=cc,
+                          e_min=float(e.min()) - 1e-6 * r, e_max=float(e.max()) + 1e-6 * r,
                           skip_ok=bool(consistent[ids].all()), flat=flat,
                           plane_n=axis if flat else np.zeros(3), plane_d=float(face_d[fs].mean()) if flat else 0.0,
                           start=0, count=0, escape=0))
@@ -337,6 +342,7 @@ class OccluderPlan:
                  fp=V(FP), fn=V(FN), fgroup=U(FG), fclosed=_owned(mi.Bool, FC),
                  center=V(nodes["center"]), radius=Fl(nodes["radius"]), axis=V(nodes["axis"]),
                  cos_cone=Fl(nodes["cos_cone"]), skip=_owned(mi.Bool, nodes["skip_ok"]),
+                 e_min=Fl(nodes["e_min"]), e_max=Fl(nodes["e_max"]),
                  flat=_owned(mi.Bool, nodes["flat"]), plane_n=V(nodes["plane_n"]),
                  plane_d=Fl(nodes["plane_d"]), escape=U(nodes["escape"]), start=U(nodes["start"]),
                  count=U(nodes["count"]), face_offset=U(offset),

@@ -125,7 +125,8 @@ def shadow_buffers(plan, edges):
         dr.eval(p0, p1, p2)
     return dict(p0=p0, p1=p1, p2=p2, first=sd["first"], count=sd["count"],
                 radiance=edges["group_radiance"], gid=sd["gid"], max_count=plan.max_count,
-                face_offset=sd["face_offset"], face_group=sd["face_group"])
+                face_offset=sd["face_offset"], face_group=sd["face_group"],
+                group_first=sd["group_first"], group_end=sd["group_end"], groups=plan.G)
 
 
 def hit_group(pi, sb, active):

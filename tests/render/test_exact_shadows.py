@@ -314,3 +314,114 @@ def test_analytic_sphere_is_left_to_monte_carlo(clean):
     _, _, meshes = _geometry(scene)
     _check_mean(scene, P, N, np.concatenate([Pm[Fm] for Pm, Fm, _ in meshes]),
                 spheres=[([-0.3, 0.2, 1.2], 0.25)])
+
+
+# ------------------------------------------------------------------------------------------------
+#  Derivatives (Mitsuba's API, against central differences of exact renders)
+# ------------------------------------------------------------------------------------------------
+
+def _grad_scene(shadows="exact"):
+    d = {"type": "scene", "integrator": {"type": "hintegral", "shadows": shadows, "hide_emitters": True},
+         "sensor": {"type": "perspective", "fov": 45,
+                    "to_world": T().look_at(origin=[0, -2.5, 3.5], target=[0, 0, 0], up=[0, 0, 1]),
+                    "film": {"type": "hdrfilm", "width": 24, "height": 24, "rfilter": {"type": "box"}},
+                    "sampler": {"type": "independent", "sample_count": 1}},
+         "floor": _floor(), "light": _light()}
+    d.update(OCCLUDERS["cube"])
+    return mi.load_dict(d)
+
+
+def _image_derivative(scene, key, mode, h, seed_grads=(3,)):
+    """(AD, central difference) of sum(img) along params[key] (scaled by 1 + theta), one pair
+    per gradient seed: the AD render's pixel samples are those of the seed ``seed_grad``, so the
+    differences are taken with that seed (lists when there are several seeds)."""
+    params = mi.traverse(scene)
+    x0 = type(params[key])(params[key])
+    theta = mi.Float(0.0)
+    dr.enable_grad(theta)
+    ads = []
+    for sg in seed_grads:       # (a propagation consumes the graph: set the parameter each time)
+        params[key] = x0 * (1 + theta)
+        params.update()
+        img = mi.render(scene, params, seed=sg + 1000, seed_grad=sg)
+        if mode == "reverse":
+            dr.backward(dr.sum(img.array))
+            ads.append(float(dr.grad(theta)[0]))
+        else:
+            dr.forward(theta)
+            ads.append(float(dr.sum(dr.grad(img).array)[0]))
+    dr.disable_grad(theta)
+    fds = []
+    for sg in seed_grads:
+        vals = []
+        for s in (1, -1):
+            params[key] = x0 * (1 + s * h)
+            params.update()
+            vals.append(float(np.sum(np.asarray(mi.render(scene, params, seed=sg), dtype=np.float64))))
+        fds.append((vals[0] - vals[1]) / (2 * h))
+    params[key] = x0
+    params.update()
+    return (ads[0], fds[0]) if len(ads) == 1 else (np.array(ads), np.array(fds))
+
+
+@pytest.mark.parametrize("mode", ["reverse", "forward"])
+@pytest.mark.parametrize("what", ["floor.bsdf.diffuse_reflectance.value", "floor.bsdf.specular_reflectance.value"])
+def test_material_derivatives_through_exact_shadows(clean, what, mode):
+    """d(image)/d(k_d), d/d(k_s) of an exact render with a shadowing cube equal central
+    differences (the covered part and R are linear in them: exact derivatives)."""
+    scene = _grad_scene()
+    ad, fd = _image_derivative(scene, what, mode, h=0.05)
+    assert abs(ad - fd) <= 2e-3 * abs(fd), (ad, fd)
+
+
+@pytest.mark.parametrize("what", ["light.emitter.radiance", "floor.bsdf.exponent"])
+def test_radiance_and_exponent_derivatives_through_exact_shadows(clean, what):
+    """d(image)/d(radiance), d/d(exponent) of an exact render: U's exactly, the covered part's by
+    the residual estimator's derivative (unbiased, with its sampling fixed). The mean over 8
+    gradient seeds equals central differences of the exact (noise-free here) image at the same
+    pixel samples within 4 standard errors + 2e-3."""
+    scene = _grad_scene()
+    ads, fds = _image_derivative(scene, what, "forward", h=0.02, seed_grads=range(10, 18))
+    diff = ads - fds
+    mean, se = float(np.mean(diff)), float(np.std(diff, ddof=1) / np.sqrt(len(diff)))
+    assert abs(mean) <= 4 * se + 2e-3 * abs(np.mean(fds)), (mean, se, np.mean(fds))
+
+
+def test_light_geometry_derivative_as_residual(clean):
+    """d(image)/d(light position) with shadows="exact" is residual's (both differentiate U; the
+    shadow term's sampling and light corners are held fixed): equal to float rounding."""
+    out = {}
+    for mode in ("exact", "residual"):
+        scene = _grad_scene(mode)
+        params = mi.traverse(scene)
+        key = "light.to_world"
+        x0 = mi.AffineTransform4f(params[key])
+        theta = mi.Float(0.0)
+        dr.enable_grad(theta)
+        params[key] = mi.AffineTransform4f().translate(mi.Vector3f(0.3 * theta, 0.1 * theta, 0)) @ x0
+        params.update()
+        img = mi.render(scene, params, seed=2, seed_grad=3)
+        dr.forward(theta)
+        out[mode] = np.asarray(dr.grad(img), dtype=np.float64)
+    assert np.abs(out["exact"]).max() > 0
+    np.testing.assert_allclose(out["exact"], out["residual"], rtol=1e-4, atol=1e-6 * np.abs(out["exact"]).max())
+
+
+def test_frozen_exact_render_replays(clean):
+    """A render with shadows="exact" recorded by dr.freeze replays to the same image (the
+    occluder tree and the light groups' arrays are made outside the frozen function)."""
+    scene = _grad_scene()
+    plain = np.asarray(mi.render(scene, seed=3))
+
+    @dr.freeze
+    def frozen(scene, seed):
+        return mi.render(scene, seed=seed)
+
+    for _ in range(3):
+        img = np.asarray(frozen(scene, mi.UInt32(3)))
+    np.testing.assert_array_equal(img, plain)
+
+
+def test_bad_parameters_are_clear_errors():
+    with pytest.raises(Exception, match="'shadows' must be one of residual, ratio, none, exact"):
+        mi.load_dict({"type": "hintegral", "shadows": "exactly"})
