@@ -1,11 +1,11 @@
 """Entry point of ``make bench``: the kernel and render benchmarks, and results/SUMMARY.md.
 
-    python benchmarks/run.py [--quick] [--only kernel|render|shadow|sampler|lights]
+    python benchmarks/run.py [--quick] [--only kernel|render|shadow|sampler|lights|exact]
 
-Writes ``benchmarks/results/{kernel,render,shadow,sampler,lights}.json``, ``kernel_error.png``, ``render_rmse.png`` and
+Writes ``benchmarks/results/{kernel,render,shadow,sampler,lights,exact}.json``, ``kernel_error.png``, ``render_rmse.png`` and
 ``SUMMARY.md`` (a Markdown section for the README, built from whichever JSON files exist, so
 ``--only`` refreshes one half and keeps the other). See the docstrings of ``kernel_bench.py`` and
-``render_bench.py`` / ``shadow_bench.py`` for what is measured and how.
+``render_bench.py`` / ``shadow_bench.py`` / ``exact_bench.py`` for what is measured and how.
 """
 import argparse
 import os
@@ -16,14 +16,15 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _util  # noqa: E402
 
 
-def summary(kernel, render, command, seconds, shadow=None, sampler=None, lights=None):
+def summary(kernel, render, command, seconds, shadow=None, sampler=None, lights=None, exact=None):
     """SUMMARY.md from the result dicts (any may be None)."""
+    import exact_bench
     import kernel_bench
     import lights_bench
     import render_bench
     import sampler_bench
     import shadow_bench
-    m = (kernel or render or shadow or sampler or lights)["machine"]
+    m = (kernel or render or shadow or sampler or lights or exact)["machine"]
     lines = ["## Benchmarks", "",
              f"Machine: {m['cpu']}, {m['cores']} cores (Dr.Jit {m['drjit']} LLVM backend, "
              f"{m['drjit_threads']} threads), Mitsuba {m['mitsuba']}, variant `{m['variant']}`, numpy "
@@ -31,7 +32,7 @@ def summary(kernel, render, command, seconds, shadow=None, sampler=None, lights=
              f"shared with other jobs (load average {m['load_avg_at_start']:.1f} at start): kernel times "
              "are the minimum over repetitions, and comparisons are between rows of one run.", ""]
     runs = [("kernel", kernel), ("render", render), ("sampler", sampler), ("shadow", shadow),
-            ("lights", lights)]
+            ("lights", lights), ("exact", exact)]
     lines += ["| part | date | load average at start | CPU, cores, Dr.Jit threads |", "|---|---|---:|---|"]
     for name, r in runs:
         if r:
@@ -55,6 +56,8 @@ def summary(kernel, render, command, seconds, shadow=None, sampler=None, lights=
         lines += [shadow_bench.markdown(shadow), ""]
     if lights:
         lines += [lights_bench.markdown(lights), ""]
+    if exact:
+        lines += [exact_bench.markdown(exact), ""]
     steps = _util.read_json(os.path.join(_util.RESULTS, "steps.json"))
     if steps:   # (written by make bench-steps)
         import steps_bench
@@ -65,11 +68,11 @@ def summary(kernel, render, command, seconds, shadow=None, sampler=None, lights=
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short run (fewer lanes, spp, repetitions)")
-    ap.add_argument("--only", choices=("kernel", "render", "shadow", "sampler", "lights"),
+    ap.add_argument("--only", choices=("kernel", "render", "shadow", "sampler", "lights", "exact"),
                     help="run one benchmark only")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
-    kernel = render = shadow = sampler = lights = None
+    kernel = render = shadow = sampler = lights = exact = None
     if args.only in (None, "kernel"):
         import kernel_bench
         kernel = kernel_bench.run(quick=args.quick)
@@ -93,6 +96,10 @@ def main(argv=None):
         import lights_bench
         lights = lights_bench.run(quick=args.quick)
         print(f"lights benchmark: {lights['seconds']:.0f} s", flush=True)
+    if args.only in (None, "exact"):
+        import exact_bench
+        exact = exact_bench.run(quick=args.quick)
+        print(f"exact-shadow benchmark: {exact['seconds']:.0f} s", flush=True)
     kernel = kernel or _util.read_json(os.path.join(_util.RESULTS, "kernel.json"))
     render = render or _util.read_json(os.path.join(_util.RESULTS, "render.json"))
     command = "python benchmarks/run.py" + "".join(
@@ -100,7 +107,9 @@ def main(argv=None):
     shadow = shadow or _util.read_json(os.path.join(_util.RESULTS, "shadow.json"))
     sampler = sampler or _util.read_json(os.path.join(_util.RESULTS, "sampler.json"))
     lights = lights or _util.read_json(os.path.join(_util.RESULTS, "lights.json"))
-    text = summary(kernel, render, command, time.perf_counter() - t0, shadow, sampler, lights)
+    exact = exact or _util.read_json(os.path.join(_util.RESULTS, "exact.json"))
+    text = summary(kernel, render, command, time.perf_counter() - t0, shadow, sampler, lights,
+                   exact)
     _util.write_text(os.path.join(_util.RESULTS, "SUMMARY.md"), text)
     print(text)
 
