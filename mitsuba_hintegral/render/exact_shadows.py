@@ -47,6 +47,7 @@ from . import group_bounds
 from .arcs import clipped_edge_terms, closed_sum, horizon_center
 from .edge_topology import NO_GROUP
 from .jit import _packets
+from ..kernel._jit import array4_t
 from .lanes import ShadingPoint
 from .shadows import PHI, INV_PI, LightChoice, _frac, sample_light
 from .spherical_sampling import cosine_power_pdf
@@ -176,6 +177,13 @@ def _side(ob, f, x, g, eps, active):
     p = dr.gather(mi.Vector3f, ob["fp"], f, ok)
     ok &= dr.gather(mi.UInt32, ob["fgroup"], f, ok) != g
     v = dr.dot(n, x - p)
+    return dr.select(ok & (v > eps), 1.0, dr.select(ok & (v < -eps), -1.0, 0.0))
+
+
+def _plane_side(pk, x, eps, ok):
+    """s in {-1, 0, +1}: the side of the plane n . y = d (packet (n, d)) that x lies on, 0 in
+    the dead zone and where not ``ok``."""
+    v = pk[0] * x.x + pk[1] * x.y + pk[2] * x.z - pk[3]
     return dr.select(ok & (v > eps), 1.0, dr.select(ok & (v < -eps), -1.0, 0.0))
 
 
@@ -310,13 +318,17 @@ def _edge_cover(cfg, sp, pl, c0, ca, cb, m, cov, active):
 
 
 def _node_test(ob, i, sp, pl, eps):
-    """(overlap, facing_skip, leaf) of tree node i for light group ``pl``: whether its bounding
+    """(overlap, facing_skip, leaf, start, count, escape) of tree node i for light group ``pl``
+    (the last three: its records and the node after its subtree): whether its bounding
     sphere meets the cone from x around the light's bounding sphere short of the light's plane
     (and a flat node is crossed by some segment to the light), and whether all its faces face x
     or all face away (no record of it has m != 0)."""
     x = sp.x
-    c = dr.gather(mi.Vector3f, ob["center"], i)
-    r = dr.gather(mi.Float, ob["radius"], i)
+    # one packed row per node (occluders.OccluderPlan._packed_nodes)
+    A4 = array4_t(mi.Float)
+    sph, cone, pln, fb, ix = (dr.gather(A4, ob["node"], 5 * i + j) for j in range(5))
+    c = mi.Point3f(sph[0], sph[1], sph[2])
+    r = sph[3]
     v = c - x
     vn = dr.norm(v)
     u = pl.C - x
@@ -328,28 +340,28 @@ def _node_test(ob, i, sp, pl, eps):
     cos_b = dr.dot(v, u) / dr.maximum(vn * un, 1e-30)
     in_cone = (vn <= r) | (un <= pl.rho) | (cos_b >= ca * cd - sa * sd)
     beyond = dr.dot(pl.nf, c - pl.C) < -r
-    flat = dr.gather(mi.Bool, ob["flat"], i)
-    pn = dr.gather(mi.Vector3f, ob["plane_n"], i)
-    pd = dr.gather(mi.Float, ob["plane_d"], i)
+    flat = (fb[2] == 2) | (fb[2] == 3)
+    pn = mi.Vector3f(pln[0], pln[1], pln[2])
+    pd = pln[3]
     dp = dr.dot(pn, x) - pd
     dc = dr.dot(pn, pl.C) - pd
     one_side = flat & (((dp >= -eps) & (dc - pl.rho >= 0)) | ((dp <= eps) & (dc + pl.rho <= 0)))
     overlap = in_cone & ~beyond & ~one_side
     # facing bounds: s_f = n_f . (x - c) + n_f . (c - p_f), the first within vn cos(gamma -+
     # theta) (n_f in the node's normal cone), the second within [e_min, e_max]
-    axis = dr.gather(mi.Vector3f, ob["axis"], i)
-    ct = dr.gather(mi.Float, ob["cos_cone"], i)
+    axis = mi.Vector3f(cone[0], cone[1], cone[2])
+    ct = cone[3]
     st = dr.safe_sqrt(1 - ct * ct)
     cg = dr.dot(axis, -v) / dr.maximum(vn, 1e-30)
     sg = dr.safe_sqrt(1 - cg * cg)
     cos_minus = dr.select(cg >= ct, 1.0, cg * ct + sg * st)          # cos(max(0, gamma - theta))
     cos_plus = dr.select(cg * ct - sg * st <= -1, -1.0, cg * ct - sg * st)
     cos_plus = dr.select((ct <= -1) | (cg <= -ct), -1.0, cos_plus)   # gamma + theta >= pi
-    all_back = vn * cos_minus + dr.gather(mi.Float, ob["e_max"], i) < -eps
-    all_front = vn * cos_plus + dr.gather(mi.Float, ob["e_min"], i) > eps
-    skip = dr.gather(mi.Bool, ob["skip"], i) & (ct > -1) & (all_back | all_front)
-    leaf = dr.gather(mi.UInt32, ob["count"], i) > 0
-    return overlap, skip, leaf
+    all_back = vn * cos_minus + fb[1] < -eps
+    all_front = vn * cos_plus + fb[0] > eps
+    skip = ((fb[2] == 1) | (fb[2] == 3)) & (ct > -1) & (all_back | all_front)
+    start, count, escape = mi.UInt32(ix[0]), mi.UInt32(fb[3]), mi.UInt32(ix[1])
+    return overlap, skip, count > 0, start, count, escape
 
 
 @dr.syntax
@@ -363,28 +375,31 @@ def _cover_group(cfg, sp, pl, c0, active):
     i = mi.UInt32(0)
     n_nodes = ob["n_nodes"]
     keep = mi.Bool(not CONTROL["drop_silhouettes"])
+    A4 = array4_t(mi.Float)
     while dr.hint(active & (i < n_nodes), label="hintegral_exact_tree", exclude=[cfg]):
-        overlap, skip, leaf = _node_test(ob, i, sp, pl, eps)
+        overlap, skip, leaf, start, count, escape = _node_test(ob, i, sp, pl, eps)
         cov = Cover(cov.Td, cov.Ts, cov.Ps, cov.any | (overlap & (leaf | skip)))
         visit = overlap & leaf & ~skip & keep
         if dr.hint(visit, exclude=[cfg]):
-            k = dr.gather(mi.UInt32, ob["start"], i)
-            kend = k + dr.gather(mi.UInt32, ob["count"], i)
+            k = mi.UInt32(start)
+            kend = start + count
             while dr.hint(k < kend, label="hintegral_exact_records", exclude=[cfg]):
-                f1 = dr.gather(mi.UInt32, ob["f1"], k)
-                f2 = dr.gather(mi.UInt32, ob["f2"], k)
-                s1 = _side(ob, f1, x, pl.g, eps, True)
-                s2 = _side(ob, f2, x, pl.g, eps, True)
-                o1 = dr.gather(mi.Float, ob["o1"], k)
-                o2 = dr.gather(mi.Float, ob["o2"], k)
-                closed = dr.gather(mi.Bool, ob["closed"], k)
+                # one packed row per record (occluders.OccluderPlan._packed_records)
+                p1, p2, oc = (dr.gather(A4, ob["rec"], 5 * k + j) for j in range(3))
+                gf = mi.Float(pl.g)
+                s1 = _plane_side(p1, x, eps, oc[2] != gf)
+                s2 = _plane_side(p2, x, eps, oc[3] != gf)
+                closed = dr.abs(oc[0]) > 1.5
+                o1 = dr.select(closed, 0.5, 1.0) * oc[0]
+                o2 = dr.select(closed, 0.5, 1.0) * oc[1]
                 m = dr.select(closed, dr.select(s1 > 0, o1, 0.0) + dr.select(s2 > 0, o2, 0.0),
                               o1 * s1 + o2 * s2)
                 if dr.hint(m != 0, exclude=[cfg]):
-                    cov = _edge_cover(cfg, sp, pl, c0, dr.gather(mi.Vector3f, ob["a"], k),
-                                      dr.gather(mi.Vector3f, ob["b"], k), m, cov, m != 0)
+                    e1, e2 = (dr.gather(A4, ob["rec"], 5 * k + j, m != 0) for j in (3, 4))
+                    cov = _edge_cover(cfg, sp, pl, c0, mi.Point3f(e1[0], e1[1], e1[2]),
+                                      mi.Point3f(e1[3], e2[0], e2[1]), m, cov, m != 0)
                 k += 1
-        i = dr.select(overlap & ~leaf & ~skip, i + 1, dr.gather(mi.UInt32, ob["escape"], i))
+        i = dr.select(overlap & ~leaf & ~skip, i + 1, escape)
     return cov
 
 

@@ -33,6 +33,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from ..errors import SceneError
 from . import polygons
 from .edge_topology import NO_GROUP, _registry_id
 from .jit import _owned
@@ -42,6 +43,10 @@ LEAF = 16
 
 #: No face (an edge record's missing second face).
 NO_FACE = 0xFFFFFFFF
+
+
+#: Floats per packed edge record (:meth:`OccluderPlan._packed_records`).
+REC_ROW = 20
 
 
 def weld(P, F, rel=1e-7):
@@ -339,6 +344,8 @@ class OccluderPlan:
         offset = np.full(max(max(_registry_id(s) for s in scene.shapes()) + 1, 2), NO_GROUP, dtype=np.int64)
         offset[ids] = offsets
         d = dict(a=V(A), b=V(B), f1=U(F1), f2=U(F2), o1=Fl(O1), o2=Fl(O2), closed=_owned(mi.Bool, CL),
+                 rec=Fl(self._packed_records(A, B, F1, O1, F2, O2, CL, FN, FD, FG)),
+                 node=Fl(self._packed_nodes(nodes)),
                  fp=V(FP), fn=V(FN), fgroup=U(FG), fclosed=_owned(mi.Bool, FC),
                  center=V(nodes["center"]), radius=Fl(nodes["radius"]), axis=V(nodes["axis"]),
                  cos_cone=Fl(nodes["cos_cone"]), skip=_owned(mi.Bool, nodes["skip_ok"]),
@@ -350,6 +357,46 @@ class OccluderPlan:
         dr.eval(d)
         self.n_nodes = len(nodes["count"])
         self.device = d
+
+    @staticmethod
+    def _packed_records(A, B, F1, O1, F2, O2, CL, FN, FD, FG):
+        """The records as rows of 20 floats, read by 4-float packet gathers (:data:`REC_ROW`):
+        face 1's plane (n, d = n . p), face 2's, (o1 c, o2 c, g1, g2) with c = 2 for a closed
+        mesh's record and 1 for an open one's, g the face's light group (-1 for none), then the
+        edge's ends a, b (zeros pad the row). A missing face has n = 0, d = 0 (it counts nowhere)."""
+        def plane(F):
+            has = F != NO_FACE
+            k = np.where(has, F, 0)
+            n = np.where(has[:, None], FN[k], 0.0)
+            dd = np.where(has, FD[k], 0.0)
+            g = np.where(has & (FG[k] != NO_GROUP), FG[k], -1).astype(np.float64)
+            return n, dd, g
+        n1, d1, g1 = plane(F1)
+        n2, d2, g2 = plane(F2)
+        c = np.where(CL, 2.0, 1.0)
+        z = np.zeros(len(A))
+        rows = np.column_stack([n1, d1, n2, d2, O1 * c, O2 * c, g1, g2, A, B, z, z])
+        assert rows.shape[1] == REC_ROW
+        return rows.ravel()
+
+    @staticmethod
+    def _packed_nodes(nodes):
+        """The tree's nodes as rows of 20 floats, read by 4-float packet gathers: (center,
+        radius), (normal-cone axis, its cosine), (flat plane n, d), (e_min, e_max, flags,
+        record count), (first record, escape, 0, 0); flags = skip_ok + 2 flat. Indices are
+        exact in a Float below 2^24 (checked)."""
+        k = len(nodes["count"])
+        top = max(int(np.max(nodes["start"] + nodes["count"])), int(np.max(nodes["escape"])), k)
+        if top >= 1 << 24:
+            raise SceneError(f"hintegral: shadows='exact' takes at most 2^24 occluder edges "
+                             f"(this scene has {top})")
+        flags = np.asarray(nodes["skip_ok"], np.float64) + 2.0 * np.asarray(nodes["flat"], np.float64)
+        z = np.zeros(k)
+        rows = np.column_stack([nodes["center"], nodes["radius"], nodes["axis"], nodes["cos_cone"],
+                                nodes["plane_n"], nodes["plane_d"], nodes["e_min"], nodes["e_max"],
+                                flags, nodes["count"], nodes["start"], nodes["escape"], z, z])
+        assert rows.shape[1] == 20
+        return rows.ravel()
 
     @staticmethod
     def _triangles(scene):
