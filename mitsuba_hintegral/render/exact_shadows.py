@@ -317,12 +317,29 @@ def _edge_cover(cfg, sp, pl, c0, ca, cb, m, cov, active):
     return cov
 
 
-def _node_test(ob, i, sp, pl, eps):
+def _pyramid(pl, x):
+    """The inward unit normals of the four side planes of the pyramid from x over the light's
+    outline box (its corners in 3-D from the plane frame): every segment from x to the light
+    lies inside it (x in front of the light)."""
+    b = pl.box
+    corner = lambda u, v: pl.t1 * u + pl.t2 * v + (pl.C - x)
+    Q = [corner(b.x, b.y), corner(b.z, b.y), corner(b.z, b.w), corner(b.x, b.w)]
+    mid = corner(0.5 * (b.x + b.z), 0.5 * (b.y + b.w))
+    out = []
+    for k in range(4):
+        n = dr.cross(Q[k], Q[(k + 1) % 4])
+        n = dr.select(dr.dot(n, mid) < 0, -n, n)
+        out.append(n / dr.maximum(dr.norm(n), 1e-30))
+    return out
+
+
+def _node_test(ob, i, sp, pl, pyr, eps):
     """(overlap, facing_skip, leaf, start, count, escape) of tree node i for light group ``pl``
     (the last three: its records and the node after its subtree): whether its bounding
-    sphere meets the cone from x around the light's bounding sphere short of the light's plane
-    (and a flat node is crossed by some segment to the light), and whether all its faces face x
-    or all face away (no record of it has m != 0)."""
+    sphere meets the cone from x around the light's bounding sphere and the pyramid ``pyr``
+    (:func:`_pyramid`) short of the light's plane (and a flat node is crossed by some segment
+    to the light), and whether all its faces face x or all face away (no record of it has
+    m != 0)."""
     x = sp.x
     # one packed row per node (occluders.OccluderPlan._packed_nodes)
     A4 = array4_t(mi.Float)
@@ -339,6 +356,9 @@ def _node_test(ob, i, sp, pl, eps):
     cd = dr.safe_sqrt(1 - sd * sd)
     cos_b = dr.dot(v, u) / dr.maximum(vn * un, 1e-30)
     in_cone = (vn <= r) | (un <= pl.rho) | (cos_b >= ca * cd - sa * sd)
+    slack = -(r + 1e-5 * (vn + r))
+    for n in pyr:
+        in_cone &= dr.dot(n, v) >= slack
     beyond = dr.dot(pl.nf, c - pl.C) < -r
     flat = (fb[2] == 2) | (fb[2] == 3)
     pn = mi.Vector3f(pln[0], pln[1], pln[2])
@@ -376,8 +396,9 @@ def _cover_group(cfg, sp, pl, c0, active):
     n_nodes = ob["n_nodes"]
     keep = mi.Bool(not CONTROL["drop_silhouettes"])
     A4 = array4_t(mi.Float)
+    pyr = _pyramid(pl, x)
     while dr.hint(active & (i < n_nodes), label="hintegral_exact_tree", exclude=[cfg]):
-        overlap, skip, leaf, start, count, escape = _node_test(ob, i, sp, pl, eps)
+        overlap, skip, leaf, start, count, escape = _node_test(ob, i, sp, pl, pyr, eps)
         cov = Cover(cov.Td, cov.Ts, cov.Ps, cov.any | (overlap & (leaf | skip)))
         visit = overlap & leaf & ~skip & keep
         if dr.hint(visit, exclude=[cfg]):

@@ -118,8 +118,11 @@ def _normal_cone(normals):
     return axis, c
 
 
-def build_tree(A, B, face_n, face_d, rec_faces, consistent, leaf=LEAF, face_p=None):
+def build_tree(A, B, face_n, face_d, rec_faces, consistent, leaf=LEAF, face_p=None, mesh=None):
     """A bounding-volume tree over edges with ends ``A``, ``B`` (m x 3), in depth-first order.
+    With ``mesh`` (per record, its mesh's index) the top of the tree separates the meshes (a
+    node holds edges of one mesh or whole meshes: a large floor's edges never share a node with a
+    small ball's, whose bounding sphere would become the floor's).
 
     ``face_n``, ``face_d``: every face's unit normal and plane offset (n_f . p for its points p);
     ``rec_faces``: per record
@@ -151,7 +154,15 @@ def build_tree(A, B, face_n, face_d, rec_faces, consistent, leaf=LEAF, face_p=No
                           skip_ok=bool(consistent[ids].all()), flat=flat,
                           plane_n=axis if flat else np.zeros(3), plane_d=float(face_d[fs].mean()) if flat else 0.0,
                           start=0, count=0, escape=0))
-        if len(ids) <= leaf:
+        meshes = np.unique(mesh[ids]) if mesh is not None else ()
+        if len(meshes) > 1:
+            # whole meshes to each side, the cut nearest half the records
+            srt = ids[np.argsort(mesh[ids], kind="stable")]
+            cuts = np.flatnonzero(np.diff(mesh[srt])) + 1
+            h = int(cuts[np.argmin(np.abs(cuts - len(srt) / 2))])
+            node(srt[:h])
+            node(srt[h:])
+        elif len(ids) <= leaf:
             nodes[me]["start"], nodes[me]["count"] = len(order), len(ids)
             order.extend(ids.tolist())
         else:
@@ -291,7 +302,7 @@ class OccluderPlan:
         light_of = {id(s): j for j, s in enumerate(lights)}
         face_groups = light_plan.face_group_host
         fp, fn, fd, fgroup, fclosed = [], [], [], [], []
-        recs = []                       # (a, b, f1, o1, f2, o2, closed, consistent)
+        recs = []                       # (a, b, f1, o1, f2, o2, closed, consistent, mesh)
         ids, offsets = [], []
         self.meshes, self.uncounted = [], []
         nface = 0
@@ -318,7 +329,8 @@ class OccluderPlan:
             g1 = nface + keep[f1] if len(f1) else f1
             g2 = np.where(f2 == NO_FACE, NO_FACE, nface + keep[np.where(f2 == NO_FACE, 0, f2)]) if len(f2) else f2
             cons = (f2 != NO_FACE) & (o1 + o2 == 0)
-            recs.append((Pw[ia], Pw[ib], g1, o1, g2, o2, np.full(len(ia), closed), cons))
+            recs.append((Pw[ia], Pw[ib], g1, o1, g2, o2, np.full(len(ia), closed), cons,
+                         np.full(len(ia), len(recs))))
             ids.append(_registry_id(shape))
             offsets.append(nface)
             nface += len(F)
@@ -328,10 +340,10 @@ class OccluderPlan:
         self.device = None
         if self.records == 0:
             return
-        A, B, F1, O1, F2, O2, CL, CO = (np.concatenate([r[k] for r in recs]) for k in range(8))
+        A, B, F1, O1, F2, O2, CL, CO, MI = (np.concatenate([r[k] for r in recs]) for k in range(9))
         FP, FN, FD = np.concatenate(fp), np.concatenate(fn), np.concatenate(fd)
         FG, FC = np.concatenate(fgroup), np.concatenate(fclosed)
-        order, nodes = build_tree(A, B, FN, FD, np.stack([F1, F2], 1), CO)
+        order, nodes = build_tree(A, B, FN, FD, np.stack([F1, F2], 1), CO, mesh=MI)
         A, B, F1, O1, F2, O2, CL = (x[order] for x in (A, B, F1, O1, F2, O2, CL))
         # which light groups an occluder touches (every face, the group's own excepted)
         tris = self._triangles(scene)

@@ -179,8 +179,10 @@ def test_closed_or_open_on_welded_vertices(clean):
     assert not _closed(P, extra)
 
 
-def test_tree_holds_every_edge():
-    """Every record is in exactly one leaf; every node's sphere holds its records' ends."""
+@pytest.mark.parametrize("split_meshes", [False, True])
+def test_tree_holds_every_edge(split_meshes):
+    """Every record is in exactly one leaf; every node's sphere holds its records' ends; with
+    mesh indices, no leaf holds edges of two meshes."""
     V, Fv = [], []
     rng = np.random.default_rng(0)
     P = rng.normal(size=(300, 3))
@@ -190,9 +192,14 @@ def test_tree_holds_every_edge():
     fn = np.cross(P[F[:, 1]] - P[F[:, 0]], P[F[:, 2]] - P[F[:, 0]])
     fn /= np.linalg.norm(fn, axis=1)[:, None]
     fd = np.einsum("ij,ij->i", fn, P[F[:, 0]])
+    mesh = rng.integers(0, 5, len(ia)) if split_meshes else None
     order, nodes = occluders.build_tree(P[ia], P[ib], fn, fd, np.stack([f1, f2], 1),
-                                        (f2 != occluders.NO_FACE) & (o1 + o2 == 0), leaf=8)
+                                        (f2 != occluders.NO_FACE) & (o1 + o2 == 0), leaf=8, mesh=mesh)
     assert sorted(order.tolist()) == list(range(len(ia)))
+    if split_meshes:
+        for j in np.flatnonzero(nodes["count"]):
+            ids = order[nodes["start"][j]:nodes["start"][j] + nodes["count"][j]]
+            assert len(np.unique(mesh[ids])) == 1
     A, B = P[ia][order], P[ib][order]
     for i in range(len(nodes["count"])):
         lo, hi = i, nodes["escape"][i]
