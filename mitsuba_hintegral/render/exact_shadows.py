@@ -22,13 +22,18 @@ visits the nodes whose bounding sphere meets the cone from x around the light's 
 short of its plane, and skips nodes whose faces all face x or all face away (no silhouette) and
 flat nodes that no segment to the light crosses.
 
+A ``sphere`` (uniformly scaled) counts as the regular polygon inscribed in its silhouette circle
+seen from x (:class:`Proxy`: in the edge sums as counted edges, in D along every ray), so the
+sliver between circle and polygon is all R sees of it; other shapes that are no mesh are left to
+R whole.
+
 R is estimated with light samples as :mod:`.shadows` draws them (solid-angle sampling of the
 chosen light's triangles), D counted along each shadow ray by the same rule: a sample's value is
 g (D - B) / p, B = 1 where the ray is blocked. It is exactly 0 wherever the ray crosses at most
 one counted layer and nothing uncounted: such pixels carry no shadow noise. The light is chosen
 by its covered value (the edge sums' I_cov), plus, where Monte Carlo must see more (a light an
-occluder touches, a lane whose ray counts disagree, a scene with shapes that are no mesh), a
-share by its size, so the estimate stays unbiased everywhere.
+occluder touches, a lane whose ray counts disagree, a sphere's sliver, a scene with shapes that
+are neither mesh nor sphere), a share by its size, so the estimate stays unbiased everywhere.
 
 Derivatives: exact with respect to k_d and k_s (the edge sums and R are linear in them); with
 respect to n and the lights' radiance, those of the residual estimator (:mod:`.shadows`, whose
@@ -54,6 +59,10 @@ from .spherical_sampling import cosine_power_pdf
 
 #: Hits a layer-counting ray follows at most (a lane that needs more falls back to Monte Carlo).
 MAX_LAYERS = 32
+
+#: Sides of the polygon inscribed in a sphere's silhouette circle that stands in for the sphere
+#: in D (the sliver between the circle and the polygon, 0.64 % of its area, is left to R).
+PROXY_SIDES = 32
 
 #: The light's boundary winds negatively in the edge terms' sense seen from its front: the sign
 #: that turns the sums of covered edges into the covered integral (checked by the tests).
@@ -201,6 +210,9 @@ def count_layers(cfg, x, ray, g, active):
     length = dr.norm(ray.d)
     o, d = mi.Point3f(ray.o), mi.Vector3f(ray.d / dr.maximum(length, 1e-30))
     maxt = mi.Float(ray.maxt * length)
+    inside = mi.Bool(False)
+    if dr.hint(ob["n_sph"] > 0, mode="scalar"):
+        D, inside = _proxy_crossings(cfg, x, o, d, maxt, active)
     hits = mi.UInt32(0)
     go = mi.Bool(active)
     while dr.hint(go, label="hintegral_exact_layers", exclude=[cfg]):
@@ -224,7 +236,106 @@ def count_layers(cfg, x, ray, g, active):
         maxt = maxt - step
         hits += 1
         go = hit & (maxt > 0) & (hits < MAX_LAYERS)
-    return D, blocked, active & (bal == 0) & (hits < MAX_LAYERS)
+    return D, blocked, active & (bal == 0) & (hits < MAX_LAYERS) & ~inside
+
+
+@dataclass
+class Proxy:
+    """Sphere s seen from the lanes x: the regular :data:`PROXY_SIDES`-gon inscribed in its
+    silhouette circle (center ``p``, radius ``rc``, frame ``e1``, ``e2`` with e1 x e2 towards x:
+    it winds as a face of a closed mesh that faces x), ``c``, ``r`` the sphere, ``use`` where it
+    counts in D (not where x lies on the sphere: the sphere is then all below x's horizon),
+    ``inside`` where x lies inside it (the lane falls back)."""
+    p: object
+    rc: object
+    e1: object
+    e2: object
+    c: object
+    r: object
+    use: object
+    inside: object
+
+    def vertex(self, k):
+        """Corner k (k = 0 ... PROXY_SIDES; the last is the first again)."""
+        phi = mi.Float(k) * (2 * math.pi / PROXY_SIDES)
+        sn, cs = dr.sincos(phi)
+        return self.p + self.rc * (cs * self.e1 + sn * self.e2)
+
+    def holds(self, q):
+        """Whether the point q of the polygon's plane lies inside the polygon."""
+        a, b = dr.dot(q - self.p, self.e1), dr.dot(q - self.p, self.e2)
+        step = 2 * math.pi / PROXY_SIDES
+        mid = (dr.floor(dr.atan2(b, a) / step) + 0.5) * step
+        sn, cs = dr.sincos(mid)
+        return a * cs + b * sn <= self.rc * math.cos(math.pi / PROXY_SIDES)
+
+
+def _proxy(ob, s, x):
+    """The :class:`Proxy` of sphere s (a row of ``ob["sph"]``) at the lanes x."""
+    row = dr.gather(array4_t(mi.Float), ob["sph"], s)
+    c, r = mi.Point3f(row[0], row[1], row[2]), row[3]
+    v = c - x
+    dist = dr.norm(v)
+    vh = v / dr.maximum(dist, 1e-30)
+    tol = 1e-4 * r + 1e-5 * (1 + dr.max(dr.abs(x)))
+    inside = dist < r - tol
+    use = (r > 0) & (dist > r + tol)
+    q = r / dr.maximum(dist, 1e-30)
+    e1, e2 = mi.coordinate_system(-vh)
+    return Proxy(c - vh * (r * q), r * dr.safe_sqrt(1 - q * q), e1, e2, c, r, use, inside)
+
+
+@dr.syntax
+def _proxy_crossings(cfg, x, o, d, maxt, active):
+    """The sphere proxies the segment o -> o + maxt d (unit d) crosses, seen from x, and whether
+    x lies inside a sphere."""
+    ob = cfg.ob
+    D = mi.Float(0)
+    inside = mi.Bool(False)
+    s = mi.UInt32(0)
+    while dr.hint(active & (s < ob["n_sph"]), label="hintegral_exact_proxy_rays", exclude=[cfg]):
+        px = _proxy(ob, s, x)
+        n = dr.cross(px.e1, px.e2)
+        dn = dr.dot(n, d)
+        t = dr.dot(n, px.p - o) / dr.select(dn != 0, dn, 1)
+        hit = px.use & (dn != 0) & (t > 0) & (t < maxt)
+        D += dr.select(hit & px.holds(dr.fma(d, t, o)), 1.0, 0.0)
+        inside |= px.inside
+        s += 1
+    return D, inside
+
+
+@dr.syntax
+def _proxy_cover(cfg, sp, pl, c0, cone, pyr, cov, active):
+    """The sphere proxies' part of light group ``pl``'s Cover: their edges as counted edges
+    (m = 1) where a sphere meets the pyramid from x over the light and lies wholly in front of
+    the light's plane. Returns (cov, near, bad): near where some sphere meets the pyramid (the
+    slivers make R non-zero: Monte Carlo gets a share), bad where such a sphere reaches the
+    light's plane or holds x (the lane falls back for this light)."""
+    ob = cfg.ob
+    x = sp.x
+    near = mi.Bool(False)
+    bad = mi.Bool(False)
+    s = mi.UInt32(0)
+    while dr.hint(active & (s < ob["n_sph"]), label="hintegral_exact_proxies", exclude=[cfg]):
+        px = _proxy(ob, s, x)
+        h = dr.dot(pl.nf, px.c - pl.C)
+        meets = _sphere_in_cone(px.c, px.r, x, cone) & (h > -px.r)
+        for n in pyr:
+            meets &= dr.dot(n, px.c - x) >= -px.r * (1 + 1e-5)
+        meets &= px.use | px.inside
+        wrong = meets & (px.inside | (h < px.r))
+        near |= meets
+        bad |= wrong
+        ok = meets & ~wrong
+        if dr.hint(ok, exclude=[cfg]):
+            k = mi.UInt32(0)
+            while dr.hint(k < PROXY_SIDES, label="hintegral_exact_proxy_edges", exclude=[cfg]):
+                cov = _edge_cover(cfg, sp, pl, c0, px.vertex(k), px.vertex(k + 1), mi.Float(1), cov, ok)
+                k += 1
+            cov = Cover(cov.Td, cov.Ts, cov.Ps, cov.any | ok)
+        s += 1
+    return cov, near, bad
 
 
 def _E(sp, c0, u, v, active, cfg):
@@ -315,6 +426,26 @@ def _edge_cover(cfg, sp, pl, c0, ca, cb, m, cov, active):
         t_c, s_c, p_c = _E(sp, c0, c - x, d - x, go & (w != 0), cfg)
         cov = Cover(cov.Td + m * w * t_c, cov.Ts + m * w * s_c, cov.Ps + m * w * p_c, cov.any)
     return cov
+
+
+def _light_cone(pl, x):
+    """(axis u = C - x, |u|, sin, cos of the half-angle): the cone from x around the light
+    group's bounding sphere."""
+    u = pl.C - x
+    un = dr.norm(u)
+    sa = dr.minimum(pl.rho / dr.maximum(un, 1e-30), 1)
+    return u, un, sa, dr.safe_sqrt(1 - sa * sa)
+
+
+def _sphere_in_cone(c, r, x, cone):
+    """Whether the sphere (c, r) meets the cone from x (:func:`_light_cone`) or holds x."""
+    u, un, sa, ca = cone
+    v = c - x
+    vn = dr.norm(v)
+    sd = dr.minimum(r / dr.maximum(vn, 1e-30), 1)
+    cd = dr.safe_sqrt(1 - sd * sd)
+    cos_b = dr.dot(v, u) / dr.maximum(vn * un, 1e-30)
+    return (vn <= r) | (sa >= 1) | (cos_b >= ca * cd - sa * sd)
 
 
 def _pyramid(pl, x):
@@ -492,6 +623,10 @@ def covered(cfg, si, sp, u):
         spj = ShadingPoint(x, sp.N, sp.R, sp.n1, sp.kd, sp.ks, sp.has_spec & ~drop, sp.shade, sp.n)
         cov = _cover_group(cfg, spj, pl, c0, front)
         good = mi.Bool(front)
+        near = mi.Bool(False)
+        if dr.hint(cfg.ob["n_sph"] > 0, mode="scalar"):
+            cov, near, bad = _proxy_cover(cfg, spj, pl, c0, _light_cone(pl, x), _pyramid(pl, x), cov, front)
+            good &= ~bad
         if dr.hint(front & cov.any, exclude=[cfg]):
             cov, good = _vertex_cover(cfg, si, spj, pl, c0, cov, front & cov.any)
         rad = mi.Color3f(dr.gather(mi.Vector3f, sb["radiance"], gi))
@@ -505,7 +640,7 @@ def covered(cfg, si, sp, u):
         if dr.hint(cfg.uncounted, mode="scalar"):
             mc = front
         else:
-            mc = front & ~valid & cov.any
+            mc = front & ((~valid & cov.any) | near)
         dist2 = dr.squared_norm(pl.C - x)
         size = dr.mean(rad * (sp.kd + sp.ks)) * dr.minimum(pl.rho * pl.rho / dr.maximum(dist2, 1e-30), 1)
         w += dr.select(mc, size, 0)

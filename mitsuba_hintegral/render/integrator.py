@@ -281,7 +281,8 @@ def define():
             if exact:  # --- Exact shadows: minus the covered part of every light, plus R -------
                 # (the lights are meshes, so there is always an occluder tree)
                 occ = plan["occluders"]
-                ob = dict(occ.device, n_nodes=dr.opaque(mi.UInt32, occ.n_nodes))
+                ob = dict(occ.device, n_nodes=dr.opaque(mi.UInt32, occ.n_nodes),
+                          n_sph=len(occ.spheres))
                 cfg = exact_shadows.ExactConfig(scene, ob, sb, exact_shadows.light_groups(edges, sb),
                                                 self.shadow_samples, tol, method,
                                                 bool(occ.uncounted), edges["log_budget"])

@@ -276,25 +276,47 @@ def mesh_key(shape):
     return h.digest()
 
 
+def sphere_of(shape):
+    """(center, radius) of a ``sphere`` shape whose transform scales uniformly, else None (an
+    ellipsoid, or any other shape)."""
+    if shape.is_mesh() or shape.shape_type() != int(mi.ShapeType.Sphere):
+        return None
+    M = np.array(mi.traverse(shape)["to_world"].matrix, dtype=np.float64).reshape(4, 4)
+    L = M[:3, :3]
+    G = L.T @ L
+    r2 = float(np.trace(G) / 3)
+    if r2 <= 0 or np.abs(G - r2 * np.eye(3)).max() > 1e-6 * r2:
+        return None
+    return M[:3, 3].copy(), float(np.sqrt(r2))
+
+
 def scene_key(scene):
     """What an :class:`OccluderPlan` is made from: every shape's identity and, for meshes, its
-    geometry."""
-    return tuple((id(s), mesh_key(s) if s.is_mesh() else s.class_name()) for s in scene.shapes())
+    geometry, for spheres their center and radius."""
+    def key(s):
+        if s.is_mesh():
+            return mesh_key(s)
+        sph = sphere_of(s)
+        return s.class_name() if sph is None else (tuple(sph[0].tolist()), sph[1])
+    return tuple((id(s), key(s)) for s in scene.shapes())
 
 
 class OccluderPlan:
     """The occluders of ``scene`` for the light plan ``lights`` (an
     :class:`.edge_topology.LightPlan` made with triangles): module docstring.
 
-    Host attributes: ``meshes`` (per mesh: shape, closed, faces, records), ``uncounted`` (the
-    shapes that are no mesh: they occlude, but only Monte Carlo sees them), ``touching`` (per
+    Host attributes: ``meshes`` (per mesh: shape, closed, faces, records), ``spheres`` ((center,
+    radius) of every uniformly scaled ``sphere``: each lane counts the polygon inscribed in its
+    silhouette, :mod:`.exact_shadows`), ``uncounted`` (the other shapes that are no mesh: they
+    occlude, but only Monte Carlo sees them), ``touching`` (per
     light group: whether an occluder touches or pierces it), ``nodes``, ``records``. ``device``:
     Dr.Jit arrays, per record ``a``, ``b``, ``f1``, ``f2``, ``o1``, ``o2``, ``closed``; per face
     ``fp`` (a point), ``fn`` (unit normal), ``fgroup`` (its light group or NO_GROUP), ``fclosed``;
     per node ``center``, ``radius``, ``axis``, ``cos_cone``, ``skip``, ``flat``, ``plane_n``,
     ``plane_d``, ``escape``, ``start``, ``count``; ``face_offset`` by shape registry id (the
     start of its faces, NO_GROUP for shapes that are no counted mesh); per light group
-    ``exact_ok`` (1: not touched); and ``n_nodes``, ``max_hits``."""
+    ``exact_ok`` (1: not touched); ``rec`` and ``node``, the records and nodes as packed rows;
+    ``sph``, the spheres as rows (c, r) (one zero row for none); and ``n_nodes``."""
 
     def __init__(self, scene, light_plan, key=None):
         self.key = key
@@ -304,11 +326,12 @@ class OccluderPlan:
         fp, fn, fd, fgroup, fclosed = [], [], [], [], []
         recs = []                       # (a, b, f1, o1, f2, o2, closed, consistent, mesh)
         ids, offsets = [], []
-        self.meshes, self.uncounted = [], []
+        self.meshes, self.uncounted, self.spheres = [], [], []
         nface = 0
         for shape in scene.shapes():
             if not shape.is_mesh():
-                self.uncounted.append(shape)
+                sph = sphere_of(shape)
+                (self.uncounted if sph is None else self.spheres).append(shape if sph is None else sph)
                 continue
             P, F, _ = polygons.mesh_arrays(shape)
             Pw, Fw, keep = weld(P, F)
@@ -365,7 +388,8 @@ class OccluderPlan:
                  flat=_owned(mi.Bool, nodes["flat"]), plane_n=V(nodes["plane_n"]),
                  plane_d=Fl(nodes["plane_d"]), escape=U(nodes["escape"]), start=U(nodes["start"]),
                  count=U(nodes["count"]), face_offset=U(offset),
-                 exact_ok=Fl([0.0 if t else 1.0 for t in self.touching]))
+                 exact_ok=Fl([0.0 if t else 1.0 for t in self.touching]),
+                 sph=Fl(np.array([[*c, r] for c, r in self.spheres] or [[0.0, 0.0, 0.0, 0.0]]).ravel()))
         dr.eval(d)
         self.n_nodes = len(nodes["count"])
         self.device = d

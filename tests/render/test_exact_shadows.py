@@ -311,16 +311,47 @@ def test_pierced_light_falls_back(clean):
     _check_mean(scene, P, N, np.concatenate([Pm[Fm] for Pm, Fm, _ in meshes]))
 
 
-def test_analytic_sphere_is_left_to_monte_carlo(clean):
-    """A sphere (no mesh) occludes through R alone, beside a cube that the edge sums cover: the
-    mean is the shadowed value of the midpoint rule with the true sphere."""
-    occ = dict(OCCLUDERS["cube"])
-    occ["ball"] = {"type": "sphere", "center": [-0.3, 0.2, 1.2], "radius": 0.25, "bsdf": {"type": "diffuse"}}
+BALL = {"type": "sphere", "center": [-0.3, 0.2, 1.2], "radius": 0.25, "bsdf": {"type": "diffuse"}}
+
+
+def test_analytic_sphere_beside_a_mesh(clean):
+    """A sphere (its proxy polygon in the edge sums, the sliver to R) beside a cube: the mean is
+    the shadowed value of the midpoint rule with the true sphere."""
+    occ = dict(OCCLUDERS["cube"], ball=BALL)
     scene = _scene(occ, samples=4)
     P, N = _points(scene, 8, seed=6)
     _, _, meshes = _geometry(scene)
     _check_mean(scene, P, N, np.concatenate([Pm[Fm] for Pm, Fm, _ in meshes]),
-                spheres=[([-0.3, 0.2, 1.2], 0.25)])
+                spheres=[(BALL["center"], BALL["radius"])])
+
+
+def test_sphere_shadow_noise_against_residual(clean):
+    """Under a sphere alone, exact's mean is the midpoint rule's with the true sphere, and its
+    variance (the proxy's sliver only; measured 1.4 %) is at most a tenth of residual's, summed
+    over the points; with a 4-sided proxy (a sliver of 36 % of the circle) the bound fails."""
+    P, N = None, None
+    var = {}
+    for mode, sides in (("exact", 32), ("residual", 32), ("exact", 4)):
+        exact_shadows.PROXY_SIDES = sides
+        try:
+            scene = _scene({"ball": BALL}, mode=mode, samples=4)
+            if P is None:
+                P, N = _points(scene, 48, seed=5)
+            vals = ev.renderer_values(scene, np.tile(P, (64, 1)), np.tile(N, (64, 1)), seed=3)
+        finally:
+            exact_shadows.PROXY_SIDES = 32
+        vals = vals.reshape(64, len(P), 3)
+        var[(mode, sides)] = vals.var(0, ddof=1).sum()
+        if (mode, sides) == ("exact", 32):
+            tris, _, _ = _geometry(scene)
+            ref = np.array([ev.visible_reference(p, n, n, EXP, KD, KS, RAD, tris, np.zeros((0, 3, 3)),
+                                                 M=200, spheres=[(BALL["center"], BALL["radius"])])
+                            for p, n in zip(P, N)])
+            se = vals.std(0, ddof=1) / 8
+            assert np.all(np.abs(vals.mean(0) - ref) <= 4 * se + 3e-3 * ref.max())
+    assert var[("residual", 32)] > 0
+    assert var[("exact", 32)] <= 0.1 * var[("residual", 32)], var
+    assert var[("exact", 4)] > 0.1 * var[("residual", 32)], var
 
 
 # ------------------------------------------------------------------------------------------------
