@@ -3,6 +3,7 @@
 ::
 
     hintegral render SCENE.xml -o OUT.exr [--integrator hintegral|path|NAME] [--spp N]
+                     [--shadows residual|exact|ratio|none]
                      [--seed S] [--variant V] [--max-depth D] [--resolution WxH]
                      [--variance | --no-variance]
     hintegral reference SCENE.xml -o REF.exr --spp N [--seed S] [--spp-per-pass K]
@@ -141,6 +142,9 @@ def build_parser():
     scene_options(p, "hintegral")
     p.add_argument("--spp", type=_positive_int, default=None,
                    help="samples per pixel (default: the scene's sampler)")
+    p.add_argument("--shadows", choices=("residual", "exact", "ratio", "none"), default=None,
+                   help="the hintegral integrator's shadows parameter (default: the scene's, "
+                        "else residual)")
     p.add_argument("--variance", action=argparse.BooleanOptionalAction, default=None,
                    help="store per-pixel variance (renders in passes; needs a box filter). "
                         "Default: on for the analytic integrator where the film has a box "
@@ -252,7 +256,12 @@ def _cmd_render(args):
     _check_output(args.output)
     reference.set_variant(args.variant)
     variance = "auto" if args.variance is None else args.variance
-    image = reference.render(args.scene, integrator=args.integrator, spp=args.spp,
+    integrator = args.integrator
+    if args.shadows is not None:
+        if integrator != "hintegral":
+            raise UsageError(f"render: --shadows applies to --integrator hintegral, not {integrator!r}")
+        integrator = {"type": "hintegral", "shadows": args.shadows}
+    image = reference.render(args.scene, integrator=integrator, spp=args.spp,
                              seed=args.seed, max_depth=args.max_depth, variance=variance,
                              spp_per_pass=args.spp_per_pass, resolution=args.resolution,
                              params=dict(args.define) or None)

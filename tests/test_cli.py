@@ -13,6 +13,7 @@ from mitsuba_hintegral import cli, reference
 from mitsuba_hintegral.io import exrio
 
 from helpers import command
+from helpers.paths import ROOT
 from helpers.images import noisy_pair
 from helpers.paths import STOCK_SCENE
 
@@ -79,6 +80,15 @@ def test_cli_analytic_render_has_variance_by_default(tmp_path, capsys, clean):
         assert len(notes) == expect and all("treats A as exact" in n for n in notes), lines
 
 
+def test_cli_render_shadows(tmp_path, clean):
+    """--shadows sets the hintegral integrator's shadows parameter (recorded in the file)."""
+    out = tmp_path / "exact.exr"
+    scene = os.path.join(ROOT, "scenes", "ball_over_floor.xml")
+    assert cli.main(["render", scene, "-o", str(out), "--spp", "2", "--resolution", "16x16",
+                     "--shadows", "exact"]) == 0
+    assert exrio.read_exr(out)[1]["integrator"] == "hintegral(shadows=exact)"
+
+
 def test_cli_user_errors_are_one_line(tmp_path):
     bad_xml = tmp_path / "bad.xml"
     bad_xml.write_text("<scene version='3.0.0'><shape type='rectangle'>")
@@ -89,6 +99,9 @@ def test_cli_user_errors_are_one_line(tmp_path):
     command.assert_user_error(command.run("render", STOCK_SCENE, "-o", tmp_path / "x.exr",
                                 "--integrator", "path", "--max-depth", "-7"),
                            "max_depth")
+    command.assert_user_error(command.run("render", STOCK_SCENE, "-o", tmp_path / "x.exr",
+                                "--integrator", "path", "--shadows", "exact"),
+                           "--shadows applies to --integrator hintegral")
     assert not (tmp_path / "x.exr").exists()
 
 
