@@ -1,5 +1,5 @@
 """``shadows="exact"``: the covered part of every light by edge sums, Monte Carlo only where two
-counted layers overlap (docs/design.md §8.4).
+counted layers overlap (docs/design.md §8.6).
 
 For a shading point x and light group j (polygon P, integrand g of :func:`.shadows.integrand`),
 with D(w) the number of *counted* crossings of the segment from x towards P along w (faces of a
@@ -17,10 +17,11 @@ e = c_e -> d_e the counted edges with multiplicity m_e (:mod:`.occluders`) clipp
 between x and the light's plane, w(c) = 1 where c's projection from x lies inside P (a crossing
 number in P's plane), x their crossings with P's edges (s_x = +1 where the light edge enters the
 counted region), D(a) the counted crossings of the segment x -> a (one multi-hit ray,
-:func:`count_layers`). The candidates come from the occluder tree (:mod:`.occluders`): a lane
-visits the nodes whose bounding sphere meets the cone from x around the light's bounding sphere,
-short of its plane, and skips nodes whose faces all face x or all face away (no silhouette) and
-flat nodes that no segment to the light crosses.
+:func:`count_layers`). The candidates come from the occluder tree (:mod:`.occluders`, packed
+rows): a lane visits the nodes whose bounding sphere meets the cone from x around the light's
+bounding sphere and the pyramid from x over its outline box, short of its plane, and skips
+nodes whose faces all face x or all face away (no silhouette) and flat nodes that no segment to
+the light crosses.
 
 A ``sphere`` (uniformly scaled) counts as the regular polygon inscribed in its silhouette circle
 seen from x (:class:`Proxy`: in the edge sums as counted edges, in D along every ray), so the
@@ -40,7 +41,7 @@ respect to n and the lights' radiance, those of the residual estimator (:mod:`.s
 correction has the same expectation as -I_cov + R: the integrator adds its derivative, not its
 value, in differentiated renders), so exactly what ``residual`` gives; the covered part's
 dependence on the geometry (the occluders', the lights' own) is held fixed, as in ``residual``
-(docs/design.md §8.4).
+(docs/design.md §8.6).
 """
 import math
 from dataclasses import dataclass

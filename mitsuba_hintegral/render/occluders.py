@@ -1,6 +1,6 @@
 """The occluders of ``shadows="exact"``, host side (numpy): every triangle mesh of the scene as
 edge records with their faces' planes, whether each mesh is closed, a bounding-volume tree over
-the edges, and which lights an occluder touches (docs/design.md §8.4).
+the edges, and which lights an occluder touches (docs/design.md §8.6).
 
 * **Welding.** A mesh's vertices are merged by position before its edges are paired (Mitsuba
   3.9.1's ``cube`` has a copy of each corner per face: by index it would look open, and counting
@@ -14,7 +14,7 @@ the edges, and which lights an occluder touches (docs/design.md §8.4).
   orientation o = +1 where the face runs a -> b, -1 where b -> a (0: no face). Its multiplicity
   seen from a point p is m = sum_f o_f [s_f > 0] (closed) or sum_f o_f s_f (open), s_f the side
   of face f's plane p is on: the counted faces' edges, each oriented so that its face winds like
-  the light seen from p, with shared edges cancelled (docs/design.md §8.4).
+  the light seen from p, with shared edges cancelled (docs/design.md §8.6).
 * **Tree.** Edges are split at the median of their midpoints along the longest axis down to
   :data:`LEAF` edges; each node stores a bounding sphere, the cone of its edges' face normals,
   whether all its records are consistent pairs (then a node whose faces all face p, or all face

@@ -1,4 +1,4 @@
-"""``shadows="exact"`` (docs/design.md §8.4) against independent references in Float64.
+"""``shadows="exact"`` (docs/design.md §8.6) against independent references in Float64.
 
 * Occluder meshes: closed or open as decided on welded vertices, against an independent check
   (tests/helpers/exact_visibility.py), for Mitsuba's own ``cube`` (24 vertices for 12 faces),
