@@ -24,17 +24,17 @@ nodes whose faces all face x or all face away (no silhouette) and flat nodes tha
 the light crosses.
 
 A ``sphere`` (uniformly scaled) counts as the regular polygon inscribed in its silhouette circle
-seen from x (:class:`Proxy`: in the edge sums as counted edges, in D along every ray), so the
-sliver between circle and polygon is all R sees of it; other shapes that are no mesh are left to
-R whole.
+seen from x, a ``disk`` as the polygon inscribed in it (:class:`Proxy`: in the edge sums as
+counted edges, in D along every ray), so the sliver between the curve and the polygon is all R
+sees of them; other shapes that are no mesh (``cylinder``, ellipsoids) are left to R whole.
 
 R is estimated with light samples as :mod:`.shadows` draws them (solid-angle sampling of the
 chosen light's triangles), D counted along each shadow ray by the same rule: a sample's value is
 g (D - B) / p, B = 1 where the ray is blocked. It is exactly 0 wherever the ray crosses at most
 one counted layer and nothing uncounted: such pixels carry no shadow noise. The light is chosen
 by its covered value (the edge sums' I_cov), plus, where Monte Carlo must see more (a light an
-occluder touches, a lane whose ray counts disagree, a sphere's sliver, a scene with shapes that
-are neither mesh nor sphere), a share by its size, so the estimate stays unbiased everywhere.
+occluder touches, a lane whose ray counts disagree, a proxy's sliver, a scene with shapes that
+are neither mesh, sphere nor disk), a share by its size, so the estimate stays unbiased everywhere.
 
 Derivatives: exact with respect to k_d and k_s (the edge sums and R are linear in them); with
 respect to n and the lights' radiance, those of the residual estimator (:mod:`.shadows`, whose
@@ -61,8 +61,8 @@ from .spherical_sampling import cosine_power_pdf
 #: Hits a layer-counting ray follows at most (a lane that needs more falls back to Monte Carlo).
 MAX_LAYERS = 32
 
-#: Sides of the polygon inscribed in a sphere's silhouette circle that stands in for the sphere
-#: in D (the sliver between the circle and the polygon, 0.64 % of its area, is left to R).
+#: Sides of the polygon inscribed in a sphere's silhouette circle (or in a disk) that stands in
+#: for it in D (the sliver between the curve and the polygon, 0.64 % of the area, is left to R).
 PROXY_SIDES = 32
 
 #: The light's boundary winds negatively in the edge terms' sense seen from its front: the sign
@@ -212,7 +212,7 @@ def count_layers(cfg, x, ray, g, active):
     o, d = mi.Point3f(ray.o), mi.Vector3f(ray.d / dr.maximum(length, 1e-30))
     maxt = mi.Float(ray.maxt * length)
     inside = mi.Bool(False)
-    if dr.hint(ob["n_sph"] > 0, mode="scalar"):
+    if dr.hint(ob["n_proxy"] > 0, mode="scalar"):
         D, inside = _proxy_crossings(cfg, x, o, d, maxt, active)
     hits = mi.UInt32(0)
     go = mi.Bool(active)
@@ -242,15 +242,20 @@ def count_layers(cfg, x, ray, g, active):
 
 @dataclass
 class Proxy:
-    """Sphere s seen from the lanes x: the regular :data:`PROXY_SIDES`-gon inscribed in its
-    silhouette circle (center ``p``, radius ``rc``, frame ``e1``, ``e2`` with e1 x e2 towards x:
-    it winds as a face of a closed mesh that faces x), ``c``, ``r`` the sphere, ``use`` where it
-    counts in D (not where x lies on the sphere: the sphere is then all below x's horizon),
-    ``inside`` where x lies inside it (the lane falls back)."""
+    """A sphere or disk seen from the lanes x: the polygon p + rc (cos phi_k e1 + sin phi_k e2),
+    phi_k = 2 pi k / :data:`PROXY_SIDES`, with e1 x e2 towards x (it winds as a counted face
+    that faces x); ``f1``, ``f2`` the dual basis of e1, e2 in its plane. A sphere's is the
+    regular polygon inscribed in its silhouette circle (orthonormal e1, e2), a disk's the
+    polygon inscribed in the disk itself (its transformed axes: a regular polygon's affine
+    image). ``c``, ``r``: the shape's bounding sphere; ``use`` where it counts in D (not where x
+    lies on the sphere, which is then all below x's horizon, or in the disk's plane),
+    ``inside`` where x lies inside the sphere (the lane falls back)."""
     p: object
     rc: object
     e1: object
     e2: object
+    f1: object
+    f2: object
     c: object
     r: object
     use: object
@@ -264,7 +269,7 @@ class Proxy:
 
     def holds(self, q):
         """Whether the point q of the polygon's plane lies inside the polygon."""
-        a, b = dr.dot(q - self.p, self.e1), dr.dot(q - self.p, self.e2)
+        a, b = dr.dot(q - self.p, self.f1), dr.dot(q - self.p, self.f2)
         step = 2 * math.pi / PROXY_SIDES
         mid = (dr.floor(dr.atan2(b, a) / step) + 0.5) * step
         sn, cs = dr.sincos(mid)
@@ -272,29 +277,45 @@ class Proxy:
 
 
 def _proxy(ob, s, x):
-    """The :class:`Proxy` of sphere s (a row of ``ob["sph"]``) at the lanes x."""
-    row = dr.gather(array4_t(mi.Float), ob["sph"], s)
-    c, r = mi.Point3f(row[0], row[1], row[2]), row[3]
+    """The :class:`Proxy` of proxy s (rows of ``ob["proxy"]``, :func:`.occluders.proxy_of`) at
+    the lanes x."""
+    A4 = array4_t(mi.Float)
+    r0, r1, r2, r3, r4 = (dr.gather(A4, ob["proxy"], 5 * s + j) for j in range(5))
+    c, r = mi.Point3f(r0[0], r0[1], r0[2]), r0[3]
+    disk = r1[3] > 0.5
     v = c - x
+    # a sphere: the circle where the tangent cone from x touches it
     dist = dr.norm(v)
     vh = v / dr.maximum(dist, 1e-30)
     tol = 1e-4 * r + 1e-5 * (1 + dr.max(dr.abs(x)))
-    inside = dist < r - tol
-    use = (r > 0) & (dist > r + tol)
     q = r / dr.maximum(dist, 1e-30)
-    e1, e2 = mi.coordinate_system(-vh)
-    return Proxy(c - vh * (r * q), r * dr.safe_sqrt(1 - q * q), e1, e2, c, r, use, inside)
+    s1, s2 = mi.coordinate_system(-vh)
+    # a disk: its own axes, swapped where x sees its back
+    E1, E2 = mi.Vector3f(r1[0], r1[1], r1[2]), mi.Vector3f(r2[0], r2[1], r2[2])
+    F1, F2 = mi.Vector3f(r3[0], r3[1], r3[2]), mi.Vector3f(r4[0], r4[1], r4[2])
+    n = dr.cross(E1, E2)
+    side = dr.dot(n, x - c) / dr.maximum(dr.norm(n), 1e-30)
+    back = side < 0
+    e1 = dr.select(disk, dr.select(back, E2, E1), s1)
+    e2 = dr.select(disk, dr.select(back, E1, E2), s2)
+    f1 = dr.select(disk, dr.select(back, F2, F1), s1)
+    f2 = dr.select(disk, dr.select(back, F1, F2), s2)
+    p = dr.select(disk, c, c - vh * (r * q))
+    rc = dr.select(disk, 1.0, r * dr.safe_sqrt(1 - q * q))
+    use = dr.select(disk, dr.abs(side) > _eps(x), (r > 0) & (dist > r + tol))
+    inside = ~disk & (dist < r - tol)
+    return Proxy(p, rc, e1, e2, f1, f2, c, r, use, inside)
 
 
 @dr.syntax
 def _proxy_crossings(cfg, x, o, d, maxt, active):
-    """The sphere proxies the segment o -> o + maxt d (unit d) crosses, seen from x, and whether
-    x lies inside a sphere."""
+    """The proxies (spheres, disks) the segment o -> o + maxt d (unit d) crosses, seen from x, and
+    whether x lies inside a sphere."""
     ob = cfg.ob
     D = mi.Float(0)
     inside = mi.Bool(False)
     s = mi.UInt32(0)
-    while dr.hint(active & (s < ob["n_sph"]), label="hintegral_exact_proxy_rays", exclude=[cfg]):
+    while dr.hint(active & (s < ob["n_proxy"]), label="hintegral_exact_proxy_rays", exclude=[cfg]):
         px = _proxy(ob, s, x)
         n = dr.cross(px.e1, px.e2)
         dn = dr.dot(n, d)
@@ -308,17 +329,17 @@ def _proxy_crossings(cfg, x, o, d, maxt, active):
 
 @dr.syntax
 def _proxy_cover(cfg, sp, pl, c0, cone, pyr, cov, active):
-    """The sphere proxies' part of light group ``pl``'s Cover: their edges as counted edges
-    (m = 1) where a sphere meets the pyramid from x over the light and lies wholly in front of
-    the light's plane. Returns (cov, near, bad): near where some sphere meets the pyramid (the
-    slivers make R non-zero: Monte Carlo gets a share), bad where such a sphere reaches the
-    light's plane or holds x (the lane falls back for this light)."""
+    """The proxies' part of light group ``pl``'s Cover: their edges as counted edges (m = 1)
+    where a sphere's or disk's bounding sphere meets the pyramid from x over the light and lies
+    wholly in front of the light's plane. Returns (cov, near, bad): near where some proxy meets
+    the pyramid (the slivers make R non-zero: Monte Carlo gets a share), bad where such a shape
+    reaches the light's plane or a sphere holds x (the lane falls back for this light)."""
     ob = cfg.ob
     x = sp.x
     near = mi.Bool(False)
     bad = mi.Bool(False)
     s = mi.UInt32(0)
-    while dr.hint(active & (s < ob["n_sph"]), label="hintegral_exact_proxies", exclude=[cfg]):
+    while dr.hint(active & (s < ob["n_proxy"]), label="hintegral_exact_proxies", exclude=[cfg]):
         px = _proxy(ob, s, x)
         h = dr.dot(pl.nf, px.c - pl.C)
         meets = _sphere_in_cone(px.c, px.r, x, cone) & (h > -px.r)
@@ -625,7 +646,7 @@ def covered(cfg, si, sp, u):
         cov = _cover_group(cfg, spj, pl, c0, front)
         good = mi.Bool(front)
         near = mi.Bool(False)
-        if dr.hint(cfg.ob["n_sph"] > 0, mode="scalar"):
+        if dr.hint(cfg.ob["n_proxy"] > 0, mode="scalar"):
             cov, near, bad = _proxy_cover(cfg, spj, pl, c0, _light_cone(pl, x), _pyramid(pl, x), cov, front)
             good &= ~bad
         if dr.hint(front & cov.any, exclude=[cfg]):

@@ -282,7 +282,7 @@ def define():
                 # (the lights are meshes, so there is always an occluder tree)
                 occ = plan["occluders"]
                 ob = dict(occ.device, n_nodes=dr.opaque(mi.UInt32, occ.n_nodes),
-                          n_sph=len(occ.spheres))
+                          n_proxy=len(occ.proxies))
                 cfg = exact_shadows.ExactConfig(scene, ob, sb, exact_shadows.light_groups(edges, sb),
                                                 self.shadow_samples, tol, method,
                                                 bool(occ.uncounted), edges["log_budget"])

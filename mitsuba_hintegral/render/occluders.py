@@ -276,28 +276,48 @@ def mesh_key(shape):
     return h.digest()
 
 
-def sphere_of(shape):
-    """(center, radius) of a ``sphere`` shape whose transform scales uniformly, else None (an
-    ellipsoid, or any other shape)."""
-    if shape.is_mesh() or shape.shape_type() != int(mi.ShapeType.Sphere):
+def _matrix(shape):
+    return np.array(mi.traverse(shape)["to_world"].matrix, dtype=np.float64).reshape(4, 4)
+
+
+def proxy_of(shape):
+    """A row of 20 floats describing a shape that ``exact`` counts through a polygon (its
+    :class:`.exact_shadows.Proxy`), or None: a ``sphere`` whose transform scales uniformly
+    ((c, r), kind 0: the polygon is made per lane from its silhouette) or a ``disk`` under any
+    non-degenerate affine transform ((c, r = its bounding radius), kind 1, its axes e1, e2 and
+    their dual basis f1, f2 in its plane: the polygon is fixed). Rows: (c, r), (e1, kind), (e2,
+    0), (f1, 0), (f2, 0)."""
+    if shape.is_mesh():
         return None
-    M = np.array(mi.traverse(shape)["to_world"].matrix, dtype=np.float64).reshape(4, 4)
-    L = M[:3, :3]
-    G = L.T @ L
-    r2 = float(np.trace(G) / 3)
-    if r2 <= 0 or np.abs(G - r2 * np.eye(3)).max() > 1e-6 * r2:
-        return None
-    return M[:3, 3].copy(), float(np.sqrt(r2))
+    kind = shape.shape_type()
+    if kind == int(mi.ShapeType.Sphere):
+        M = _matrix(shape)
+        L = M[:3, :3]
+        G = L.T @ L
+        r2 = float(np.trace(G) / 3)
+        if r2 <= 0 or np.abs(G - r2 * np.eye(3)).max() > 1e-6 * r2:
+            return None
+        return np.concatenate([M[:3, 3], [np.sqrt(r2)], np.zeros(16)])
+    if kind == int(mi.ShapeType.Disk):
+        M = _matrix(shape)
+        e1, e2 = M[:3, 0], M[:3, 1]
+        G = np.array([[e1 @ e1, e1 @ e2], [e2 @ e1, e2 @ e2]])
+        if np.linalg.det(G) <= 1e-12 * np.trace(G) ** 2:
+            return None
+        f = np.linalg.solve(G, np.stack([e1, e2]))
+        r = float(np.sqrt(max(e1 @ e1, e2 @ e2)) * (1 + 1e-6))
+        return np.concatenate([M[:3, 3], [r], e1, [1.0], e2, [0.0], f[0], [0.0], f[1], [0.0]])
+    return None
 
 
 def scene_key(scene):
     """What an :class:`OccluderPlan` is made from: every shape's identity and, for meshes, its
-    geometry, for spheres their center and radius."""
+    geometry, for spheres and disks their proxy rows."""
     def key(s):
         if s.is_mesh():
             return mesh_key(s)
-        sph = sphere_of(s)
-        return s.class_name() if sph is None else (tuple(sph[0].tolist()), sph[1])
+        row = proxy_of(s)
+        return s.class_name() if row is None else tuple(row.tolist())
     return tuple((id(s), key(s)) for s in scene.shapes())
 
 
@@ -305,10 +325,10 @@ class OccluderPlan:
     """The occluders of ``scene`` for the light plan ``lights`` (an
     :class:`.edge_topology.LightPlan` made with triangles): module docstring.
 
-    Host attributes: ``meshes`` (per mesh: shape, closed, faces, records), ``spheres`` ((center,
-    radius) of every uniformly scaled ``sphere``: each lane counts the polygon inscribed in its
-    silhouette, :mod:`.exact_shadows`), ``uncounted`` (the other shapes that are no mesh: they
-    occlude, but only Monte Carlo sees them), ``touching`` (per
+    Host attributes: ``meshes`` (per mesh: shape, closed, faces, records), ``proxies`` (the rows
+    of :func:`proxy_of` of every uniformly scaled ``sphere`` and every ``disk``: counted through
+    an inscribed polygon, :mod:`.exact_shadows`), ``uncounted`` (the other shapes that are no
+    mesh: they occlude, but only Monte Carlo sees them), ``touching`` (per
     light group: whether an occluder touches or pierces it), ``nodes``, ``records``. ``device``:
     Dr.Jit arrays, per record ``a``, ``b``, ``f1``, ``f2``, ``o1``, ``o2``, ``closed``; per face
     ``fp`` (a point), ``fn`` (unit normal), ``fgroup`` (its light group or NO_GROUP), ``fclosed``;
@@ -316,7 +336,7 @@ class OccluderPlan:
     ``plane_d``, ``escape``, ``start``, ``count``; ``face_offset`` by shape registry id (the
     start of its faces, NO_GROUP for shapes that are no counted mesh); per light group
     ``exact_ok`` (1: not touched); ``rec`` and ``node``, the records and nodes as packed rows;
-    ``sph``, the spheres as rows (c, r) (one zero row for none); and ``n_nodes``."""
+    ``proxy``, the proxies' rows (one zero row for none); and ``n_nodes``."""
 
     def __init__(self, scene, light_plan, key=None):
         self.key = key
@@ -326,12 +346,12 @@ class OccluderPlan:
         fp, fn, fd, fgroup, fclosed = [], [], [], [], []
         recs = []                       # (a, b, f1, o1, f2, o2, closed, consistent, mesh)
         ids, offsets = [], []
-        self.meshes, self.uncounted, self.spheres = [], [], []
+        self.meshes, self.uncounted, self.proxies = [], [], []
         nface = 0
         for shape in scene.shapes():
             if not shape.is_mesh():
-                sph = sphere_of(shape)
-                (self.uncounted if sph is None else self.spheres).append(shape if sph is None else sph)
+                row = proxy_of(shape)
+                (self.uncounted if row is None else self.proxies).append(shape if row is None else row)
                 continue
             P, F, _ = polygons.mesh_arrays(shape)
             Pw, Fw, keep = weld(P, F)
@@ -389,7 +409,7 @@ class OccluderPlan:
                  plane_d=Fl(nodes["plane_d"]), escape=U(nodes["escape"]), start=U(nodes["start"]),
                  count=U(nodes["count"]), face_offset=U(offset),
                  exact_ok=Fl([0.0 if t else 1.0 for t in self.touching]),
-                 sph=Fl(np.array([[*c, r] for c, r in self.spheres] or [[0.0, 0.0, 0.0, 0.0]]).ravel()))
+                 proxy=Fl(np.array(self.proxies or [np.zeros(20)]).ravel()))
         dr.eval(d)
         self.n_nodes = len(nodes["count"])
         self.device = d

@@ -145,9 +145,26 @@ def _sphere_hits(o, dirs, spheres):
     return hit
 
 
-def visible_reference(p, N, R, n, kd, ks, rad, light_tris, occluder_tris, M=400, spheres=()):
+def _disk_hits(o, dirs, disks):
+    """Per direction: whether the segment o + t d, 0 < t < 1, meets one of the ``disks`` (4x4
+    to-world matrices of the unit disk in z = 0: its local point (u, v, 0), u^2 + v^2 <= 1)."""
+    hit = np.zeros(len(dirs), dtype=bool)
+    for M in disks:
+        Minv = np.linalg.inv(np.asarray(M, float))
+        ol = Minv[:3, :3] @ o + Minv[:3, 3]
+        dl = dirs @ Minv[:3, :3].T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = -ol[2] / dl[:, 2]
+        q = ol[:2] + t[:, None] * dl[:, :2]
+        hit |= np.isfinite(t) & (t > 0) & (t < 1) & (np.einsum("ij,ij->i", q, q) <= 1)
+    return hit
+
+
+def visible_reference(p, N, R, n, kd, ks, rad, light_tris, occluder_tris, M=400, spheres=(),
+                      disks=()):
     """int_P g V (RGB) at p by an M x M midpoint rule on each light triangle; V from the
-    triangles ``occluder_tris`` and the (centre, radius) ``spheres``."""
+    triangles ``occluder_tris``, the (centre, radius) ``spheres`` and the ``disks`` (to-world
+    matrices of Mitsuba's unit disk)."""
     total = np.zeros(3)
     g1, g2 = np.meshgrid((np.arange(M) + 0.5) / M, (np.arange(M) + 0.5) / M)
     u, v = g1.ravel(), g2.ravel()
@@ -167,7 +184,7 @@ def visible_reference(p, N, R, n, kd, ks, rad, light_tris, occluder_tris, M=400,
         cn = w @ N
         gd = np.maximum(cn, 0) / math.pi
         gs = np.where(cn >= 0, (n + 1) / (2 * math.pi) * np.maximum(w @ R, 0) ** n, 0)
-        vis = ~(_hits(p, d, 1.0, occluder_tris) | _sphere_hits(p, d, spheres))
+        vis = ~(_hits(p, d, 1.0, occluder_tris) | _sphere_hits(p, d, spheres) | _disk_hits(p, d, disks))
         total += rad * (kd * np.sum(gd * vis * dw) + ks * np.sum(gs * vis * dw))
     return total
 

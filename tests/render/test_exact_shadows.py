@@ -325,16 +325,29 @@ def test_analytic_sphere_beside_a_mesh(clean):
                 spheres=[(BALL["center"], BALL["radius"])])
 
 
-def test_sphere_shadow_noise_against_residual(clean):
-    """Under a sphere alone, exact's mean is the midpoint rule's with the true sphere, and its
-    variance (the proxy's sliver only; measured 1.4 %) is at most a tenth of residual's, summed
-    over the points; with a 4-sided proxy (a sliver of 36 % of the circle) the bound fails."""
+#: Area of the regular 32-gon over that of its circumscribed circle.
+POLYGON_SHARE = 32 * np.sin(2 * np.pi / 32) / (2 * np.pi)
+DISK_T = T().translate([0.2, -0.1, 1.1]).rotate([1, 0, 0], 35).rotate([0, 0, 1], 20).scale([0.35, 0.2, 1])
+DISK = {"type": "disk", "to_world": DISK_T, "bsdf": {"type": "diffuse"}}
+
+
+@pytest.mark.parametrize("shape", ["sphere", "disk"])
+def test_proxy_shadow_noise_against_residual(clean, shape):
+    """Under a sphere (uniformly scaled) or a disk (elliptic: scaled unevenly) alone, exact's
+    mean is the midpoint rule's with the true shape (within 4 standard errors, plus the
+    sliver's share of the covered part where no sample fell in it), and its variance (the
+    sliver only; measured 1.4 % for the sphere, 0.6 % for the disk) is at most a tenth of
+    residual's, summed over the points; with a 4-sided proxy (a sliver of 36 % of the area) the
+    bound fails."""
+    occ, spheres, disks = (({"ball": BALL}, [(BALL["center"], BALL["radius"])], [])
+                           if shape == "sphere" else
+                           ({"disk": DISK}, [], [np.array(DISK_T.matrix, dtype=np.float64).reshape(4, 4)]))
     P, N = None, None
     var = {}
     for mode, sides in (("exact", 32), ("residual", 32), ("exact", 4)):
         exact_shadows.PROXY_SIDES = sides
         try:
-            scene = _scene({"ball": BALL}, mode=mode, samples=4)
+            scene = _scene(occ, mode=mode, samples=4)
             if P is None:
                 P, N = _points(scene, 48, seed=5)
             vals = ev.renderer_values(scene, np.tile(P, (64, 1)), np.tile(N, (64, 1)), seed=3)
@@ -345,10 +358,15 @@ def test_sphere_shadow_noise_against_residual(clean):
         if (mode, sides) == ("exact", 32):
             tris, _, _ = _geometry(scene)
             ref = np.array([ev.visible_reference(p, n, n, EXP, KD, KS, RAD, tris, np.zeros((0, 3, 3)),
-                                                 M=200, spheres=[(BALL["center"], BALL["radius"])])
-                            for p, n in zip(P, N)])
+                                                 M=200, spheres=spheres, disks=disks) for p, n in zip(P, N)])
+            U = np.array([ev.visible_reference(p, n, n, EXP, KD, KS, RAD, tris, np.zeros((0, 3, 3)),
+                                               M=200) for p, n in zip(P, N)])
+            # the sliver is a rare event for R: where no sample lands in it (se = 0) the mean
+            # misses it whole, at most its share of the covered part (1.5: the perspective
+            # map to the light and g's variation over the sliver)
             se = vals.std(0, ddof=1) / 8
-            assert np.all(np.abs(vals.mean(0) - ref) <= 4 * se + 3e-3 * ref.max())
+            sliver = 1 - POLYGON_SHARE
+            assert np.all(np.abs(vals.mean(0) - ref) <= 4 * se + 1.5 * sliver * (U - ref) + 1e-4 * ref.max())
     assert var[("residual", 32)] > 0
     assert var[("exact", 32)] <= 0.1 * var[("residual", 32)], var
     assert var[("exact", 4)] > 0.1 * var[("residual", 32)], var
