@@ -386,16 +386,23 @@ def _cross2(a, b):
     return a.x * b.y - a.y * b.x
 
 
-@dr.syntax
-def _edge_cover(cfg, sp, pl, c0, ca, cb, m, cov, active):
-    """Cover after the counted edge ca -> cb (world points, multiplicity m) of the light group
-    ``pl``: clipped to the slab between x and the light's plane, its part inside the light and
-    its crossings with the light's edges (module docstring)."""
-    lg = cfg.lg
-    x = sp.x
+#: The part of the height above the light's plane next to the shading point that the edge sums
+#: leave to R (an occluder touching x): the slab of counted edges ends at (1 - SLAB_TOP) h.
+SLAB_TOP = 1e-4
+
+
+def _slab(pl):
+    """(lo, hi): the heights above light group ``pl``'s plane between which counted edges are
+    kept (:func:`clip_edge`) and light-vertex segments counted (:func:`_vertex_cover`)."""
+    return 1e-6 * (1 + pl.rho) + 1e-7 * dr.max(dr.abs(pl.C)), pl.h * (1 - SLAB_TOP)
+
+
+def clip_edge(pl, x, ca, cb, active):
+    """(c, d, qc, qd, go): the counted edge ca -> cb clipped to the slab between x and light
+    group ``pl``'s plane (c -> d), its ends' plane coordinates, and the lanes where a part of it
+    is left whose box meets the light outline's (differentiable in ca, cb)."""
     da, db = dr.dot(pl.nf, ca - pl.C), dr.dot(pl.nf, cb - pl.C)
-    lo = 1e-6 * (1 + pl.rho) + 1e-7 * dr.max(dr.abs(pl.C))
-    hi = pl.h * (1 - 1e-4)
+    lo, hi = _slab(pl)
     # the parameter interval of the segment within lo <= dist <= hi
     dd = db - da
     inv = dr.select(dd != 0, 1 / dr.select(dd != 0, dd, 1), 0)
@@ -405,37 +412,75 @@ def _edge_cover(cfg, sp, pl, c0, ca, cb, m, cov, active):
     t1 = dr.select(dd > 0, dr.minimum(t_hi, 1), dr.select(dd < 0, dr.minimum(t_lo, 1), 1))
     inside = dr.select(dd == 0, (da >= lo) & (da <= hi), t1 > t0)
     go = active & inside
-    c = dr.fma(cb - ca, t0, ca)
-    d = dr.fma(cb - ca, t1, ca)
+    # (an end that is not clipped is the vertex itself, bit for bit: the neighbouring edge's
+    # end there projects to the same point, edge_meets)
+    c = dr.select(t0 > 0, dr.fma(cb - ca, t0, ca), ca)
+    d = dr.select(t1 < 1, dr.fma(cb - ca, t1, ca), cb)
     qc, qd = _to_plane(pl, x, c), _to_plane(pl, x, d)
     # a segment whose box misses the outline's box neither crosses it nor starts inside it
     go &= ((dr.maximum(qc.x, qd.x) >= pl.box.x) & (dr.minimum(qc.x, qd.x) <= pl.box.z)
            & (dr.maximum(qc.y, qd.y) >= pl.box.y) & (dr.minimum(qc.y, qd.y) <= pl.box.w))
-    sdir = qd - qc
+    return c, d, qc, qd, go
+
+
+def light_point(pl, x, q):
+    """A point of light group ``pl``'s plane from its plane coordinates q, relative to x (the
+    light's corners lie in its plane, so no gather of the 3-D corners is needed)."""
+    return pl.t1 * q.x + pl.t2 * q.y + (pl.C - x)
+
+
+def crossing(qa, qb, qc, qd):
+    """tl: where the light edge qa -> qb meets the line of the clipped counted edge qc -> qd in
+    the plane, qa + tl (qb - qa) (differentiable in qc, qd)."""
+    r, sdir = qb - qa, qd - qc
+    den = _cross2(r, sdir)
+    return _cross2(qc - qa, sdir) / dr.select(den != 0, den, 1)
+
+
+def edge_meets(qa, qb, qc, qd):
+    """(dw, hx, s) of the light edge qa -> qb and the clipped counted edge qc -> qd in the
+    plane: dw its part in the winding of the light about qc (the +x ray from qc crosses it),
+    hx whether the two segments cross, s the sign of the crossing's terms (+1 where the light
+    edge runs from the counted edge's left to its right).
+
+    Every decision is a side-of-line test whose arguments two neighbours share exactly: the side
+    of qc or qd of the light edge's line (the same number for the corner that two consecutive
+    counted edges share, so the crossing there is counted once, not twice or never, and the
+    winding about it agrees), and the side of qa or qb of the counted edge's line (the same for
+    the corner that two light edges share). A test by the crossing's parameters (tl, uo in
+    [0, 1)) missed or doubled crossings at shared corners to rounding: a dark or bright speck
+    on about 1 point in 3 000 under a plate's shadow."""
+    r, sdir = qb - qa, qd - qc
+    lc, ld = _cross2(r, qc - qa) > 0, _cross2(r, qd - qa) > 0
+    ya, yb = qa.y > qc.y, qb.y > qc.y
+    dw = dr.select((ya != yb) & (lc == yb), dr.select(yb, 1.0, -1.0), 0.0)
+    hx = (lc != ld) & ((_cross2(sdir, qa - qc) > 0) != (_cross2(sdir, qb - qc) > 0))
+    return dw, hx, dr.select(ld, -1.0, 1.0)
+
+
+@dr.syntax
+def _edge_cover(cfg, sp, pl, c0, ca, cb, m, cov, active):
+    """Cover after the counted edge ca -> cb (world points, multiplicity m) of the light group
+    ``pl``: clipped to the slab between x and the light's plane, its part inside the light and
+    its crossings with the light's edges (module docstring)."""
+    lg = cfg.lg
+    x = sp.x
+    c, d, qc, qd, go = clip_edge(pl, x, ca, cb, active)
     w = mi.Float(0)                       # winding of P about qc (the +u ray's crossings)
     sign = -1.0 if CONTROL["flip_crossings"] else 1.0
-    # a light point from its plane coordinates, relative to x (the light's corners lie in its
-    # plane, so no gather of the 3-D corners is needed)
-    at = lambda q: pl.t1 * q.x + pl.t2 * q.y + (pl.C - x)
+    at = lambda q: light_point(pl, x, q)
     k = mi.UInt32(pl.first)
     while dr.hint(go & (k < pl.end), label="hintegral_exact_light_edges", exclude=[cfg]):
         qq = _packets(lg["q"], k, 4)[0]
         qa, qb = mi.Point2f(qq[0], qq[1]), mi.Point2f(qq[2], qq[3])
-        ya, yb = qa.y > qc.y, qb.y > qc.y
-        dy = qb.y - qa.y
-        xi = qa.x + (qc.y - qa.y) * (qb.x - qa.x) / dr.select(dy != 0, dy, 1)
-        w += dr.select((ya != yb) & (xi > qc.x), dr.select(yb, 1.0, -1.0), 0.0)
-        r = qb - qa
-        den = _cross2(r, sdir)
-        inv_den = 1 / dr.select(den != 0, den, 1)
-        tl = _cross2(qc - qa, sdir) * inv_den
-        uo = _cross2(qc - qa, r) * inv_den
-        hx = go & (den != 0) & (tl >= 0) & (tl < 1) & (uo >= 0) & (uo < 1)
+        dw, hx, sx = edge_meets(qa, qb, qc, qd)
+        w += dw
+        hx &= go
         if dr.hint(hx, exclude=[cfg]):
             # the crossing x: +s E(x -> b) along the light edge, -s E(x -> d) along the
             # occluder's (one edge term per step of a two-step loop: one place in the code)
-            X = at(qa + r * tl)
-            s = sign * m * dr.select(den > 0, -1.0, 1.0)
+            X = at(qa + (qb - qa) * crossing(qa, qb, qc, qd))
+            s = sign * m * sx
             step = mi.UInt32(0)
             while dr.hint(step < 2, label="hintegral_exact_crossing", exclude=[cfg]):
                 v = dr.select(step == 0, at(qb), d - x)
@@ -537,14 +582,31 @@ def _node_test(ob, i, sp, pl, pyr, eps):
     return overlap, skip, count > 0, start, count, escape
 
 
+def record_shares(p1, p2, oc, x, eps, g):
+    """(m1, m2): the shares of a record's two faces in its multiplicity m = m1 + m2 seen from x
+    for light group g (its packed rows p1, p2, oc: :class:`.occluders.OccluderPlan`): a closed
+    mesh's face counts where x is on its front, o_f [s_f > 0]; an open mesh's o_f s_f."""
+    gf = mi.Float(g)
+    s1 = _plane_side(p1, x, eps, oc[2] != gf)
+    s2 = _plane_side(p2, x, eps, oc[3] != gf)
+    closed = dr.abs(oc[0]) > 1.5
+    o1 = dr.select(closed, 0.5, 1.0) * oc[0]
+    o2 = dr.select(closed, 0.5, 1.0) * oc[1]
+    return (dr.select(closed, dr.select(s1 > 0, o1, 0.0), o1 * s1),
+            dr.select(closed, dr.select(s2 > 0, o2, 0.0), o2 * s2))
+
+
 @dr.syntax
-def _cover_group(cfg, sp, pl, c0, active):
-    """The occluders' part of light group ``pl``'s Cover at the lanes ``active``: a stackless
-    traversal of the occluder tree, the records of the leaves it reaches (:func:`_edge_cover`)."""
+def traverse(cfg, sp, pl, active, state, visit):
+    """A stackless traversal of the occluder tree for light group ``pl`` at the lanes
+    ``active``: ``state = visit(state, ca, cb, m1, m2, k, act)`` for every record k (ends ca, cb,
+    face shares m1, m2: :func:`record_shares`) of the leaves it reaches with m1 + m2 != 0 at the
+    lanes ``act``. Returns (state, any), any where an occluder's bounds meet the light's shadow
+    cone."""
     ob = cfg.ob
     x = sp.x
     eps = _eps(x)
-    cov = Cover(mi.Float(0), mi.Float(0), mi.Float(0), mi.Bool(False))
+    any_ = mi.Bool(False)
     i = mi.UInt32(0)
     n_nodes = ob["n_nodes"]
     keep = mi.Bool(not CONTROL["drop_silhouettes"])
@@ -552,33 +614,51 @@ def _cover_group(cfg, sp, pl, c0, active):
     pyr = _pyramid(pl, x)
     while dr.hint(active & (i < n_nodes), label="hintegral_exact_tree", exclude=[cfg]):
         overlap, skip, leaf, start, count, escape = _node_test(ob, i, sp, pl, pyr, eps)
-        cov = Cover(cov.Td, cov.Ts, cov.Ps, cov.any | (overlap & (leaf | skip)))
-        visit = overlap & leaf & ~skip & keep
-        if dr.hint(visit, exclude=[cfg]):
+        any_ |= overlap & (leaf | skip)
+        visit_here = overlap & leaf & ~skip & keep
+        if dr.hint(visit_here, exclude=[cfg]):
             k = mi.UInt32(start)
             kend = start + count
             while dr.hint(k < kend, label="hintegral_exact_records", exclude=[cfg]):
                 # one packed row per record (occluders.OccluderPlan._packed_records)
                 p1, p2, oc = (dr.gather(A4, ob["rec"], 5 * k + j) for j in range(3))
-                gf = mi.Float(pl.g)
-                s1 = _plane_side(p1, x, eps, oc[2] != gf)
-                s2 = _plane_side(p2, x, eps, oc[3] != gf)
-                closed = dr.abs(oc[0]) > 1.5
-                o1 = dr.select(closed, 0.5, 1.0) * oc[0]
-                o2 = dr.select(closed, 0.5, 1.0) * oc[1]
-                m = dr.select(closed, dr.select(s1 > 0, o1, 0.0) + dr.select(s2 > 0, o2, 0.0),
-                              o1 * s1 + o2 * s2)
+                m1, m2 = record_shares(p1, p2, oc, x, eps, pl.g)
+                m = m1 + m2
                 if dr.hint(m != 0, exclude=[cfg]):
                     e1, e2 = (dr.gather(A4, ob["rec"], 5 * k + j, m != 0) for j in (3, 4))
-                    cov = _edge_cover(cfg, sp, pl, c0, mi.Point3f(e1[0], e1[1], e1[2]),
-                                      mi.Point3f(e1[3], e2[0], e2[1]), m, cov, m != 0)
+                    state = visit(state, mi.Point3f(e1[0], e1[1], e1[2]),
+                                  mi.Point3f(e1[3], e2[0], e2[1]), m1, m2, k, m != 0)
                 k += 1
         i = dr.select(overlap & ~leaf & ~skip, i + 1, escape)
-    return cov
+    return state, any_
+
+
+def _cover_group(cfg, sp, pl, c0, active):
+    """The occluders' part of light group ``pl``'s Cover at the lanes ``active``: the records the
+    tree traversal reaches (:func:`traverse`), each by :func:`_edge_cover`."""
+    cov = Cover(mi.Float(0), mi.Float(0), mi.Float(0), mi.Bool(False))
+    visit = lambda cov, ca, cb, m1, m2, k, act: _edge_cover(cfg, sp, pl, c0, ca, cb, m1 + m2, cov, act)
+    cov, any_ = traverse(cfg, sp, pl, active, cov, visit)
+    return Cover(cov.Td, cov.Ts, cov.Ps, any_)
+
+
+def _vertex_segment(pl, x, A):
+    """The part of the segment x -> A (A a corner of light group ``pl``) in the slab of
+    :func:`_slab`, as a ray (maxt in units of |d|): from x itself, not from an origin offset
+    along the surface's normal (spawn_ray_to), since the edge sums project from x: from the
+    offset origin, a ray that passed within ~1e-4 of a silhouette edge could count a layer that
+    the silhouette seen from x does not hold (a dark speck on about 1 point in 10 000 near a
+    cube's shadow)."""
+    lo, hi = _slab(pl)
+    t0 = 1 - hi / dr.maximum(pl.h, 1e-30)
+    t1 = 1 - lo / dr.maximum(pl.h, 1e-30)
+    ray = mi.Ray3f(dr.fma(A - x, t0, x), A - x)
+    ray.maxt = dr.maximum(t1 - t0, 0)
+    return ray
 
 
 @dr.syntax
-def _vertex_cover(cfg, si, sp, pl, c0, cov, active):
+def _vertex_cover(cfg, sp, pl, c0, cov, active):
     """The light's own edges' part of the Cover: D(a) E(a, b) for every edge a -> b of group
     ``pl``, D(a) by :func:`count_layers` (also whether every count was consistent)."""
     lg = cfg.lg
@@ -588,7 +668,7 @@ def _vertex_cover(cfg, si, sp, pl, c0, cov, active):
     while dr.hint(active & (k < pl.end), label="hintegral_exact_vertices", exclude=[cfg]):
         A = dr.gather(mi.Vector3f, lg["a"], k)
         B = dr.gather(mi.Vector3f, lg["b"], k)
-        D, _, good = count_layers(cfg, x, si.spawn_ray_to(A), pl.g, active)
+        D, _, good = count_layers(cfg, x, _vertex_segment(pl, x, A), pl.g, active)
         ok &= good
         if dr.hint(D != 0, exclude=[cfg]):
             t_, s_, p_ = _E(sp, c0, A - x, B - x, D != 0, cfg)
@@ -606,6 +686,26 @@ def _plane(cfg, gi, x):
                  dr.gather(mi.Vector3f, lg["t1"], gi), dr.gather(mi.Vector3f, lg["t2"], gi),
                  dr.gather(mi.UInt32, lg["first"], gi), dr.gather(mi.UInt32, lg["end"], gi),
                  mi.UInt32(gi), dr.gather(mi.Vector4f, lg["box"], gi))
+
+
+def group_lanes(cfg, sp, gi):
+    """(pl, d, front, c0, spj) of light group ``gi`` at the shading points ``sp``: its
+    :class:`Plane`, its side d = -nf, the lanes in front of it and above whose horizon it
+    reaches, the horizon point c0 of its side, and ``sp`` without the specular term where the
+    edge loop's specular cull dropped this group's (then its covered part is dropped too: the
+    same bound, group_bounds.specular_log_bound)."""
+    x = sp.x
+    pl = _plane(cfg, gi, x)
+    d = -pl.nf
+    front = sp.shade & (pl.h > 0) & (dr.dot(sp.N, pl.C - x) > -pl.rho)
+    c0 = horizon_center(sp.N, d)
+    p = pl.C - x
+    pn = dr.norm(p)
+    rho = pl.rho / dr.maximum(pn, 1e-30)
+    drop = (group_bounds.specular_log_bound(sp.R, sp.n1, p, pn, rho)
+            <= cfg.log_budget + group_bounds.specular_log_yardstick(rho))
+    spj = ShadingPoint(x, sp.N, sp.R, sp.n1, sp.kd, sp.ks, sp.has_spec & ~drop, sp.shade, sp.n)
+    return pl, d, front, c0, spj
 
 
 @dataclass
@@ -631,18 +731,7 @@ def covered(cfg, si, sp, u):
     gi = mi.UInt32(0)
     G = lg["G"]
     while dr.hint(sp.shade & (gi < G), label="hintegral_exact_groups", exclude=[cfg]):
-        pl = _plane(cfg, gi, x)
-        d = -pl.nf
-        front = sp.shade & (pl.h > 0) & (dr.dot(sp.N, pl.C - x) > -pl.rho)
-        c0 = horizon_center(sp.N, d)
-        # the lanes where the edge loop's specular cull dropped this group's specular term drop
-        # its covered part too (the same bound, group_bounds.specular_log_bound)
-        p = pl.C - x
-        pn = dr.norm(p)
-        rho = pl.rho / dr.maximum(pn, 1e-30)
-        drop = (group_bounds.specular_log_bound(sp.R, sp.n1, p, pn, rho)
-                <= cfg.log_budget + group_bounds.specular_log_yardstick(rho))
-        spj = ShadingPoint(x, sp.N, sp.R, sp.n1, sp.kd, sp.ks, sp.has_spec & ~drop, sp.shade, sp.n)
+        pl, d, front, c0, spj = group_lanes(cfg, sp, gi)
         cov = _cover_group(cfg, spj, pl, c0, front)
         good = mi.Bool(front)
         near = mi.Bool(False)
@@ -650,7 +739,7 @@ def covered(cfg, si, sp, u):
             cov, near, bad = _proxy_cover(cfg, spj, pl, c0, _light_cone(pl, x), _pyramid(pl, x), cov, front)
             good &= ~bad
         if dr.hint(front & cov.any, exclude=[cfg]):
-            cov, good = _vertex_cover(cfg, si, spj, pl, c0, cov, front & cov.any)
+            cov, good = _vertex_cover(cfg, spj, pl, c0, cov, front & cov.any)
         rad = mi.Color3f(dr.gather(mi.Vector3f, sb["radiance"], gi))
         valid = good & (dr.gather(mi.Float, cfg.ob["exact_ok"], gi) > 0)
         Id = ORIENT * cov.Td

@@ -24,54 +24,14 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
-from helpers import exact_visibility as ev
+from helpers import exact_scenes, exact_visibility as ev
+from helpers.exact_scenes import KD, KS, OCCLUDERS, RAD, EXP
 from helpers.paths import ROOT
 from mitsuba_hintegral.render import exact_shadows, occluders, polygons
 
 T = mi.ScalarTransform4f
 MESHES = os.path.join(ROOT, "scenes", "meshes")
-KD, KS, RAD, EXP = np.full(3, 0.5), np.full(3, 0.3), np.array([5.0, 4.0, 3.0]), 20.0
-
-
-def _floor():
-    return {"type": "rectangle", "to_world": T().scale(3),
-            "bsdf": {"type": "ttphong", "diffuse_reflectance": {"type": "rgb", "value": KD.tolist()},
-                     "specular_reflectance": {"type": "rgb", "value": KS.tolist()}, "exponent": EXP}}
-
-
-def _light(star=False):
-    if star:
-        return {"type": "ply", "filename": os.path.join(MESHES, "star.ply"), "face_normals": True,
-                "to_world": T().translate([0.1, 0.0, 2.0]).rotate([1, 0, 0], 180).scale(0.7),
-                "emitter": {"type": "ttarea", "radiance": {"type": "rgb", "value": RAD.tolist()}}}
-    return {"type": "rectangle", "to_world": T().translate([0.2, 0.1, 2.0]).rotate([1, 0, 0], 180).scale(0.6),
-            "emitter": {"type": "ttarea", "radiance": {"type": "rgb", "value": RAD.tolist()}}}
-
-
-def _ttphong():
-    return {"type": "ttphong", "diffuse_reflectance": {"type": "rgb", "value": KD.tolist()},
-            "specular_reflectance": {"type": "rgb", "value": KS.tolist()}, "exponent": EXP}
-
-
-OCCLUDERS = {
-    "cube": {"occ": {"type": "cube", "to_world": T().translate([0.1, 0.0, 0.9]).rotate([1, 1, 0], 30).scale(0.3),
-                     "bsdf": {"type": "diffuse"}}},
-    "u_block": {"occ": {"type": "ply", "filename": os.path.join(MESHES, "u_block.ply"), "face_normals": True,
-                        "to_world": T().translate([0.0, 0.1, 0.6]).rotate([0, 0, 1], 20).scale(0.35),
-                        "bsdf": _ttphong()}},
-    "plate": {"occ": {"type": "ply", "filename": os.path.join(MESHES, "star_hole_plate.ply"), "face_normals": True,
-                      "to_world": T().translate([0.15, 0.05, 1.1]).rotate([1, 0, 0], 15).scale(0.8),
-                      "bsdf": {"type": "twosided", "bsdf": {"type": "diffuse"}}}},
-    "overlap": {"occ": {"type": "cube", "to_world": T().translate([0.1, 0.0, 0.7]).rotate([1, 1, 0], 30).scale(0.25),
-                        "bsdf": {"type": "diffuse"}},
-                "occ2": {"type": "rectangle", "to_world": T().translate([0.3, 0.2, 1.4]).rotate([0, 1, 0], 20).scale(0.35),
-                         "bsdf": {"type": "diffuse"}}},
-    # an occluder and, beyond the light, a ceiling that must not count
-    "beyond": {"occ": {"type": "cube", "to_world": T().translate([0.1, 0.0, 0.9]).rotate([1, 1, 0], 30).scale(0.3),
-                       "bsdf": {"type": "diffuse"}},
-               "ceiling": {"type": "rectangle", "to_world": T().translate([0.0, 0.0, 2.6]).rotate([1, 0, 0], 180).scale(2.0),
-                           "bsdf": {"type": "diffuse"}}},
-}
+_floor, _light, _ttphong = exact_scenes.floor, exact_scenes.light, exact_scenes.ttphong
 
 
 def _scene(occ, mode="exact", star=False, samples=1):
@@ -231,6 +191,19 @@ def test_covered_integral_against_clipping(clean, control, name, star, on_occ):
     assert covered.mean() > 0.1
     err = np.abs(got - (U - C))
     assert err.max() < 2e-5 * U.max(), (err.max(), U.max())
+
+
+@pytest.mark.parametrize("name", ["cube", "plate"])
+def test_no_specks(clean, control, name):
+    """U - I_cov (R left out) is never below 0 on 100 000 random floor points under a single
+    layer (a speck where an edge sum and a layer count disagree would be: with the light
+    vertices' layers counted from an offset ray origin instead of x, 4 (cube) and 27 (plate)
+    points of these were, by up to -0.3)."""
+    control["no_residual"] = True
+    scene = _scene(OCCLUDERS[name])
+    P, N = _points(scene, 100_000, seed=1)
+    got = ev.renderer_values(scene, P, N)
+    assert got.min() >= -1e-5 * got.max(), (np.sum(got[:, 0] < -1e-5 * got.max()), got.min())
 
 
 @pytest.mark.parametrize("hook", ["flip_crossings", "drop_silhouettes"])
