@@ -130,7 +130,7 @@ from ..errors import ParameterError, SceneError
 from ..kernel import gauss
 from ..kernel._jit import shared_opaques
 from ..kernel.arc import level
-from . import adjoint, edge_topology, exact_shadows, fallback, occluders, shadows
+from . import adjoint, edge_topology, exact_shadow_grad, exact_shadows, fallback, occluders, shadows
 from .edge_loop import _edge_sums
 from .jit import _rgb, _spectrum
 from .lanes import ShadingPoint
@@ -282,11 +282,12 @@ def define():
                 # (the lights are meshes, so there is always an occluder tree)
                 occ = plan["occluders"]
                 ob = dict(occ.device, n_nodes=dr.opaque(mi.UInt32, occ.n_nodes),
-                          n_proxy=len(occ.proxies))
+                          n_proxy=len(occ.proxies), n_vertices=occ.n_vertices)
                 cfg = exact_shadows.ExactConfig(scene, ob, sb, exact_shadows.light_groups(edges, sb),
                                                 self.shadow_samples, tol, method,
                                                 bool(occ.uncounted), edges["log_budget"])
                 acc += exact_shadows.exact_correction(cfg, sampler, si, dataclasses.replace(sp, n=n))
+                acc += exact_shadow_grad.occluder_derivative(cfg, occ, si, dataclasses.replace(sp, n=n))
                 if exact_ad:
                     rcfg = shadows.ShadowConfig("residual", scene, sb, self.shadow_samples)
                     corr = shadows.shadow_correction(

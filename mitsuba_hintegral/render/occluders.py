@@ -106,6 +106,22 @@ def edge_records(F):
     return (lo[idx], hi[idx], face[idx], o[idx], f2, o2), closed
 
 
+def vertex_copies(Fk, Fw, ia, ib, f1, f2):
+    """Per record (ends ``ia``, ``ib`` of welded faces ``Fw``; faces ``f1``, ``f2`` rows of
+    ``Fw``, NO_FACE for none): the indices (a1, b1, a2, b2), k x 4, of the vertices that face 1
+    and face 2 take the ends from in the unwelded faces ``Fk`` (the kept rows of the mesh's own
+    faces, so indices into its vertex buffer): a copy of a corner per face, as Mitsuba's
+    ``cube`` has, gets the derivative of its own face's share (exact_shadow_grad). A missing
+    face 2 repeats face 1's (its share is 0)."""
+    def ends(f, w):
+        fs = np.where(f == NO_FACE, f1, f)
+        j = np.argmax(Fw[fs] == w[:, None], axis=1)
+        return Fk[fs, j]
+    if len(ia) == 0:
+        return np.zeros((0, 4), dtype=np.int64)
+    return np.stack([ends(f1, ia), ends(f1, ib), ends(f2, ia), ends(f2, ib)], axis=1)
+
+
 def _normal_cone(normals):
     """(axis, cos of the half angle) of a cone holding the unit vectors ``normals``; half angle
     pi (cos -1) where their mean is too short to bound them usefully."""
@@ -325,7 +341,8 @@ class OccluderPlan:
     """The occluders of ``scene`` for the light plan ``lights`` (an
     :class:`.edge_topology.LightPlan` made with triangles): module docstring.
 
-    Host attributes: ``meshes`` (per mesh: shape, closed, faces, records), ``proxies`` (the rows
+    Host attributes: ``meshes`` (per mesh: shape, closed, faces, records, first_vertex, vertices
+    and whether it is a light), ``n_vertices`` (theirs together), ``proxies`` (the rows
     of :func:`proxy_of` of every uniformly scaled ``sphere`` and every ``disk``: counted through
     an inscribed polygon, :mod:`.exact_shadows`), ``uncounted`` (the other shapes that are no
     mesh: they occlude, but only Monte Carlo sees them), ``touching`` (per
@@ -336,7 +353,9 @@ class OccluderPlan:
     ``plane_d``, ``escape``, ``start``, ``count``; ``face_offset`` by shape registry id (the
     start of its faces, NO_GROUP for shapes that are no counted mesh); per light group
     ``exact_ok`` (1: not touched); ``rec`` and ``node``, the records and nodes as packed rows;
-    ``proxy``, the proxies' rows (one zero row for none); and ``n_nodes``."""
+    ``proxy``, the proxies' rows (one zero row for none); ``vi``, per record 4 vertex indices
+    (:func:`vertex_copies`, into the meshes' vertex buffers laid end to end: each mesh's
+    ``first_vertex`` in ``meshes``); and ``n_nodes``."""
 
     def __init__(self, scene, light_plan, key=None):
         self.key = key
@@ -347,7 +366,7 @@ class OccluderPlan:
         recs = []                       # (a, b, f1, o1, f2, o2, closed, consistent, mesh)
         ids, offsets = [], []
         self.meshes, self.uncounted, self.proxies = [], [], []
-        nface = 0
+        nface = nvert = 0
         for shape in scene.shapes():
             if not shape.is_mesh():
                 row = proxy_of(shape)
@@ -372,22 +391,26 @@ class OccluderPlan:
             g1 = nface + keep[f1] if len(f1) else f1
             g2 = np.where(f2 == NO_FACE, NO_FACE, nface + keep[np.where(f2 == NO_FACE, 0, f2)]) if len(f2) else f2
             cons = (f2 != NO_FACE) & (o1 + o2 == 0)
+            vi = vertex_copies(F[keep], Fw, ia, ib, f1, f2) + nvert
             recs.append((Pw[ia], Pw[ib], g1, o1, g2, o2, np.full(len(ia), closed), cons,
-                         np.full(len(ia), len(recs))))
+                         np.full(len(ia), len(recs)), vi))
             ids.append(_registry_id(shape))
             offsets.append(nface)
             nface += len(F)
-            self.meshes.append(dict(shape=shape, closed=closed, faces=len(Fw), records=len(ia)))
+            self.meshes.append(dict(shape=shape, closed=closed, faces=len(Fw), records=len(ia),
+                                    first_vertex=nvert, vertices=len(P), light=j is not None))
+            nvert += len(P)
         self.records = sum(len(r[0]) for r in recs)
+        self.n_vertices = nvert
         self.touching = []
         self.device = None
         if self.records == 0:
             return
-        A, B, F1, O1, F2, O2, CL, CO, MI = (np.concatenate([r[k] for r in recs]) for k in range(9))
+        A, B, F1, O1, F2, O2, CL, CO, MI, VI = (np.concatenate([r[k] for r in recs]) for k in range(10))
         FP, FN, FD = np.concatenate(fp), np.concatenate(fn), np.concatenate(fd)
         FG, FC = np.concatenate(fgroup), np.concatenate(fclosed)
         order, nodes = build_tree(A, B, FN, FD, np.stack([F1, F2], 1), CO, mesh=MI)
-        A, B, F1, O1, F2, O2, CL = (x[order] for x in (A, B, F1, O1, F2, O2, CL))
+        A, B, F1, O1, F2, O2, CL, VI = (x[order] for x in (A, B, F1, O1, F2, O2, CL, VI))
         # which light groups an occluder touches (every face, the group's own excepted)
         tris = self._triangles(scene)
         for g, (normal, loops) in enumerate(light_plan.group_outlines):
@@ -409,6 +432,7 @@ class OccluderPlan:
                  plane_d=Fl(nodes["plane_d"]), escape=U(nodes["escape"]), start=U(nodes["start"]),
                  count=U(nodes["count"]), face_offset=U(offset),
                  exact_ok=Fl([0.0 if t else 1.0 for t in self.touching]),
+                 vi=U(VI.ravel()),
                  proxy=Fl(np.array(self.proxies or [np.zeros(20)]).ravel()))
         dr.eval(d)
         self.n_nodes = len(nodes["count"])

@@ -1,0 +1,206 @@
+"""Derivatives of ``shadows="exact"`` with respect to occluder geometry
+(mitsuba_hintegral/render/exact_shadow_grad.py) against central differences of exact renders.
+
+Mitsuba's own API: ``params[...] = f(theta)``, ``params.update()``, ``mi.render``, then
+``dr.forward(theta)`` or ``dr.backward`` of a weighted sum of the image. The motions are
+functions of theta built with Dr.Jit (so the vertex buffer's derivative is Mitsuba's, through
+``params.update()``): a translation and a rotation of the whole occluder, one vertex moved
+alone, a rectangle's ``to_world``. The occluders: Mitsuba's ``cube`` (closed, a copy of each
+corner per face) and a plate with a star-shaped hole (open). The light samples and pixel samples
+are those of the gradient seed in every render.
+
+What is compared: the weighted sum over floor pixels (pixels whose camera ray meets the floor at
+theta = -h, 0 and +h: there the occluder's motion acts through shadows only; its silhouette in
+view is a discontinuity of the camera rays, which nothing differentiates). In these scenes
+no two counted layers overlap, so R is exactly 0 and the image is a smooth function of theta
+wherever no silhouette changes combinatorics. That is checked, not assumed: the central
+differences at h and h/2 agree per pixel (a change inside +-h, a kink of the covered integral,
+makes them differ at first order). Negative controls: the crossing points' terms left out of
+the derivative, the clipped edges' own terms with the wrong sign.
+"""
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+import pytest
+
+from helpers import exact_scenes
+from mitsuba_hintegral.render import exact_shadow_grad
+
+T = mi.ScalarTransform4f
+RES = 32
+H = 1e-3
+
+RECT = {"occ": {"type": "rectangle", "bsdf": {"type": "twosided", "bsdf": {"type": "diffuse"}},
+                "to_world": T().translate([0.1, 0.0, 1.0]).rotate([1, 0, 0], 12).scale(0.35)}}
+
+
+def _scene(occ, shadows="exact"):
+    d = {"type": "scene", "integrator": {"type": "hintegral", "shadows": shadows, "hide_emitters": True},
+         "sensor": {"type": "perspective", "fov": 45,
+                    "to_world": T().look_at(origin=[0, -2.5, 3.5], target=[0, 0, 0], up=[0, 0, 1]),
+                    "film": {"type": "hdrfilm", "width": RES, "height": RES, "rfilter": {"type": "box"}},
+                    "sampler": {"type": "independent", "sample_count": 1}},
+         "floor": exact_scenes.floor(), "light": exact_scenes.light()}
+    d.update(occ)
+    return mi.load_dict(d)
+
+
+def _motion(kind, P0):
+    """A function of theta (Float) giving the moved flat vertex buffer of ``P0`` (numpy, V x 3)."""
+    c = P0.mean(axis=0)
+    flat = mi.Float(P0.ravel())
+    if kind == "translate":
+        D = mi.Float(np.tile([0.3, 0.2, 0.1], len(P0)))
+        return lambda th: flat + th * D
+    if kind == "rotate":   # Rodrigues about the axis k through the centroid
+        k = np.array([0.3, 0.8, 0.5]) / np.linalg.norm([0.3, 0.8, 0.5])
+        Q = P0 - c
+        kxQ, kkQ = np.cross(k, Q), np.outer(Q @ k, k)
+        F = lambda X: mi.Float(X.ravel())
+        Qf, kxQf, kkQf, cf = F(Q), F(kxQ), F(kkQ), F(np.tile(c, (len(P0), 1)))
+        return lambda th: cf + Qf * dr.cos(th) + kxQf * dr.sin(th) + kkQf * (1 - dr.cos(th))
+    # one vertex: on the plate's hole, the one nearest the plate's centre
+    i = int(np.argmin(np.linalg.norm(P0[:, :2] - c[:2], axis=1)))
+    D = np.zeros_like(P0)
+    D[i] = [0.4, -0.3, 0.2]
+    Df = mi.Float(D.ravel())
+    return lambda th: flat + th * Df
+
+
+def _setter(scene, kind):
+    """(params, key, f): the parameter that moves and f(theta) its value."""
+    params = mi.traverse(scene)
+    if kind == "to_world":
+        key = "occ.to_world"
+        M0 = mi.AffineTransform4f(params[key])
+        return params, key, lambda th: mi.AffineTransform4f().translate(mi.Vector3f(0.3 * th, 0.2 * th, 0.1 * th)) @ M0
+    key = "occ.vertex_positions"
+    P0 = np.asarray(params[key], dtype=np.float64).reshape(-1, 3)
+    return params, key, _motion(kind, P0)
+
+
+def _render_at(scene, params, key, f, th, seed):
+    params[key] = f(mi.Float(th))
+    params.update()
+    return np.asarray(mi.render(scene, params, seed=seed), dtype=np.float64)
+
+
+def _floor_mask(occ, kind, seed):
+    """Pixels whose camera ray meets the floor at theta = -h, 0, +h: the shadows="none" image equals
+    that of the scene without the occluder there (floor pixels do not see it otherwise)."""
+    bare = np.asarray(mi.render(_scene({}, "none"), seed=seed), dtype=np.float64)
+    scene = _scene(occ, "none")
+    params, key, f = _setter(scene, kind)
+    mask = np.ones(bare.shape[:2], dtype=bool)
+    for th in (-H, 0.0, H):
+        img = _render_at(scene, params, key, f, th, seed)
+        mask &= np.all(np.isclose(img, bare, rtol=1e-5, atol=1e-7), axis=2)
+    return mask
+
+
+def _derivatives(occ, kind, mode, sg=5):
+    """(AD, central differences at h, at h/2, per-pixel differences at h and h/2, mask): the
+    derivative of sum(W img) over floor pixels, W fixed random weights."""
+    mask = _floor_mask(occ, kind, sg)
+    W = np.random.default_rng(7).random((RES, RES, 3)) * mask[..., None]
+    scene = _scene(occ)
+    params, key, f = _setter(scene, kind)
+    theta = mi.Float(0.0)
+    dr.enable_grad(theta)
+    params[key] = f(theta)
+    params.update()
+    img = mi.render(scene, params, seed=sg + 1000, seed_grad=sg)
+    if mode == "reverse":
+        dr.backward(dr.sum(img * mi.TensorXf(W.astype(np.float32))))
+        ad = float(dr.grad(theta)[0])
+    else:
+        dr.forward(theta)
+        ad = float(np.sum(np.asarray(dr.grad(img), dtype=np.float64) * W))
+    dr.disable_grad(theta)
+    fd = {}
+    for h in (H, H / 2):
+        fd[h] = (_render_at(scene, params, key, f, h, sg) - _render_at(scene, params, key, f, -h, sg)) / (2 * h)
+    return ad, float(np.sum(fd[H] * W)), float(np.sum(fd[H / 2] * W)), fd[H], fd[H / 2], mask
+
+
+def _check_smooth(fd1, fd2, mask):
+    """No silhouette changes combinatorics within +-h: the central differences at h and h/2 agree
+    per floor pixel, to the O(h^2) term (2e-3 of their largest) and the images' rounding over
+    2 (h/2) (4e-7 of a value of 0.5). A change inside +-h makes them differ at first order, and
+    so does a jump of the kernel's own tolerance (the specular cull's 1e-6): a translation of the
+    rectangle by (0.05, 0.1, 0.9) instead fails this check at 3 pixels (its sum then differs from
+    AD by 0.65 %), so the cases are chosen where it holds."""
+    scale = np.abs(fd1[mask]).max()
+    assert scale > 0
+    bound = 2e-3 * scale + 4e-7 * 0.5 / (H / 2)
+    assert np.abs(fd1 - fd2)[mask].max() <= bound, (np.abs(fd1 - fd2)[mask].max(), bound)
+
+
+CASES = [("cube", "translate"), ("cube", "rotate"), ("plate", "translate"), ("plate", "rotate"),
+         ("plate", "vertex"), ("rect", "to_world")]
+
+
+@pytest.mark.parametrize("mode", ["forward", "reverse"])
+@pytest.mark.parametrize("name,kind", CASES, ids=[f"{a}-{b}" for a, b in CASES])
+def test_occluder_derivative_vs_central_differences(clean, name, kind, mode):
+    """d(sum W img)/d(theta) through shadows="exact" equals central differences within 1e-3 of
+    its size (measured: 3e-6 to 5e-4)."""
+    occ = RECT if name == "rect" else exact_scenes.OCCLUDERS[name]
+    ad, fd, fd2, p1, p2, mask = _derivatives(occ, kind, mode)
+    _check_smooth(p1, p2, mask)
+    assert mask.sum() > 0.7 * mask.size
+    assert abs(fd) > 0.1, fd                      # the motion moves a shadow on the floor
+    assert abs(ad - fd) <= 1e-3 * abs(fd), (ad, fd, fd2)
+
+
+@pytest.fixture
+def control():
+    old = dict(exact_shadow_grad.CONTROL)
+    yield exact_shadow_grad.CONTROL
+    exact_shadow_grad.CONTROL.update(old)
+
+
+@pytest.mark.parametrize("hook", ["drop_crossings", "flip_inside"])
+def test_negative_controls_fail(clean, control, hook):
+    """A derivative without the crossing points' terms, or with the clipped edges' own terms of
+    the wrong sign, is off by far more than the bound above (the values are unchanged)."""
+    control[hook] = True
+    ad, fd, _, _, _, _ = _derivatives(exact_scenes.OCCLUDERS["cube"], "translate", "forward")
+    assert abs(ad - fd) > 0.05 * abs(fd), (ad, fd)
+
+
+def test_no_occluder_derivative_without_gradients(clean):
+    """A primal render and one whose gradients are only on a material trace no occluder
+    derivative (exact_shadow_grad.moving_meshes is empty)."""
+    scene = _scene(exact_scenes.OCCLUDERS["cube"])
+    mi.render(scene)
+    occ = scene.integrator()._plan["occluders"]
+    assert exact_shadow_grad.moving_meshes(occ) == []
+    params = mi.traverse(scene)
+    dr.enable_grad(params["occ.vertex_positions"])
+    assert len(exact_shadow_grad.moving_meshes(occ)) == 1
+
+
+def test_inside_freeze_is_a_clear_error(clean):
+    """Occluder derivatives inside dr.freeze: an error that says why (the occluder tree is made on
+    the host), not a render with a stale tree. (Moving the vertices inside the frozen function
+    fails earlier, in Mitsuba 3.9.1's own mesh update; here they carry derivatives from outside.)"""
+    scene = _scene(exact_scenes.OCCLUDERS["cube"])
+    mi.render(scene)
+    params = mi.traverse(scene)
+    dr.enable_grad(params["occ.vertex_positions"])
+    params.update()
+
+    @dr.freeze
+    def frozen(seed):
+        img = mi.render(scene, params, seed=seed, seed_grad=seed + 1)
+        dr.backward(dr.sum(img.array))
+        return img
+
+    with pytest.raises(Exception) as err:
+        frozen(mi.UInt32(1))
+    chain, e = [], err.value
+    while e is not None:
+        chain.append(str(e))
+        e = e.__cause__ or e.__context__
+    assert any("does not differentiate occluder geometry inside dr.freeze" in m for m in chain), chain
