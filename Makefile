@@ -10,7 +10,7 @@ STAMP   := $(VENV)/.installed-stamp
 # Every recipe that runs Dr.Jit goes through $(RUN): it finds (or installs) LLVM >= 16 first.
 RUN     := DRJIT_LIBLLVM_PATH="$$(scripts/ensure_llvm.sh)" && export DRJIT_LIBLLVM_PATH &&
 
-.PHONY: all test demo bench bench-steps references gallery inverse device-check clean venv
+.PHONY: all test demo bench bench-steps references gallery inverse shadow-inverse device-check clean venv
 
 all: test
 
@@ -55,6 +55,11 @@ gallery: $(STAMP)
 # hintegral's gradients against Mitsuba's Monte Carlo ones (docs/inverse_rendering.*, ~5 min).
 inverse: $(STAMP)
 	@$(RUN) $(PY) examples/inverse_rendering.py
+
+# Inverse rendering from a shadow: an occluder's position and rotation recovered with Adam,
+# shadows="exact"'s occluder derivatives against prb_projective (docs/shadow_inverse.*, ~5 min).
+shadow-inverse: $(STAMP)
+	@$(RUN) $(PY) examples/shadow_inverse.py
 
 # On a machine with a GPU: the package in cuda_ad_rgb (kernel accuracy, every scene vs its reference).
 device-check: $(STAMP)

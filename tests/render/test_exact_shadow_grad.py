@@ -204,3 +204,47 @@ def test_inside_freeze_is_a_clear_error(clean):
         chain.append(str(e))
         e = e.__cause__ or e.__context__
     assert any("does not differentiate occluder geometry inside dr.freeze" in m for m in chain), chain
+
+
+_SCRIPT = r"""
+import sys
+import drjit as dr, mitsuba as mi
+import numpy as np
+mi.set_variant("llvm_ad_rgb")
+dr.set_log_level(dr.LogLevel.Warn)
+import mitsuba_hintegral
+scene = mi.load_file(sys.argv[1], res=16, spp=1)
+integ = mi.load_dict({"type": "hintegral", "shadows": "exact"})
+params = mi.traverse(scene)
+key = [k for k in params.keys() if k.endswith("vertex_positions") and dr.width(params[k]) > 12][0]
+P0 = mi.Float(params[key])
+d = mi.Float(np.tile([0.3, 0.2, 0.1], dr.width(P0) // 3))
+for mode in ("reverse", "forward"):
+    theta = mi.Float(0.0)
+    dr.enable_grad(theta)
+    params[key] = P0 + theta * d
+    params.update()
+    img = mi.render(scene, params, integrator=integ, seed=1, seed_grad=2)
+    if mode == "reverse":
+        dr.backward(dr.sum(img.array))
+        print("grad", dr.grad(theta))
+    else:
+        dr.forward(theta)
+        print("tangent", dr.sum(dr.grad(img).array))
+"""
+
+
+def test_occluder_derivatives_print_no_warnings():
+    """A reverse and a forward pass with occluder derivatives (the plate of plate_hole.xml moving)
+    print nothing on stderr (Dr.Jit logs its warnings there), in a subprocess."""
+    import os
+    import subprocess
+    import sys
+    from helpers.paths import ROOT, scene
+    env = dict(os.environ)
+    env["PYTHONPATH"] = ROOT + os.pathsep + env.get("PYTHONPATH", "")
+    r = subprocess.run([sys.executable, "-c", _SCRIPT, scene("plate_hole")],
+                       capture_output=True, text=True, env=env, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "grad" in r.stdout and "tangent" in r.stdout, r.stdout
+    assert r.stderr.strip() == "", r.stderr[:3000]

@@ -1,0 +1,337 @@
+"""Inverse rendering from a shadow: recover an occluder's position and rotation from its soft
+shadow, with ``shadows="exact"``'s exact occluder derivatives against Mitsuba's
+``prb_projective``.
+
+Scene (:func:`build_scene`): a diffuse floor under a square ``area`` light, and between them a
+``cube`` (Mitsuba's, 24 vertices) that the camera does not see (only its shadow is in view: an
+occluder's silhouette in the image is a visibility discontinuity of the camera rays, which
+hintegral does not differentiate; the script checks that the occluder changes nothing in a
+``shadows="none"`` image at the start and the true pose). Unknowns: the cube's offset t (a
+3-vector) and its rotation phi about the vertical axis through its centre; the vertex buffer is
+set each iteration as ``c + t + R_z(phi) (P0 - c)`` (Dr.Jit operations, so the gradient reaches
+t and phi).
+
+Target: ``path`` (max_depth 2) at ``--target-spp`` at the true pose. The hintegral image at the
+true pose is compared with it first (the package's acceptance rule); the script stops if it
+fails. Each method then runs ``mi.ad.Adam`` from the same start with the same rates, schedule
+and iteration count, minimising the mean squared difference to the target:
+
+* ``hintegral`` with ``shadows="exact"`` (1 spp), not frozen: occluder derivatives are not
+  available inside ``dr.freeze`` (the occluder tree is made on the host);
+* ``prb_projective`` (``guiding="none"``, max_depth 2) at each of ``--mc-spp``.
+
+Parameter error: the largest displacement of a cube vertex between the estimate and the truth,
+relative to the cube's height above the floor. Each iteration (set the vertices, render,
+backward, Adam step) is timed by wall clock after one untimed warm-up iteration per method.
+"Time to 1 %" is the wall time after which the error stays <= 1 % to the end.
+
+Writes ``<out>/shadow_inverse.png`` (parameter error against iteration and wall time),
+``<out>/shadow_inverse.md`` (the table) and the JSON (``benchmarks/results/shadow_inverse.json``
+by default). Run: ``make shadow-inverse``; ``--quick`` is a smoke run for the tests.
+"""
+import argparse
+import importlib.util
+import json
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+ROOT = os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+CENTER = np.array([0.0, 0.3, 1.25])     # the cube's centre at the true pose
+HALF = 0.18                             # its half side
+LIGHT = (0.0, 0.3, 2.2, 0.3)            # light centre x, y, z and half side
+TRUE = {"offset": (0.0, 0.0, 0.0), "phi": 0.0}
+INIT = {"offset": (0.12, -0.1, 0.06), "phi": 0.35}
+LR = {"offset": 0.01, "phi": 0.02}
+LR_END = 0.02
+BETA_2 = 0.9
+THRESHOLD = 0.01
+
+
+def _helpers():
+    """time_to, mc_integrator, render_target of examples/inverse_rendering.py."""
+    spec = importlib.util.spec_from_file_location(
+        "inverse_rendering", os.path.join(os.path.dirname(os.path.abspath(__file__)), "inverse_rendering.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _mi():
+    import mitsuba as mi
+    if mi.variant() is None:
+        mi.set_variant("llvm_ad_rgb")
+    import mitsuba_hintegral  # noqa: F401  (registers hintegral, ttphong, ttarea)
+    return mi
+
+
+def build_scene(mi, res, occluder=True):
+    T = mi.ScalarTransform4f
+    lx, ly, lz, lh = LIGHT
+    d = {"type": "scene",
+         "sensor": {"type": "perspective", "fov": 40,
+                    "to_world": T().look_at(origin=[0, -1.3, 0.9], target=[0, 0.35, 0], up=[0, 0, 1]),
+                    "film": {"type": "hdrfilm", "width": res, "height": res, "rfilter": {"type": "box"}},
+                    "sampler": {"type": "independent", "sample_count": 1}},
+         "floor": {"type": "rectangle", "to_world": T().scale([2.5, 2.5, 1]),
+                   "bsdf": {"type": "diffuse", "reflectance": 0.6}},
+         "light": {"type": "rectangle",
+                   "to_world": T().translate([lx, ly, lz]).rotate([1, 0, 0], 180).scale(lh),
+                   "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [12.0] * 3}}}}
+    if occluder:
+        d["occ"] = {"type": "cube", "bsdf": {"type": "diffuse", "reflectance": 0.5},
+                    "to_world": T().translate(CENTER.tolist()).scale(HALF)}
+    return mi.load_dict(d)
+
+
+class Pose:
+    """The cube's vertex buffer as a function of (offset t, angle phi)."""
+
+    KEY = "occ.vertex_positions"
+
+    def __init__(self, mi, params):
+        import drjit as dr
+        self.mi, self.dr, self.params = mi, dr, params
+        self.P0 = np.asarray(params[self.KEY], dtype=np.float64).reshape(-1, 3)
+        Q = self.P0 - CENTER
+        self.Qx, self.Qy, self.Qz = (mi.Float(Q[:, i]) for i in range(3))
+
+    def vertices(self, offset, phi):
+        dr, mi = self.dr, self.mi
+        c, s = dr.cos(phi), dr.sin(phi)
+        cx, cy, cz = (float(v) for v in CENTER)      # (numpy scalars would take over the sums)
+        x = offset.x + cx + c * self.Qx - s * self.Qy
+        y = offset.y + cy + s * self.Qx + c * self.Qy
+        z = offset.z + cz + self.Qz
+        return dr.ravel(mi.Point3f(x, y, z))
+
+    def optimizer(self, init):
+        mi = self.mi
+        opt = mi.ad.Adam(lr=LR["offset"], beta_2=BETA_2)
+        opt["offset"] = mi.Vector3f(*init["offset"])
+        opt["phi"] = mi.Float(init["phi"])
+        opt.set_learning_rate(dict(LR))
+        return opt
+
+    def apply(self, opt):
+        self.params[self.KEY] = self.vertices(opt["offset"], opt["phi"])
+        self.params.update()
+
+    def error(self, opt):
+        """Largest vertex displacement from the true pose over the cube's height."""
+        off = np.array([float(opt["offset"][i][0]) for i in range(3)])
+        phi = float(opt["phi"][0])
+        c, s = math.cos(phi), math.sin(phi)
+        Q = self.P0 - CENTER
+        P = CENTER + off + np.c_[c * Q[:, 0] - s * Q[:, 1], s * Q[:, 0] + c * Q[:, 1], Q[:, 2]]
+        return float(np.linalg.norm(P - self.P0, axis=1).max() / CENTER[2]), off.tolist(), phi
+
+
+def optimise(mi, scene, target, integrator, spp, iterations, seed0=0, log=None, lr_end=LR_END,
+             grad_sign=1.0):
+    """Adam from INIT; per iteration: loss, parameter error, the pose, wall seconds.
+    ``grad_sign = -1`` ascends the loss (the tests' negative control)."""
+    import drjit as dr
+    params = mi.traverse(scene)
+    pose = Pose(mi, params)
+    target_t = mi.TensorXf(np.asarray(target, dtype=np.float32))
+
+    def step(opt, it, do_step=True):
+        pose.apply(opt)
+        img = mi.render(scene, params, integrator=integrator, spp=spp, seed=seed0 + 2 * (it + 1))
+        loss = dr.mean(dr.square(img[..., :3] - target_t).array)
+        dr.backward(loss * grad_sign)
+        if do_step:
+            f = lr_end ** (it / max(iterations - 1, 1))
+            opt.set_learning_rate({k: v * f for k, v in LR.items()})
+            opt.step()
+        else:
+            for k in ("offset", "phi"):
+                dr.clear_grad(opt[k])
+        dr.eval(opt["offset"], opt["phi"])
+        value = float(loss[0])
+        dr.sync_thread()
+        return value
+
+    t0 = time.perf_counter()
+    step(pose.optimizer(INIT), -1, do_step=False)       # warm-up: compiles the kernels
+    compile_s = time.perf_counter() - t0
+    opt = pose.optimizer(INIT)
+    err, off, phi = pose.error(opt)
+    rows = [{"it": 0, "time": 0.0, "loss": None, "err": err, "offset": off, "phi": phi}]
+    elapsed = 0.0
+    for it in range(iterations):
+        t0 = time.perf_counter()
+        loss = step(opt, it)
+        elapsed += time.perf_counter() - t0
+        err, off, phi = pose.error(opt)
+        rows[-1]["loss"] = loss
+        rows.append({"it": it + 1, "time": elapsed, "loss": None, "err": err, "offset": off, "phi": phi})
+        if log and (it % 20 == 0 or it == iterations - 1):
+            log(f"  iteration {it:4d}  {elapsed:7.2f} s  loss {loss:.3e}  err {err:.4f}  "
+                f"t ({off[0]:+.4f}, {off[1]:+.4f}, {off[2]:+.4f})  phi {phi:+.4f}")
+    pose.apply(pose.optimizer(TRUE))
+    return {"rows": rows, "compile_s": compile_s, "spp": spp}
+
+
+def occluder_out_of_view(mi, res):
+    """The cube changes nothing in a shadows="none" image, at the start and the true pose."""
+    integ = mi.load_dict({"type": "hintegral", "shadows": "none"})
+    bare = np.asarray(mi.render(build_scene(mi, res, occluder=False), integrator=integ, seed=3))
+    scene = build_scene(mi, res)
+    pose = Pose(mi, mi.traverse(scene))
+    for p in (INIT, TRUE):
+        pose.apply(pose.optimizer(p))
+        img = np.asarray(mi.render(scene, integrator=integ, seed=3))
+        if not np.allclose(img, bare, rtol=1e-5, atol=1e-7):
+            return False
+    return True
+
+
+def plot(runs, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for run in runs.values():
+        rows = run["rows"]
+        err = [r["err"] for r in rows]
+        axes[0].semilogy([r["it"] for r in rows], err, label=run["label"])
+        axes[1].semilogy([r["time"] for r in rows], err, label=run["label"])
+    for ax, xl in zip(axes, ("iteration", "wall time [s] (render + backward + Adam step)")):
+        ax.axhline(THRESHOLD, color="k", lw=0.8, ls="--")
+        ax.set_xlabel(xl)
+        ax.set_ylabel("pose error (max vertex displacement / height)")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Recovering an occluder's position and rotation from its shadow (Adam, same rates)")
+    fig.tight_layout()
+    from mitsuba_hintegral.io.atomic import atomic_output
+    with atomic_output(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+
+
+def summarise(runs, time_to):
+    out = {}
+    for name, run in runs.items():
+        rows = run["rows"]
+        stay, first = time_to(rows)
+        n = len(rows) - 1
+        out[name] = {"label": run["label"], "spp": run["spp"], "iterations": n, "to_1pct": stay,
+                     "first_below_1pct": first, "final_error": rows[-1]["err"],
+                     "min_error": min(r["err"] for r in rows), "total_s": rows[-1]["time"],
+                     "per_iteration_s": rows[-1]["time"] / max(n, 1), "compile_s": run["compile_s"]}
+    h = out["hintegral"]
+    for name, m in out.items():
+        if name != "hintegral" and h["to_1pct"] and m["to_1pct"]:
+            m["speedup_to_1pct"] = m["to_1pct"]["time"] / h["to_1pct"]["time"]
+    return out
+
+
+def write_table(summary, meta, path):
+    fmt = lambda t: "not reached" if t is None else f"{t['time']:.2f} s (iteration {t['it']})"
+    lines = ["# Inverse rendering from a shadow: hintegral (exact) against prb_projective", "",
+             f"`{meta['command']}` on {meta['machine']} (load average at the start {meta['load']}).",
+             f"Image {meta['res']}², target: `path` (max_depth 2) at {meta['target_spp']} spp; model "
+             f"check at the true pose: hintegral vs target {'PASS' if meta['check_ok'] else 'FAIL'} "
+             f"(z-test {100 * meta['check_z']:.2f} %, relative bias {meta['check_bias']:+.2e}).",
+             f"Unknowns: the cube's offset (start {INIT['offset']}) and rotation about z (start "
+             f"{INIT['phi']} rad); Adam rates {LR} decaying to {meta['lr_end']:g}× by the last of "
+             f"{meta['iterations']} iterations, β₂ = {BETA_2:g} (every method). Error: largest "
+             "vertex displacement / the cube's height. Time to 1 %: wall time after which the "
+             "error stays ≤ 1 %.", "",
+             "| method | spp / iteration | time per iteration | time to 1 % | first below 1 % | "
+             "final error | lowest error |", "|---|---|---|---|---|---|---|"]
+    for s in summary.values():
+        lines.append(f"| {s['label']} | {s['spp']} | {1e3 * s['per_iteration_s']:.0f} ms | "
+                     f"{fmt(s['to_1pct'])} | {fmt(s['first_below_1pct'])} | {s['final_error']:.2%} | "
+                     f"{s['min_error']:.2%} |")
+    lines.append("")
+    for name, m in summary.items():
+        if name == "hintegral":
+            continue
+        if "speedup_to_1pct" in m:
+            lines.append(f"{m['label']}: hintegral reaches 1 % **{m['speedup_to_1pct']:.1f}×** "
+                         "sooner (target ≥ 10×).")
+        else:
+            lines.append(f"{m['label']}: no ratio (one of the two did not stay below 1 %; its "
+                         f"lowest error {m['min_error']:.2%}).")
+    from mitsuba_hintegral.io.atomic import atomic_output
+    with atomic_output(path, suffix=".md") as tmp:
+        with open(tmp, "w") as f:
+            f.write("\n".join(lines) + "\n")
+    return lines
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--iterations", type=int, default=200)
+    ap.add_argument("--res", type=int, default=64)
+    ap.add_argument("--mc-spp", type=int, nargs="+", default=[4, 32, 128])
+    ap.add_argument("--mc-integrator", default="prb_projective",
+                    choices=("prb_projective", "direct_projective"))
+    ap.add_argument("--target-spp", type=int, default=4096)
+    ap.add_argument("--out", default=None, help="output folder (default: docs/, JSON in benchmarks/results/)")
+    ap.add_argument("--quick", action="store_true", help="smoke run: 24², 12 iterations, 4 spp")
+    args = ap.parse_args(argv)
+    lr_end = LR_END
+    if args.quick:
+        args.res, args.iterations, args.target_spp, args.mc_spp, lr_end = 24, 12, 1024, [4], 0.5
+    out_dir, json_dir = ((args.out, args.out) if args.out else
+                         (os.path.join(ROOT, "docs"), os.path.join(ROOT, "benchmarks", "results")))
+    for d in (out_dir, json_dir):
+        os.makedirs(d, exist_ok=True)
+    mi = _mi()
+    helpers = _helpers()
+    log = (lambda s: print(s, flush=True))
+    load = os.getloadavg()
+    if not occluder_out_of_view(mi, args.res):
+        raise SystemExit("the occluder is in view: its silhouette would be a discontinuity of the image")
+    scene = build_scene(mi, args.res)
+    # (16 passes each: a variance estimated from a few passes has heavy tails in the z-test)
+    target, target_var, target_s = helpers.render_target(mi, scene, args.target_spp, passes=16)
+    from mitsuba_hintegral.analysis.compare import compare
+    exact = lambda: mi.load_dict({"type": "hintegral", "shadows": "exact"})
+    integ = exact()
+    stack = np.stack([np.array(mi.render(scene, integrator=integ, spp=16, seed=2000 + i),
+                               dtype=np.float64)[..., :3] for i in range(16)])
+    stats = compare(stack.mean(0), target, var_a=stack.var(0, ddof=1) / 16, var_b=target_var)
+    log("hintegral (exact) at the true pose vs the path target:\n  " + "\n  ".join(stats.lines()))
+    if not stats.ok:
+        raise SystemExit("hintegral does not match the path target at the true pose")
+    specs = [("hintegral", exact(), 1, "hintegral (exact shadows, analytic gradients)")]
+    for spp in args.mc_spp:
+        specs.append((f"{args.mc_integrator}_{spp}spp", helpers.mc_integrator(mi, args.mc_integrator),
+                      spp, f"{args.mc_integrator} {spp} spp (Monte Carlo)"))
+    runs = {}
+    for name, integ, spp, label in specs:
+        log(f"{label}, {args.iterations} iterations")
+        runs[name] = optimise(mi, scene, target, integ, spp, args.iterations, log=log, lr_end=lr_end)
+        runs[name]["label"] = label
+    summary = summarise(runs, helpers.time_to)
+    import platform
+    meta = {"command": "python examples/shadow_inverse.py " + " ".join(argv or sys.argv[1:]),
+            "machine": f"{platform.machine()}, {os.cpu_count()} cores, {mi.variant()}",
+            "load": " ".join(f"{x:.1f}" for x in load), "res": args.res,
+            "target_spp": args.target_spp, "target_s": target_s, "iterations": args.iterations,
+            "lr": LR, "lr_end": lr_end, "check_ok": bool(stats.ok),
+            "check_z": stats.z_pass_fraction, "check_bias": stats.rel_bias}
+    plot(runs, os.path.join(out_dir, "shadow_inverse.png"))
+    lines = write_table(summary, meta, os.path.join(out_dir, "shadow_inverse.md"))
+    from mitsuba_hintegral.io.atomic import atomic_output
+    with atomic_output(os.path.join(json_dir, "shadow_inverse.json"), suffix=".json") as tmp:
+        with open(tmp, "w") as f:
+            json.dump({"meta": meta, "summary": summary,
+                       "runs": {k: {"label": v["label"], "spp": v["spp"], "rows": v["rows"]}
+                                for k, v in runs.items()}}, f, indent=1)
+    log("\n".join(lines))
+    return summary
+
+
+if __name__ == "__main__":
+    main()
