@@ -98,25 +98,27 @@ def _floor_mask(occ, kind, seed):
     return mask
 
 
-def _derivatives(occ, kind, mode, sg=5):
-    """(AD, central differences at h, at h/2, per-pixel differences at h and h/2, mask): the
-    derivative of sum(W img) over floor pixels, W fixed random weights."""
+def _derivatives(occ, kind, modes=("forward", "reverse"), sg=5):
+    """({mode: AD}, central differences at h, at h/2, per-pixel differences at h and h/2, mask):
+    the derivative of sum(W img) over floor pixels, W fixed random weights, by each mode."""
     mask = _floor_mask(occ, kind, sg)
     W = np.random.default_rng(7).random((RES, RES, 3)) * mask[..., None]
     scene = _scene(occ)
     params, key, f = _setter(scene, kind)
-    theta = mi.Float(0.0)
-    dr.enable_grad(theta)
-    params[key] = f(theta)
-    params.update()
-    img = mi.render(scene, params, seed=sg + 1000, seed_grad=sg)
-    if mode == "reverse":
-        dr.backward(dr.sum(img * mi.TensorXf(W.astype(np.float32))))
-        ad = float(dr.grad(theta)[0])
-    else:
-        dr.forward(theta)
-        ad = float(np.sum(np.asarray(dr.grad(img), dtype=np.float64) * W))
-    dr.disable_grad(theta)
+    ad = {}
+    for mode in modes:
+        theta = mi.Float(0.0)
+        dr.enable_grad(theta)
+        params[key] = f(theta)
+        params.update()
+        img = mi.render(scene, params, seed=sg + 1000, seed_grad=sg)
+        if mode == "reverse":
+            dr.backward(dr.sum(img * mi.TensorXf(W.astype(np.float32))))
+            ad[mode] = float(dr.grad(theta)[0])
+        else:
+            dr.forward(theta)
+            ad[mode] = float(np.sum(np.asarray(dr.grad(img), dtype=np.float64) * W))
+        dr.disable_grad(theta)
     fd = {}
     for h in (H, H / 2):
         fd[h] = (_render_at(scene, params, key, f, h, sg) - _render_at(scene, params, key, f, -h, sg)) / (2 * h)
@@ -140,17 +142,17 @@ CASES = [("cube", "translate"), ("cube", "rotate"), ("plate", "translate"), ("pl
          ("plate", "vertex"), ("rect", "to_world")]
 
 
-@pytest.mark.parametrize("mode", ["forward", "reverse"])
 @pytest.mark.parametrize("name,kind", CASES, ids=[f"{a}-{b}" for a, b in CASES])
-def test_occluder_derivative_vs_central_differences(clean, name, kind, mode):
-    """d(sum W img)/d(theta) through shadows="exact" equals central differences within 1e-3 of
-    its size (measured: 3e-6 to 5e-4)."""
+def test_occluder_derivative_vs_central_differences(clean, name, kind):
+    """d(sum W img)/d(theta) through shadows="exact", forward and reverse, equals central
+    differences within 1e-3 of its size (measured: 3e-6 to 5e-4)."""
     occ = RECT if name == "rect" else exact_scenes.OCCLUDERS[name]
-    ad, fd, fd2, p1, p2, mask = _derivatives(occ, kind, mode)
+    ad, fd, fd2, p1, p2, mask = _derivatives(occ, kind)
     _check_smooth(p1, p2, mask)
     assert mask.sum() > 0.7 * mask.size
     assert abs(fd) > 0.1, fd                      # the motion moves a shadow on the floor
-    assert abs(ad - fd) <= 1e-3 * abs(fd), (ad, fd, fd2)
+    for mode, g in ad.items():
+        assert abs(g - fd) <= 1e-3 * abs(fd), (mode, g, fd, fd2)
 
 
 @pytest.fixture
@@ -165,8 +167,8 @@ def test_negative_controls_fail(clean, control, hook):
     """A derivative without the crossing points' terms, or with the clipped edges' own terms of
     the wrong sign, is off by far more than the bound above (the values are unchanged)."""
     control[hook] = True
-    ad, fd, _, _, _, _ = _derivatives(exact_scenes.OCCLUDERS["cube"], "translate", "forward")
-    assert abs(ad - fd) > 0.05 * abs(fd), (ad, fd)
+    ad, fd, _, _, _, _ = _derivatives(exact_scenes.OCCLUDERS["cube"], "translate", ("forward",))
+    assert abs(ad["forward"] - fd) > 0.05 * abs(fd), (ad, fd)
 
 
 def test_no_occluder_derivative_without_gradients(clean):
