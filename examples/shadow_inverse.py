@@ -16,8 +16,8 @@ true pose is compared with it first (the package's acceptance rule); the script 
 fails. Each method then runs ``mi.ad.Adam`` from the same start with the same rates, schedule
 and iteration count, minimising the mean squared difference to the target:
 
-* ``hintegral`` with ``shadows="exact"`` (1 spp), not frozen: occluder derivatives are not
-  available inside ``dr.freeze`` (the occluder tree is made on the host);
+* ``hintegral`` with ``shadows="exact"`` (1 spp), its render + loss + backward frozen by
+  ``dr.freeze`` (the vertices set and Adam stepping outside), and the same as a plain loop;
 * ``prb_projective`` (``guiding="none"``, max_depth 2) at each of ``--mc-spp``.
 
 Parameter error: the largest displacement of a cube vertex between the estimate and the truth,
@@ -132,19 +132,30 @@ class Pose:
 
 
 def optimise(mi, scene, target, integrator, spp, iterations, seed0=0, log=None, lr_end=LR_END,
-             grad_sign=1.0):
+             grad_sign=1.0, freeze=False):
     """Adam from INIT; per iteration: loss, parameter error, the pose, wall seconds.
-    ``grad_sign = -1`` ascends the loss (the tests' negative control)."""
+    ``grad_sign = -1`` ascends the loss (the tests' negative control). ``freeze``: the render,
+    the loss and ``dr.backward`` as one ``dr.freeze`` function (recorded in the warm-up, then
+    replayed; the vertices are set and Adam steps outside it)."""
     import drjit as dr
     params = mi.traverse(scene)
     pose = Pose(mi, params)
     target_t = mi.TensorXf(np.asarray(target, dtype=np.float32))
 
-    def step(opt, it, do_step=True):
-        pose.apply(opt)
-        img = mi.render(scene, params, integrator=integrator, spp=spp, seed=seed0 + 2 * (it + 1))
+    def render_loss(scene, integrator, target_t, seed):
+        img = mi.render(scene, params, integrator=integrator, spp=spp, seed=seed)
         loss = dr.mean(dr.square(img[..., :3] - target_t).array)
         dr.backward(loss * grad_sign)
+        return loss
+
+    frozen = dr.freeze(render_loss, auto_opaque=False) if freeze else None
+
+    def step(opt, it, do_step=True):
+        pose.apply(opt)
+        if frozen is not None:
+            loss = frozen(scene, integrator, target_t, mi.UInt32(seed0 + 2 * (it + 1)))
+        else:
+            loss = render_loss(scene, integrator, target_t, seed0 + 2 * (it + 1))
         if do_step:
             f = lr_end ** (it / max(iterations - 1, 1))
             opt.set_learning_rate({k: v * f for k, v in LR.items()})
@@ -158,7 +169,11 @@ def optimise(mi, scene, target, integrator, spp, iterations, seed0=0, log=None, 
         return value
 
     t0 = time.perf_counter()
-    step(pose.optimizer(INIT), -1, do_step=False)       # warm-up: compiles the kernels
+    warm = pose.optimizer(INIT)
+    if frozen is not None:   # hintegral reads the scene's plan on the host once, outside
+        pose.apply(warm)
+        mi.render(scene, params, integrator=integrator, spp=spp)
+    step(warm, -1, do_step=False)                       # warm-up: compiles the kernels
     compile_s = time.perf_counter() - t0
     opt = pose.optimizer(INIT)
     err, off, phi = pose.error(opt)
@@ -175,7 +190,10 @@ def optimise(mi, scene, target, integrator, spp, iterations, seed0=0, log=None, 
             log(f"  iteration {it:4d}  {elapsed:7.2f} s  loss {loss:.3e}  err {err:.4f}  "
                 f"t ({off[0]:+.4f}, {off[1]:+.4f}, {off[2]:+.4f})  phi {phi:+.4f}")
     pose.apply(pose.optimizer(TRUE))
-    return {"rows": rows, "compile_s": compile_s, "spp": spp}
+    out = {"rows": rows, "compile_s": compile_s, "spp": spp}
+    if frozen is not None:
+        out["recordings"] = frozen.n_recordings
+    return out
 
 
 def occluder_out_of_view(mi, res):
@@ -255,8 +273,10 @@ def write_table(summary, meta, path):
     for name, m in summary.items():
         if name == "hintegral":
             continue
-        if "speedup_to_1pct" in m:
-            lines.append(f"{m['label']}: hintegral reaches 1 % **{m['speedup_to_1pct']:.1f}×** "
+        if "speedup_to_1pct" in m and name.startswith("hintegral"):
+            lines.append(f"{m['label']}: dr.freeze reaches 1 % {m['speedup_to_1pct']:.1f}× sooner.")
+        elif "speedup_to_1pct" in m:
+            lines.append(f"{m['label']}: hintegral (frozen) reaches 1 % **{m['speedup_to_1pct']:.1f}×** "
                          "sooner (target ≥ 10×).")
         else:
             lines.append(f"{m['label']}: no ratio (one of the two did not stay below 1 %; its "
@@ -304,14 +324,16 @@ def main(argv=None):
     log("hintegral (exact) at the true pose vs the path target:\n  " + "\n  ".join(stats.lines()))
     if not stats.ok:
         raise SystemExit("hintegral does not match the path target at the true pose")
-    specs = [("hintegral", exact(), 1, "hintegral (exact shadows, analytic gradients)")]
+    specs = [("hintegral", exact(), 1, "hintegral (exact shadows, dr.freeze)", True),
+             ("hintegral_plain", exact(), 1, "hintegral (exact shadows, not frozen)", False)]
     for spp in args.mc_spp:
         specs.append((f"{args.mc_integrator}_{spp}spp", helpers.mc_integrator(mi, args.mc_integrator),
-                      spp, f"{args.mc_integrator} {spp} spp (Monte Carlo)"))
+                      spp, f"{args.mc_integrator} {spp} spp (Monte Carlo)", False))
     runs = {}
-    for name, integ, spp, label in specs:
+    for name, integ, spp, label, freeze in specs:
         log(f"{label}, {args.iterations} iterations")
-        runs[name] = optimise(mi, scene, target, integ, spp, args.iterations, log=log, lr_end=lr_end)
+        runs[name] = optimise(mi, scene, target, integ, spp, args.iterations, log=log, lr_end=lr_end,
+                              freeze=freeze)
         runs[name]["label"] = label
     summary = summarise(runs, helpers.time_to)
     import platform

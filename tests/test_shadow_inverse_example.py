@@ -37,11 +37,16 @@ def test_files_written_and_descent(quick_run, clean):
         assert (out / name).stat().st_size > 0, name
     data = json.loads((out / "shadow_inverse.json").read_text())
     assert data["meta"]["check_ok"] is True
-    assert set(data["runs"]) == {"hintegral", "direct_projective_4spp"}
+    assert set(data["runs"]) == {"hintegral", "hintegral_plain", "direct_projective_4spp"}
     rows = data["runs"]["hintegral"]["rows"]
     losses = [r["loss"] for r in rows if r["loss"] is not None]
     assert losses[-1] < 0.5 * losses[0], losses
     assert rows[-1]["err"] < 0.7 * rows[0]["err"], (rows[0]["err"], rows[-1]["err"])
+    # the frozen loop takes the plain loop's steps (a replay that kept the recording's occluder
+    # would drift away)
+    plain = data["runs"]["hintegral_plain"]["rows"]
+    for a, b in zip(rows, plain):
+        assert abs(a["err"] - b["err"]) <= 1e-3 * rows[0]["err"], (a, b)
 
 
 def test_negative_control_ascent_increases_error(quick_run, clean):

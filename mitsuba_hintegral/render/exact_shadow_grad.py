@@ -27,8 +27,8 @@ so a mesh with a copy of each corner per face (Mitsuba's ``cube``) gets every co
 derivative. Held fixed: lights as occluders of other lights (their geometry's derivative is
 ``residual``'s, :mod:`.exact_shadows`), spheres and disks (their polygons), the shading point
 (a moving receiver's own position), and the visibility of the camera rays (a silhouette seen by
-the camera is a discontinuity of the image). Not inside ``dr.freeze`` (a clear error: the
-occluder tree is made on the host from the vertices).
+the camera is a discontinuity of the image). Inside ``dr.freeze`` too: the records and the tree's
+bounds are made from the current vertex buffers each render (:mod:`.occluder_refit`).
 """
 import math
 from dataclasses import dataclass
@@ -36,7 +36,6 @@ from dataclasses import dataclass
 import drjit as dr
 import mitsuba as mi
 
-from ..errors import SceneError
 from .arcs import clipped_edge_terms
 from .exact_shadows import (ORIENT, _proxy_cover, _light_cone, _pyramid, _vertex_cover, clip_edge,
                             crossing, edge_meets, group_lanes, light_point, traverse, Cover)
@@ -265,11 +264,6 @@ def occluder_derivative(cfg, occ, si, sp):
     movers = moving_meshes(occ) if occ.device is not None else []
     if not movers:
         return 0
-    if dr.flag(dr.JitFlag.FreezingScope):
-        raise SceneError(
-            "hintegral: shadows='exact' does not differentiate occluder geometry inside dr.freeze "
-            "(the occluder tree is built on the host from the vertices, which a frozen function "
-            "cannot read): render outside dr.freeze, or differentiate other parameters")
     spd = dr.detach(sp)
     layout = [(first, count) for first, count, _ in movers]
     return dr.custom(_OccluderCover, [buf for _, _, buf in movers], lambda: (cfg, si, spd, layout))

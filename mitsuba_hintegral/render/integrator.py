@@ -130,7 +130,8 @@ from ..errors import ParameterError, SceneError
 from ..kernel import gauss
 from ..kernel._jit import shared_opaques
 from ..kernel.arc import level
-from . import adjoint, edge_topology, exact_shadow_grad, exact_shadows, fallback, occluders, shadows
+from . import (adjoint, edge_topology, exact_shadow_grad, exact_shadows, fallback, occluder_refit,
+               occluders, shadows)
 from .edge_loop import _edge_sums
 from .jit import _rgb, _spectrum
 from .lanes import ShadingPoint
@@ -281,8 +282,11 @@ def define():
             if exact:  # --- Exact shadows: minus the covered part of every light, plus R -------
                 # (the lights are meshes, so there is always an occluder tree)
                 occ = plan["occluders"]
+                # (the rows that depend on where the vertices are, from the current buffers: a
+                # frozen render follows moving occluder meshes)
                 ob = dict(occ.device, n_nodes=dr.opaque(mi.UInt32, occ.n_nodes),
-                          n_proxy=len(occ.proxies), n_vertices=occ.n_vertices)
+                          n_proxy=len(occ.proxies), n_vertices=occ.n_vertices,
+                          **occluder_refit.refit(occ))
                 cfg = exact_shadows.ExactConfig(scene, ob, sb, exact_shadows.light_groups(edges, sb),
                                                 self.shadow_samples, tol, method,
                                                 bool(occ.uncounted), edges["log_budget"])

@@ -201,6 +201,19 @@ def build_tree(A, B, face_n, face_d, rec_faces, consistent, leaf=LEAF, face_p=No
     return np.asarray(order, dtype=np.int64), arr
 
 
+def _node_ranges(nodes):
+    """(lo, hi) per node of :func:`build_tree`'s arrays: the records of its subtree, a
+    contiguous range (depth-first order, leaves' records appended in order)."""
+    count, start, escape = (np.asarray(nodes[k], dtype=np.int64) for k in ("count", "start", "escape"))
+    leaves = np.flatnonzero(count > 0)
+    i = np.arange(len(count))
+    first = np.searchsorted(leaves, i)                   # the first leaf at or after node i
+    last = np.searchsorted(leaves, escape) - 1           # the last leaf before its escape
+    lo = start[leaves[np.minimum(first, len(leaves) - 1)]]
+    hi = start[leaves[last]] + count[leaves[last]]
+    return lo, np.maximum(hi, lo)
+
+
 def _point_in_loops(q, loops2):
     """Whether the 2-D point ``q`` lies inside the region of the 2-D ``loops2`` (crossing
     number; holes wind the other way)."""
@@ -362,7 +375,7 @@ class OccluderPlan:
         lights = list(light_plan.lights)
         light_of = {id(s): j for j, s in enumerate(lights)}
         face_groups = light_plan.face_group_host
-        fp, fn, fd, fgroup, fclosed = [], [], [], [], []
+        fp, fn, fd, fgroup, fclosed, fverts, fkept = [], [], [], [], [], [], []
         recs = []                       # (a, b, f1, o1, f2, o2, closed, consistent, mesh)
         ids, offsets = [], []
         self.meshes, self.uncounted, self.proxies = [], [], []
@@ -388,6 +401,10 @@ class OccluderPlan:
             fd.append(np.einsum("ij,ij->i", nrm, P[F[:, 0]]))
             fgroup.append(grp)
             fclosed.append(np.full(len(F), closed))
+            fverts.append(F + nvert)
+            kept = np.zeros(len(F), dtype=bool)
+            kept[keep] = True
+            fkept.append(kept)
             g1 = nface + keep[f1] if len(f1) else f1
             g2 = np.where(f2 == NO_FACE, NO_FACE, nface + keep[np.where(f2 == NO_FACE, 0, f2)]) if len(f2) else f2
             cons = (f2 != NO_FACE) & (o1 + o2 == 0)
@@ -434,8 +451,20 @@ class OccluderPlan:
                  exact_ok=Fl([0.0 if t else 1.0 for t in self.touching]),
                  vi=U(VI.ravel()),
                  proxy=Fl(np.array(self.proxies or [np.zeros(20)]).ravel()))
+        rows = self._packed_records(A, B, F1, O1, F2, O2, CL, FN, FD, FG).reshape(-1, REC_ROW)
+        FV = np.concatenate(fverts)
+        lo, hi = _node_ranges(nodes)
+        pn = np.repeat(np.arange(len(lo)), hi - lo)
+        pr = np.arange(len(pn)) - np.repeat(np.cumsum(hi - lo) - (hi - lo), hi - lo) + np.repeat(lo, hi - lo)
+        d["refit"] = dict(fv=U(FV.ravel()), fkept=_owned(mi.Bool, np.concatenate(fkept)),
+                          ra=U(VI[:, 0]), rb=U(VI[:, 1]), rf1=U(F1), rf2=U(F2),
+                          roc=Fl(rows[:, 8:12].ravel()), pn=U(pn), pr=U(pr),
+                          ntopo=Fl(np.column_stack([nodes["skip_ok"], nodes["count"], nodes["start"],
+                                                    nodes["escape"]]).astype(np.float64).ravel()),
+                          n_pairs=len(pn))
         dr.eval(d)
         self.n_nodes = len(nodes["count"])
+        self.n_faces = nface
         self.device = d
 
     @staticmethod

@@ -183,29 +183,78 @@ def test_no_occluder_derivative_without_gradients(clean):
     assert len(exact_shadow_grad.moving_meshes(occ)) == 1
 
 
-def test_inside_freeze_is_a_clear_error(clean):
-    """Occluder derivatives inside dr.freeze: an error that says why (the occluder tree is made on
-    the host), not a render with a stale tree. (Moving the vertices inside the frozen function
-    fails earlier, in Mitsuba 3.9.1's own mesh update; here they carry derivatives from outside.)"""
+def test_frozen_render_and_derivatives_follow_the_occluder(clean):
+    """Recorded once by dr.freeze and replayed with the cube moved (outside, as in an optimisation
+    loop): the image and the occluder derivative equal a plain render's at every pose (the
+    records and the tree's bounds are made from the current vertices, occluder_refit)."""
     scene = _scene(exact_scenes.OCCLUDERS["cube"])
     mi.render(scene)
     params = mi.traverse(scene)
-    dr.enable_grad(params["occ.vertex_positions"])
-    params.update()
+    key = "occ.vertex_positions"
+    P0 = mi.Float(params[key])
+    D = mi.Float(np.tile([0.3, 0.2, 0.1], dr.width(P0) // 3))
+    W = mi.TensorXf(np.random.default_rng(3).random((RES, RES, 3)).astype(np.float32))
 
-    @dr.freeze
-    def frozen(seed):
-        img = mi.render(scene, params, seed=seed, seed_grad=seed + 1)
-        dr.backward(dr.sum(img.array))
+    def render_backward(scene, seed):
+        # (seed_grad left to mi.render: comparing it with seed would read the seed on the host)
+        img = mi.render(scene, params, seed=seed)
+        dr.backward(dr.sum(img * W))
         return img
 
-    with pytest.raises(Exception) as err:
-        frozen(mi.UInt32(1))
-    chain, e = [], err.value
-    while e is not None:
-        chain.append(str(e))
-        e = e.__cause__ or e.__context__
-    assert any("does not differentiate occluder geometry inside dr.freeze" in m for m in chain), chain
+    frozen_render = dr.freeze(lambda scene, seed: mi.render(scene, params, seed=seed), auto_opaque=False)
+    frozen_grad = dr.freeze(render_backward, auto_opaque=False)
+    poses = (0.02, 0.05, -0.08)   # (not 0: there params.update() would keep the cube's first normals)
+
+    def run(render, grad):
+        out = []
+        for th in poses:
+            params[key] = P0 + th * D
+            params.update()
+            img = np.asarray(render(scene, mi.UInt32(3)))
+            theta = mi.Float(0.0)
+            dr.enable_grad(theta)
+            params[key] = P0 + (th + theta) * D
+            params.update()
+            grad(scene, mi.UInt32(3))
+            out.append((img, float(dr.grad(theta)[0])))
+        return out
+
+    frozen = run(frozen_render, frozen_grad)        # all frozen calls first: one recording each
+    plain = run(lambda scene, seed: mi.render(scene, params, seed=seed), render_backward)
+    for (a, ga), (b, gb) in zip(frozen, plain):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+        assert gb != 0 and abs(ga - gb) <= 1e-4 * abs(gb), (ga, gb)
+    assert frozen[0][1] != frozen[2][1]                # the poses differ, and so do the gradients
+    # replays, not a recording per pose (the primal function was seen to record a second time
+    # at its second pose, after the first backward pass; the gradient one records once)
+    assert frozen_grad.n_recordings == 1 and frozen_render.n_recordings <= 2
+
+
+def test_refitted_rows_bound_the_geometry(clean):
+    """The device-made rows (occluder_refit) against the host's: the records' rows equal them to
+    float32 rounding; every node's sphere holds its records' ends and its cone their faces'
+    normals; a flat node's faces lie in its plane."""
+    from mitsuba_hintegral.render import occluder_refit, occluders
+    scene = _scene(exact_scenes.OCCLUDERS["plate"])
+    mi.render(scene)
+    occ = scene.integrator()._plan["occluders"]
+    got = occluder_refit.refit(occ)
+    rec_host = np.asarray(occ.device["rec"]).reshape(-1, occluders.REC_ROW)
+    rec = np.asarray(got["rec"]).reshape(-1, occluders.REC_ROW)
+    np.testing.assert_allclose(rec, rec_host, rtol=0, atol=2e-6 * (1 + np.abs(rec_host).max()))
+    node = np.asarray(got["node"]).reshape(-1, 20)
+    lo, hi = occluders._node_ranges({k: np.asarray(occ.device[k]) for k in ("count", "start", "escape")})
+    A, B = rec[:, 12:15], rec[:, 15:18]
+    for i in range(len(node)):
+        ends = np.concatenate([A[lo[i]:hi[i]], B[lo[i]:hi[i]]])
+        assert np.all(np.linalg.norm(ends - node[i, :3], axis=1) <= node[i, 3])
+        normals = np.concatenate([rec[lo[i]:hi[i], 0:3], rec[lo[i]:hi[i], 4:7]])
+        d = np.concatenate([rec[lo[i]:hi[i], 3], rec[lo[i]:hi[i], 7]])
+        face = np.linalg.norm(normals, axis=1) > 0
+        assert np.all(normals[face] @ node[i, 4:7] >= node[i, 7] - 1e-6)
+        if int(node[i, 14]) & 2:
+            assert np.abs(d[face] - node[i, 11]).max() <= 1e-5
+    assert (node[:, 14].astype(int) & 2).any()        # the floor's nodes are flat
 
 
 _SCRIPT = r"""
