@@ -282,11 +282,13 @@ def define():
             if exact:  # --- Exact shadows: minus the covered part of every light, plus R -------
                 # (the lights are meshes, so there is always an occluder tree)
                 occ = plan["occluders"]
-                # (the rows that depend on where the vertices are, from the current buffers: a
-                # frozen render follows moving occluder meshes)
                 ob = dict(occ.device, n_nodes=dr.opaque(mi.UInt32, occ.n_nodes),
-                          n_proxy=len(occ.proxies), n_vertices=occ.n_vertices,
-                          **occluder_refit.refit(occ))
+                          n_proxy=len(occ.proxies), n_vertices=occ.n_vertices)
+                if dr.flag(dr.JitFlag.FreezingScope):
+                    # a frozen render: the rows that depend on where the vertices are, from the
+                    # current buffers, so that its replays follow moving occluder meshes (outside
+                    # dr.freeze the host remade them when the geometry changed: _scene_plan)
+                    ob.update(occluder_refit.refit(occ))
                 cfg = exact_shadows.ExactConfig(scene, ob, sb, exact_shadows.light_groups(edges, sb),
                                                 self.shadow_samples, tol, method,
                                                 bool(occ.uncounted), edges["log_budget"])
