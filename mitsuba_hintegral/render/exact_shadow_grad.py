@@ -27,8 +27,8 @@ so a mesh with a copy of each corner per face (Mitsuba's ``cube``) gets every co
 derivative. Held fixed: lights as occluders of other lights (their geometry's derivative is
 ``residual``'s, :mod:`.exact_shadows`), spheres and disks (their polygons), the shading point
 (a moving receiver's own position), and the visibility of the camera rays (a silhouette seen by
-the camera is a discontinuity of the image). Inside ``dr.freeze`` too: the records and the tree's
-bounds are made from the current vertex buffers each render (:mod:`.occluder_refit`).
+the camera is a discontinuity of the image). Inside ``dr.freeze`` too: there the records and the
+tree's bounds are made from the current vertex buffers (:mod:`.occluder_refit`).
 """
 import math
 from dataclasses import dataclass

@@ -3,7 +3,9 @@ occluder meshes' current vertex buffers (docs/design.md §8.7).
 
 The plan's topology (which faces an edge record joins, their orientations, the tree's structure
 and which records each node holds) is made on the host once; everything that depends on where
-the vertices are is made here with Dr.Jit operations each render: the faces' planes, the records'
+the vertices are is made here with Dr.Jit operations in every frozen render (the integrator
+calls :func:`refit` inside ``dr.freeze`` only; outside, the host remakes the plan when the
+geometry changes): the faces' planes, the records'
 ends and face planes (their packed rows), and a refit of every tree node's bounds (bounding
 sphere, normal cone, the range of its faces' plane offsets, whether they are coplanar) by
 scatter-reductions over the node's records. So a render inside ``dr.freeze`` follows moving
