@@ -141,7 +141,7 @@ def _record(cfg, sp, pl, c0, ca, cb, seed, zero, active):
     return out0, out1
 
 
-def _group_valid(cfg, si, spj, pl, c0, front, gi):
+def _group_valid(cfg, spj, pl, c0, front, gi):
     """Where light group ``gi``'s covered part is subtracted (:func:`.exact_shadows.covered`'s
     ``valid``): the light not touched, no proxy reaching its plane or holding x, and consistent
     layer counts at its vertices (counted here on every lane in front of it; the primal pass
@@ -156,11 +156,11 @@ def _group_valid(cfg, si, spj, pl, c0, front, gi):
     return good & ok & (dr.gather(mi.Float, cfg.ob["exact_ok"], gi) > 0)
 
 
-def _group_tangent(cfg, si, sp, gi, dP):
+def _group_tangent(cfg, sp, gi, dP):
     """Light group ``gi``'s part of :func:`covered_tangent`."""
     ob, sb = cfg.ob, cfg.sb
     pl, _, front, c0, spj = group_lanes(cfg, sp, gi)
-    valid = _group_valid(cfg, si, spj, pl, c0, front, gi)
+    valid = _group_valid(cfg, spj, pl, c0, front, gi)
 
     def visit(t, ca, cb, m1, m2, k, act):
         i = [dr.gather(mi.UInt32, ob["vi"], 4 * k + j, act) for j in range(4)]
@@ -178,22 +178,22 @@ def _group_tangent(cfg, si, sp, gi, dP):
 
 
 @dr.syntax
-def covered_tangent(cfg, si, sp, dP):
+def covered_tangent(cfg, sp, dP):
     """The tangent (Color3f per lane, detached) of -(k_d cd + k_s cs) / (2 pi) for the vertex
     tangents ``dP`` (flat, the occluder meshes' vertices end to end: ``vi``'s indices)."""
     out = mi.Color3f(0)
     gi = mi.UInt32(0)
     while dr.hint(sp.shade & (gi < cfg.lg["G"]), label="hintegral_exact_grad_groups", exclude=[cfg, dP]):
-        out += _group_tangent(cfg, si, sp, gi, dP)
+        out += _group_tangent(cfg, sp, gi, dP)
         gi += 1
     return out
 
 
-def _group_adjoint(cfg, si, sp, gi, dvalue, grad):
+def _group_adjoint(cfg, sp, gi, dvalue, grad):
     """Light group ``gi``'s part of :func:`covered_adjoint`."""
     ob, sb = cfg.ob, cfg.sb
     pl, _, front, c0, spj = group_lanes(cfg, sp, gi)
-    valid = _group_valid(cfg, si, spj, pl, c0, front, gi)
+    valid = _group_valid(cfg, spj, pl, c0, front, gi)
     rad = mi.Color3f(dr.gather(mi.Vector3f, sb["radiance"], gi))
     k2 = -ORIENT * (0.5 / math.pi)
     wd = dr.select(valid, k2 * dr.sum(dvalue * rad * sp.kd), 0)
@@ -211,44 +211,44 @@ def _group_adjoint(cfg, si, sp, gi, dvalue, grad):
 
 
 @dr.syntax
-def covered_adjoint(cfg, si, sp, dvalue, grad):
+def covered_adjoint(cfg, sp, dvalue, grad):
     """Scatter-add into ``grad`` (flat, the occluder meshes' vertices end to end) the gradient of
     sum_lanes dvalue . (-(k_d cd + k_s cs) / (2 pi)), ``dvalue`` the lanes' adjoint (Color3f,
     detached)."""
     gi = mi.UInt32(0)
     while dr.hint(sp.shade & (gi < cfg.lg["G"]), label="hintegral_exact_grad_groups",
                   exclude=[cfg, grad]):
-        _group_adjoint(cfg, si, sp, gi, dvalue, grad)
+        _group_adjoint(cfg, sp, gi, dvalue, grad)
         gi += 1
 
 
 class _OccluderCover(dr.CustomOp):
     """The exact term's dependence on the occluder meshes' vertex buffers ``bufs``: value 0, with
     the tangent (:func:`covered_tangent`) and the adjoint (:func:`covered_adjoint`) of the
-    covered part. ``ctx``: a function returning (cfg, si, sp, layout), layout the buffers'
+    covered part. ``ctx``: a function returning (cfg, sp, layout), layout the buffers'
     (first vertex, vertex count), so that nothing of it is traversed as an input."""
 
     def eval(self, bufs, ctx):
         self.ctx = ctx
-        cfg, si, sp, layout = ctx()
+        cfg, sp, layout = ctx()
         return dr.zeros(mi.Color3f, dr.width(sp.x))
 
     def forward(self):
-        cfg, si, sp, layout = self.ctx()
+        cfg, sp, layout = self.ctx()
         tangents = self.grad_in("bufs")
         with dr.suspend_grad():
             dP = dr.zeros(mi.Float, 3 * cfg.ob["n_vertices"])
             for (first, count), g in zip(layout, tangents):
                 dr.scatter(dP, g, dr.arange(mi.UInt32, 3 * count) + 3 * first)
-            t = covered_tangent(cfg, si, sp, dP)
+            t = covered_tangent(cfg, sp, dP)
         self.set_grad_out(t)
 
     def backward(self):
-        cfg, si, sp, layout = self.ctx()
+        cfg, sp, layout = self.ctx()
         w = self.grad_out()
         with dr.suspend_grad():
             grad = dr.zeros(mi.Float, 3 * cfg.ob["n_vertices"])
-            covered_adjoint(cfg, si, sp, mi.Color3f(dr.select(sp.shade, w, 0)), grad)
+            covered_adjoint(cfg, sp, mi.Color3f(dr.select(sp.shade, w, 0)), grad)
             g = [dr.gather(mi.Float, grad, dr.arange(mi.UInt32, 3 * count) + 3 * first)
                  for first, count in layout]
         self.set_grad_in("bufs", g)
@@ -257,7 +257,7 @@ class _OccluderCover(dr.CustomOp):
         return "hintegral_occluder_cover"
 
 
-def occluder_derivative(cfg, occ, si, sp):
+def occluder_derivative(cfg, occ, sp):
     """0, or where occluder meshes' vertices carry derivatives a Color3f per lane of value 0
     whose derivatives (forward and reverse) are the covered part's with respect to them
     (module docstring; :class:`_OccluderCover`)."""
@@ -266,4 +266,4 @@ def occluder_derivative(cfg, occ, si, sp):
         return 0
     spd = dr.detach(sp)
     layout = [(first, count) for first, count, _ in movers]
-    return dr.custom(_OccluderCover, [buf for _, _, buf in movers], lambda: (cfg, si, spd, layout))
+    return dr.custom(_OccluderCover, [buf for _, _, buf in movers], lambda: (cfg, spd, layout))

@@ -293,7 +293,7 @@ def define():
                                                 self.shadow_samples, tol, method,
                                                 bool(occ.uncounted), edges["log_budget"])
                 acc += exact_shadows.exact_correction(cfg, sampler, si, dataclasses.replace(sp, n=n))
-                acc += exact_shadow_grad.occluder_derivative(cfg, occ, si, dataclasses.replace(sp, n=n))
+                acc += exact_shadow_grad.occluder_derivative(cfg, occ, dataclasses.replace(sp, n=n))
                 if exact_ad:
                     rcfg = shadows.ShadowConfig("residual", scene, sb, self.shadow_samples)
                     corr = shadows.shadow_correction(
