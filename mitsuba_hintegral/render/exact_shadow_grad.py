@@ -36,10 +36,9 @@ from dataclasses import dataclass
 import drjit as dr
 import mitsuba as mi
 
-from .arcs import clipped_edge_terms
-from .exact_shadows import (ORIENT, _proxy_cover, _light_cone, _pyramid, _vertex_cover, clip_edge,
-                            crossing, edge_meets, group_lanes, light_point, traverse, Cover)
-from .jit import _if, _packets
+from .exact_shadows import (ORIENT, Cover, _E, _light_cone, _proxy_cover, _pyramid, _vertex_cover,
+                            clip_edge, crossing, edge_meets, group_lanes, light_point, traverse)
+from .jit import _packets
 
 #: Test hooks (tests/render/test_exact_shadow_grad.py, negative controls): ``drop_crossings``
 #: leaves the crossing points' terms out of the derivative, ``flip_inside`` gives the clipped
@@ -67,18 +66,6 @@ class Tangent:
     Ts: object
 
 
-def _terms(sp, c0, u, v, active, cfg):
-    """(Td, Ts) of the arc u -> v (relative to x) as :func:`.exact_shadows._E` forms them, with
-    a conditional that differentiates (:func:`.jit._if`)."""
-    td = clipped_edge_terms(sp.N, sp.N, c0, u, v, None, cfg.tol, active, lambert=True)
-    ts, _ = _if(active & sp.has_spec, (sp.R, sp.N, c0, u, v, sp.n1),
-                lambda R, N, c0, u, v, n1: clipped_edge_terms(R, N, c0, u, v, n1, cfg.tol, True,
-                                                              method=cfg.method),
-                lambda R, N, c0, u, v, n1: (mi.Float(0), mi.Float(0)),
-                label="hintegral_exact_grad_specular")
-    return td, ts
-
-
 def _local(cfg, sp, pl, c0, ca, cb, qa, qb, step, coef, active, seed, at_crossing):
     """One term of a record (unit multiplicity) differentiated alone: ``coef`` E(X -> b) (step
     0) or E(X -> d) (step 1) at the crossing with the light edge qa -> qb, or ``coef`` E(c -> d)
@@ -95,7 +82,7 @@ def _local(cfg, sp, pl, c0, ca, cb, qa, qb, step, coef, active, seed, at_crossin
             v = dr.select(step == 0, light_point(pl, x, qb), d - x)
         else:
             u, v = c - x, d - x
-        td, ts = _terms(sp, c0, u, v, active, cfg)
+        td, ts, _ = _E(sp, c0, u, v, active, cfg)
         if isinstance(seed[0], mi.Vector3f):
             dr.set_grad(A, seed[0])
             dr.set_grad(B, seed[1])

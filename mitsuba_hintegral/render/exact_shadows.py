@@ -52,7 +52,7 @@ import mitsuba as mi
 from . import group_bounds
 from .arcs import clipped_edge_terms, closed_sum, horizon_center
 from .edge_topology import NO_GROUP
-from .jit import _packets
+from .jit import _if, _packets
 from ..kernel._jit import array4_t
 from .lanes import ShadingPoint
 from .shadows import PHI, INV_PI, LightChoice, _frac, sample_light
@@ -362,14 +362,15 @@ def _proxy_cover(cfg, sp, pl, c0, cone, pyr, cov, active):
 
 def _E(sp, c0, u, v, active, cfg):
     """(Td, Ts, Ps): the edge terms of the arc u -> v (relative to the shading point) by the
-    renderer's clipped edge form (diffuse about N; specular about R where the lane has one)."""
+    renderer's clipped edge form (diffuse about N; specular about R where the lane has one).
+    Its conditional differentiates (:func:`.jit._if`), for the occluder derivatives' local
+    passes (:mod:`.exact_shadow_grad`); detached, it is a symbolic conditional."""
     td = clipped_edge_terms(sp.N, sp.N, c0, u, v, None, cfg.tol, active, lambert=True)
-    ts, ps = dr.if_stmt(
-        args=(sp.R, sp.N, c0, u, v, sp.n1), cond=active & sp.has_spec,
-        true_fn=lambda R, N, c0, u, v, n1: clipped_edge_terms(R, N, c0, u, v, n1, cfg.tol, True,
-                                                              method=cfg.method),
-        false_fn=lambda R, N, c0, u, v, n1: (mi.Float(0), mi.Float(0)),
-        label="hintegral_exact_specular")
+    ts, ps = _if(active & sp.has_spec, (sp.R, sp.N, c0, u, v, sp.n1),
+                 lambda R, N, c0, u, v, n1: clipped_edge_terms(R, N, c0, u, v, n1, cfg.tol, True,
+                                                               method=cfg.method),
+                 lambda R, N, c0, u, v, n1: (mi.Float(0), mi.Float(0)),
+                 label="hintegral_exact_specular")
     return td, ts, ps
 
 
