@@ -159,6 +159,15 @@ class LightPlan:
                     face_group[j][faces[g]] = len(glight) - 1
         self.E, self.G = len(ia), len(glight)
         self.face_group_host = face_group
+        # per edge: its ends' vertex indices and light; per group: its first edge's reference
+        # triangle, centroid and normal side (occluders.OccluderPlan: the covered part's
+        # derivative with respect to the lights' vertices)
+        self.index_host = dict(ia=np.asarray(ia, dtype=np.int64), ib=np.asarray(ib, dtype=np.int64),
+                               lid=np.asarray(light, dtype=np.int64),
+                               ref=np.asarray(ref, dtype=np.int64).reshape(-1, 3),
+                               uv=np.asarray(uv, dtype=np.float64).reshape(-1, 2),
+                               sign=np.asarray(sign, dtype=np.float64),
+                               gstart=np.asarray(gstart, dtype=np.int64))
         self.last_host = np.asarray(last, dtype=bool)
         if self.E == 0:
             self.device = None

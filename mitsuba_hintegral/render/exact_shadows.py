@@ -328,14 +328,17 @@ def _proxy_crossings(cfg, x, o, d, maxt, active):
 
 
 @dr.syntax
-def _proxy_cover(cfg, sp, pl, c0, cone, pyr, cov, active):
-    """The proxies' part of light group ``pl``'s Cover: their edges as counted edges (m = 1)
+def proxy_edges(cfg, sp, pl, cone, pyr, state, active, visit):
+    """The proxies' edges (spheres, disks) as counted edges (m = 1) for light group ``pl``
     where a sphere's or disk's bounding sphere meets the pyramid from x over the light and lies
-    wholly in front of the light's plane. Returns (cov, near, bad): near where some proxy meets
-    the pyramid (the slivers make R non-zero: Monte Carlo gets a share), bad where such a shape
-    reaches the light's plane or a sphere holds x (the lane falls back for this light)."""
+    wholly in front of the light's plane: ``state = visit(state, ca, cb, ok)`` for each (ends
+    ca, cb, at the lanes ok). Returns (state, counted, near, bad): counted where some proxy's
+    edges were visited, near where some proxy meets the pyramid (the slivers make R non-zero:
+    Monte Carlo gets a share), bad where such a shape reaches the light's plane or a sphere
+    holds x (the lane falls back for this light)."""
     ob = cfg.ob
     x = sp.x
+    counted = mi.Bool(False)
     near = mi.Bool(False)
     bad = mi.Bool(False)
     s = mi.UInt32(0)
@@ -353,11 +356,19 @@ def _proxy_cover(cfg, sp, pl, c0, cone, pyr, cov, active):
         if dr.hint(ok, exclude=[cfg]):
             k = mi.UInt32(0)
             while dr.hint(k < PROXY_SIDES, label="hintegral_exact_proxy_edges", exclude=[cfg]):
-                cov = _edge_cover(cfg, sp, pl, c0, px.vertex(k), px.vertex(k + 1), mi.Float(1), cov, ok)
+                state = visit(state, px.vertex(k), px.vertex(k + 1), ok)
                 k += 1
-            cov = Cover(cov.Td, cov.Ts, cov.Ps, cov.any | ok)
+        counted |= ok
         s += 1
-    return cov, near, bad
+    return state, counted, near, bad
+
+
+def _proxy_cover(cfg, sp, pl, c0, cone, pyr, cov, active):
+    """The proxies' part of light group ``pl``'s Cover (:func:`proxy_edges`, each edge by
+    :func:`_edge_cover`). Returns (cov, near, bad)."""
+    visit = lambda cov, ca, cb, ok: _edge_cover(cfg, sp, pl, c0, ca, cb, mi.Float(1), cov, ok)
+    cov, counted, near, bad = proxy_edges(cfg, sp, pl, cone, pyr, cov, active, visit)
+    return Cover(cov.Td, cov.Ts, cov.Ps, cov.any | counted), near, bad
 
 
 def _E(sp, c0, u, v, active, cfg):
@@ -659,9 +670,11 @@ def _vertex_segment(pl, x, A):
 
 
 @dr.syntax
-def _vertex_cover(cfg, sp, pl, c0, cov, active):
-    """The light's own edges' part of the Cover: D(a) E(a, b) for every edge a -> b of group
-    ``pl``, D(a) by :func:`count_layers` (also whether every count was consistent)."""
+def light_corners(cfg, sp, pl, state, active, visit):
+    """For every edge a -> b of light group ``pl`` (its index k): D(a), the counted crossings of
+    the segment from x to a (:func:`count_layers` along :func:`_vertex_segment`), and
+    ``state = visit(state, k, A, B, D, act)`` at the lanes act where D != 0. Returns (state, ok),
+    ok where every count was consistent."""
     lg = cfg.lg
     x = sp.x
     ok = mi.Bool(active)
@@ -672,10 +685,21 @@ def _vertex_cover(cfg, sp, pl, c0, cov, active):
         D, _, good = count_layers(cfg, x, _vertex_segment(pl, x, A), pl.g, active)
         ok &= good
         if dr.hint(D != 0, exclude=[cfg]):
-            t_, s_, p_ = _E(sp, c0, A - x, B - x, D != 0, cfg)
-            cov = Cover(cov.Td + D * t_, cov.Ts + D * s_, cov.Ps + D * p_, cov.any)
+            state = visit(state, k, A, B, D, D != 0)
         k += 1
-    return cov, ok
+    return state, ok
+
+
+def _vertex_cover(cfg, sp, pl, c0, cov, active):
+    """The light's own edges' part of the Cover: D(a) E(a, b) for every edge a -> b of group
+    ``pl`` (:func:`light_corners`; also whether every count was consistent)."""
+    x = sp.x
+
+    def visit(cov, k, A, B, D, act):
+        t_, s_, p_ = _E(sp, c0, A - x, B - x, act, cfg)
+        return Cover(cov.Td + D * t_, cov.Ts + D * s_, cov.Ps + D * p_, cov.any)
+
+    return light_corners(cfg, sp, pl, cov, active, visit)
 
 
 def _plane(cfg, gi, x):

@@ -34,13 +34,14 @@ RECT = {"occ": {"type": "rectangle", "bsdf": {"type": "twosided", "bsdf": {"type
                 "to_world": T().translate([0.1, 0.0, 1.0]).rotate([1, 0, 0], 12).scale(0.35)}}
 
 
-def _scene(occ, shadows="exact"):
-    d = {"type": "scene", "integrator": {"type": "hintegral", "shadows": shadows, "hide_emitters": True},
+def _scene(occ, shadows="exact", star=False, integrator=None):
+    d = {"type": "scene",
+         "integrator": integrator or {"type": "hintegral", "shadows": shadows, "hide_emitters": True},
          "sensor": {"type": "perspective", "fov": 45,
                     "to_world": T().look_at(origin=[0, -2.5, 3.5], target=[0, 0, 0], up=[0, 0, 1]),
                     "film": {"type": "hdrfilm", "width": RES, "height": RES, "rfilter": {"type": "box"}},
                     "sampler": {"type": "independent", "sample_count": 1}},
-         "floor": exact_scenes.floor(), "light": exact_scenes.light()}
+         "floor": exact_scenes.floor(), "light": exact_scenes.light(star)}
     d.update(occ)
     return mi.load_dict(d)
 
@@ -70,10 +71,20 @@ def _motion(kind, P0):
 def _setter(scene, kind):
     """(params, key, f): the parameter that moves and f(theta) its value."""
     params = mi.traverse(scene)
-    if kind == "to_world":
-        key = "occ.to_world"
+    if kind in ("to_world", "light-translate", "light-rotate"):
+        key = "occ.to_world" if kind == "to_world" else "light.to_world"
         M0 = mi.AffineTransform4f(params[key])
+        if kind == "light-rotate":   # about an axis through the light's centre (its local frame)
+            return params, key, lambda th: M0 @ mi.AffineTransform4f().rotate(
+                mi.Vector3f(0.3, 0.8, 0.2), th * (180 / np.pi))
         return params, key, lambda th: mi.AffineTransform4f().translate(mi.Vector3f(0.3 * th, 0.2 * th, 0.1 * th)) @ M0
+    if kind == "star-vertex":        # one outer corner of the star light, moved in its plane
+        key = "light.vertex_positions"
+        P0 = np.asarray(params[key], dtype=np.float64).reshape(-1, 3)
+        D = np.zeros_like(P0)
+        D[7] = [0.2, -0.15, 0.0]
+        flat, Df = mi.Float(P0.ravel()), mi.Float(D.ravel())
+        return params, key, lambda th: flat + th * Df
     key = "occ.vertex_positions"
     P0 = np.asarray(params[key], dtype=np.float64).reshape(-1, 3)
     return params, key, _motion(kind, P0)
@@ -85,25 +96,26 @@ def _render_at(scene, params, key, f, th, seed):
     return np.asarray(mi.render(scene, params, seed=seed), dtype=np.float64)
 
 
-def _floor_mask(occ, kind, seed):
-    """Pixels whose camera ray meets the floor at theta = -h, 0, +h: the shadows="none" image equals
-    that of the scene without the occluder there (floor pixels do not see it otherwise)."""
-    bare = np.asarray(mi.render(_scene({}, "none"), seed=seed), dtype=np.float64)
-    scene = _scene(occ, "none")
+def _floor_mask(occ, kind, seed, star):
+    """Pixels whose camera ray meets the floor at theta = -h, 0, +h (Mitsuba's ``aov``
+    integrator's shape index, the same camera samples): there the motion acts through the
+    lighting only, not through what the camera ray hits."""
+    scene = _scene(occ, star=star, integrator={"type": "aov", "aovs": "s:shape_index"})
     params, key, f = _setter(scene, kind)
-    mask = np.ones(bare.shape[:2], dtype=bool)
+    floor = None
     for th in (-H, 0.0, H):
-        img = _render_at(scene, params, key, f, th, seed)
-        mask &= np.all(np.isclose(img, bare, rtol=1e-5, atol=1e-7), axis=2)
+        img = _render_at(scene, params, key, f, th, seed)[..., 0]
+        floor = img[-1, RES // 2] if floor is None else floor      # the bottom row sees the floor
+        mask = img == floor if th == -H else mask & (img == floor)
     return mask
 
 
-def _derivatives(occ, kind, modes=("forward", "reverse"), sg=5):
+def _derivatives(occ, kind, modes=("forward", "reverse"), sg=5, star=False):
     """({mode: AD}, central differences at h, at h/2, per-pixel differences at h and h/2, mask):
     the derivative of sum(W img) over floor pixels, W fixed random weights, by each mode."""
-    mask = _floor_mask(occ, kind, sg)
+    mask = _floor_mask(occ, kind, sg, star)
     W = np.random.default_rng(7).random((RES, RES, 3)) * mask[..., None]
-    scene = _scene(occ)
+    scene = _scene(occ, star=star)
     params, key, f = _setter(scene, kind)
     ad = {}
     for mode in modes:
@@ -155,6 +167,39 @@ def test_occluder_derivative_vs_central_differences(clean, name, kind):
         assert abs(g - fd) <= 1e-3 * abs(fd), (mode, g, fd, fd2)
 
 
+SPHERE = {"occ": {"type": "sphere", "center": [0.1, 0.0, 0.9], "radius": 0.3, "bsdf": {"type": "diffuse"}}}
+
+# (occluder, motion of the light, modes)
+LIGHT_CASES = [("cube", "light-translate", ("forward", "reverse")), ("plate", "light-rotate", ("reverse",)),
+               ("sphere", "light-translate", ("reverse",)), ("cube", "star-vertex", ("forward", "reverse"))]
+
+
+@pytest.mark.parametrize("name,kind,modes", LIGHT_CASES, ids=[f"{a}-{b}" for a, b, _ in LIGHT_CASES])
+def test_light_derivative_vs_central_differences(clean, exact_control, name, kind, modes):
+    """A light moving above an occluder moves its shadow: the covered part's derivative with
+    respect to the light's vertices (its edges' ends at the crossings and corners, its plane in
+    the clipping) plus the unshadowed part's, against central differences within 1e-3 (measured:
+    3e-5 to 5e-4). A sphere counts as a polygon inscribed in its silhouette and leaves its sliver
+    to R, whose derivative with respect to the lights is not taken (0.09 % of this one): its case
+    is run with R left out (the image is then U - I_cov, exactly what is differentiated)."""
+    occ = SPHERE if name == "sphere" else exact_scenes.OCCLUDERS[name]
+    exact_control["no_residual"] = name == "sphere"
+    ad, fd, fd2, p1, p2, mask = _derivatives(occ, kind, modes, star=kind == "star-vertex")
+    _check_smooth(p1, p2, mask)
+    assert mask.sum() > 0.6 * mask.size
+    assert abs(fd) > 0.1, fd
+    for mode, g in ad.items():
+        assert abs(g - fd) <= 1e-3 * abs(fd), (mode, g, fd, fd2)
+
+
+@pytest.fixture
+def exact_control():
+    from mitsuba_hintegral.render import exact_shadows
+    old = dict(exact_shadows.CONTROL)
+    yield exact_shadows.CONTROL
+    exact_shadows.CONTROL.update(old)
+
+
 @pytest.fixture
 def control():
     old = dict(exact_shadow_grad.CONTROL)
@@ -169,6 +214,16 @@ def test_negative_controls_fail(clean, control, hook):
     control[hook] = True
     ad, fd, _, _, _, _ = _derivatives(exact_scenes.OCCLUDERS["cube"], "translate", ("forward",))
     assert abs(ad["forward"] - fd) > 0.05 * abs(fd), (ad, fd)
+
+
+@pytest.mark.parametrize("hook", ["hold_lights", "drop_corners"])
+def test_light_negative_controls_fail(clean, control, hook):
+    """With the covered part held fixed where the light moves (what ``residual``-style shadow
+    derivatives give), or without the light corners' terms D(a) E(a, b), the derivative is off by
+    far more than the bound above."""
+    control[hook] = True
+    ad, fd, _, _, _, _ = _derivatives(exact_scenes.OCCLUDERS["cube"], "light-translate", ("reverse",))
+    assert abs(ad["reverse"] - fd) > 0.01 * abs(fd), (ad, fd)
 
 
 def test_no_occluder_derivative_without_gradients(clean):

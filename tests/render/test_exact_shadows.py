@@ -416,26 +416,6 @@ def test_radiance_and_exponent_derivatives_through_exact_shadows(clean, what):
     assert abs(mean) <= 4 * se + 2e-3 * abs(np.mean(fds)), (mean, se, np.mean(fds))
 
 
-def test_light_geometry_derivative_as_residual(clean):
-    """d(image)/d(light position) with shadows="exact" is residual's (both differentiate U; the
-    shadow term's sampling and light corners are held fixed): equal to float rounding."""
-    out = {}
-    for mode in ("exact", "residual"):
-        scene = _grad_scene(mode)
-        params = mi.traverse(scene)
-        key = "light.to_world"
-        x0 = mi.AffineTransform4f(params[key])
-        theta = mi.Float(0.0)
-        dr.enable_grad(theta)
-        params[key] = mi.AffineTransform4f().translate(mi.Vector3f(0.3 * theta, 0.1 * theta, 0)) @ x0
-        params.update()
-        img = mi.render(scene, params, seed=2, seed_grad=3)
-        dr.forward(theta)
-        out[mode] = np.asarray(dr.grad(img), dtype=np.float64)
-    assert np.abs(out["exact"]).max() > 0
-    np.testing.assert_allclose(out["exact"], out["residual"], rtol=1e-4, atol=1e-6 * np.abs(out["exact"]).max())
-
-
 def test_frozen_exact_render_replays(clean):
     """A render with shadows="exact" recorded by dr.freeze replays to the same image (the
     occluder tree and the light groups' arrays are made outside the frozen function)."""
