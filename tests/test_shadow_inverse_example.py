@@ -2,9 +2,10 @@
 
 Runs it on a 24² image for a few iterations into a temporary folder: it writes its figure, table
 and JSON, the model check at the true pose passed (the exact-shadow image matches the ``path``
-target by the package's acceptance rule), and the hintegral iterations reduced the loss and the
-pose error (a descent of the occluder's offset and rotation through its shadow alone: the cube
-is out of view). Negative control: the same steps with the gradient's sign flipped move away.
+target by the package's acceptance rule), and in both cases the hintegral iterations reduced the
+loss and the parameter error (a descent of the occluder's offset and rotation through its shadow
+alone, the cube out of view; and of the light's position, the light out of view). Negative
+control: the same steps with the gradient's sign flipped move away.
 The Monte Carlo run uses ``direct_projective`` here (cheaper to compile than ``prb_projective``).
 """
 import importlib.util
@@ -37,23 +38,28 @@ def test_files_written_and_descent(quick_run, clean):
         assert (out / name).stat().st_size > 0, name
     data = json.loads((out / "shadow_inverse.json").read_text())
     assert data["meta"]["check_ok"] is True
-    assert set(data["runs"]) == {"hintegral", "hintegral_plain", "direct_projective_4spp"}
-    rows = data["runs"]["hintegral"]["rows"]
-    losses = [r["loss"] for r in rows if r["loss"] is not None]
-    assert losses[-1] < 0.5 * losses[0], losses
-    assert rows[-1]["err"] < 0.7 * rows[0]["err"], (rows[0]["err"], rows[-1]["err"])
-    # the frozen loop takes the plain loop's steps (a replay that kept the recording's occluder
-    # would drift away)
-    plain = data["runs"]["hintegral_plain"]["rows"]
-    for a, b in zip(rows, plain):
-        assert abs(a["err"] - b["err"]) <= 1e-3 * rows[0]["err"], (a, b)
+    assert set(data["runs"]) == {"occluder", "light"}
+    for case, runs in data["runs"].items():
+        assert set(runs) == {"hintegral", "hintegral_plain", "direct_projective_4spp"}, case
+        rows = runs["hintegral"]["rows"]
+        losses = [r["loss"] for r in rows if r["loss"] is not None]
+        assert losses[-1] < 0.5 * losses[0], (case, losses)
+        # (the light's error falls more slowly in 12 steps: its height first moves away while
+        # its x, y offset, which dominates the image, is corrected; the full run reaches 0.1 %)
+        assert rows[-1]["err"] < (0.7 if case == "occluder" else 0.95) * rows[0]["err"], \
+            (case, rows[0]["err"], rows[-1]["err"])
+        # the frozen loop takes the plain loop's steps (a replay that kept the recording's
+        # occluder or light would drift away)
+        for a, b in zip(rows, runs["hintegral_plain"]["rows"]):
+            assert abs(a["err"] - b["err"]) <= 1e-3 * rows[0]["err"], (case, a, b)
 
 
-def test_negative_control_ascent_increases_error(quick_run, clean):
+@pytest.mark.parametrize("case", ["occluder", "light"])
+def test_negative_control_ascent_increases_error(quick_run, clean, case):
     import mitsuba as mi
     mod, _, _ = quick_run
     scene = mod.build_scene(mi, 24)
     target, _, _ = mod._helpers().render_target(mi, scene, 256, passes=2)
     integ = mi.load_dict({"type": "hintegral", "shadows": "exact"})
-    rows = mod.optimise(mi, scene, target, integ, 1, 6, lr_end=0.5, grad_sign=-1.0)["rows"]
+    rows = mod.optimise(mi, scene, target, integ, 1, 6, lr_end=0.5, grad_sign=-1.0, case=case)["rows"]
     assert rows[-1]["err"] > rows[0]["err"], (rows[0]["err"], rows[-1]["err"])
