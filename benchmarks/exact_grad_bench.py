@@ -1,4 +1,5 @@
-"""Occluder-geometry derivatives of ``shadows="exact"``: their cost against the primal frame.
+"""Shadow-geometry derivatives of ``shadows="exact"`` (occluder and light): their cost against the
+primal frame.
 
 Scene ``scenes/plate_hole.xml`` (an open plate with a star-shaped hole between a rectangle light
 and a glossy floor) at ``--res``² (512 by default), 1 spp, rendered by
@@ -9,10 +10,12 @@ machine load hits all alike), each the minimum over ``--reps`` after a warm-up:
 * ``backward``: the plate's ``vertex_positions`` = P0 + theta d (a translation), ``mi.render``,
   then ``dr.backward`` of a weighted image sum: the render and its reverse pass, as in an
   optimisation step;
-* ``forward``: the same render, then ``dr.forward(theta)``.
+* ``forward``: the same render, then ``dr.forward(theta)``;
+* ``light_backward``: the light's ``to_world`` translated by theta d instead, render + backward
+  (the unshadowed part's derivative and the covered part's with respect to the light's corners).
 
-Times: Dr.Jit kernel execution (``dr.kernel_history()``) and wall clock (tracing included; the
-occluder derivatives cannot be frozen). The run sets Dr.Jit's log level to warnings and records
+Times: Dr.Jit kernel execution (``dr.kernel_history()``) and wall clock (tracing included; these
+rows are not frozen). The run sets Dr.Jit's log level to warnings and records
 whether anything was printed on stderr (the benchmark runs itself in a subprocess for that).
 Ratios are against the primal row of the same run. Writes
 ``benchmarks/results/exact_grad.json``; run: ``python benchmarks/exact_grad_bench.py [--res
@@ -28,7 +31,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _util  # noqa: E402
 
 SCENE = os.path.join(_util.ROOT, "scenes", "plate_hole.xml")
-MODES = ("primal", "backward", "forward")
+MODES = ("primal", "backward", "forward", "light_backward")
 
 
 def _rows(res, reps, rounds):
@@ -41,6 +44,8 @@ def _rows(res, reps, rounds):
     key = [k for k in params.keys() if k.endswith("vertex_positions") and dr.width(params[k]) > 12][0]
     P0 = mi.Float(params[key])
     d = mi.Float(np.tile([0.3, 0.2, 0.1], dr.width(P0) // 3))
+    lkey = next(k.split(".emitter.")[0] + ".to_world" for k in params.keys() if ".emitter." in k)
+    M0 = mi.AffineTransform4f(params[lkey])
     W = mi.TensorXf(np.random.default_rng(0).uniform(0.5, 1.5, (res, res, 3)).astype(np.float32))
     dr.eval(P0, d, W)
 
@@ -51,10 +56,13 @@ def _rows(res, reps, rounds):
             return img
         theta = mi.Float(0.0)
         dr.enable_grad(theta)
-        params[key] = P0 + theta * d
+        if mode == "light_backward":
+            params[lkey] = mi.AffineTransform4f().translate(mi.Vector3f(0.3, 0.2, 0.1) * theta) @ M0
+        else:
+            params[key] = P0 + theta * d
         params.update()
         img = mi.render(scene, params, integrator=integ, seed=1, seed_grad=2)
-        if mode == "backward":
+        if mode != "forward":
             dr.backward(dr.sum((img * W).array))
             out = dr.grad(theta)
         else:
@@ -62,6 +70,7 @@ def _rows(res, reps, rounds):
             out = dr.grad(img)
         dr.eval(out)
         params[key] = P0
+        params[lkey] = M0
         params.update()
         return out
 

@@ -1,34 +1,42 @@
-"""Derivatives of ``shadows="exact"`` with respect to the occluders' mesh vertices
-(docs/design.md §8.7).
+"""Derivatives of ``shadows="exact"`` with respect to the mesh vertices of the occluders and of
+the lights (docs/design.md §8.7).
 
 The exact term's value at a shading point is -(k_d cd + k_s cs) / (2 pi) + R (:mod:`.exact_shadows`),
 cd = sum_j rad_j ORIENT Td_j and cs = sum_j rad_j ORIENT (Ts_j - winding_j), with Td, Ts sums of
-edge terms over the counted edges' clipped parts and their crossings with the lights' edges. With
-the light samples held fixed, R's derivative with respect to an occluder is 0 (D and the
-visibility are step functions of it), and so is that of D at the light's vertices and of every
-discrete choice (which records count, their multiplicities, which crossings exist, the winding
-of the light about a clipped end); what moves smoothly with the vertices are the clipped ends c,
-d of each counted edge and its crossing points X with the lights' edges. The derivative is
-therefore a sum over the records the traversal reaches of the derivatives of their own terms,
-each taken by a local AD pass of that term alone on fresh leaves (the record's ends), inside the
-traversal's loops:
+edge terms over the counted edges' clipped parts, their crossings with the lights' edges and the
+lights' own edges D(a) E(a, b). With the light samples held fixed, R's derivative with respect to
+an occluder is 0 (D and the visibility are step functions of it), and so is that of D at the
+light's vertices and of every discrete choice (which records count, their multiplicities, which
+crossings exist, the winding of the light about a clipped end). What moves smoothly:
+
+* with an occluder's vertices, the clipped ends c, d of each counted edge and its crossing points
+  X with the lights' edges;
+* with a light's vertices, the crossing points X (a light edge a -> b meets the plane through x
+  and the counted edge: :func:`crossing_point`), the ends b of the terms E(X, b), the corners'
+  terms D(a) E(a, b), and the slab that clips the counted edges (the light's plane, from its
+  reference triangle as :func:`.edge_topology.gather` makes it).
+
+The derivative is therefore a sum over the records the traversal reaches (and the light corners,
+and the proxies' edges where lights move) of the derivatives of their own terms, each taken by a
+local AD pass of that term alone on fresh leaves (:class:`Leaves`), inside the traversal's loops.
 
 The term enters the render as a Dr.Jit custom operation on the moving meshes' vertex
 buffers (:class:`_OccluderCover`, value 0), so both of Mitsuba's passes reach it:
 
-* forward mode (``dr.forward`` through ``mi.render``): the ends' tangents are gathered from the
+* forward mode (``dr.forward`` through ``mi.render``): the leaves' tangents are gathered from the
   vertex buffers' tangents, a forward pass of each term gives its tangent, summed per lane;
 * reverse mode (``dr.backward``): the lane's adjoint weights d(value)/dTd_j, d(value)/dTs_j seed
-  a reverse pass of each term; the ends' gradients are scatter-added to the vertices.
+  a reverse pass of each term; the leaves' gradients are scatter-added to the vertices.
 
 A record's multiplicity is the sum of its faces' shares (m = m1 + m2): each face's share of the
 derivative goes to that face's own copies of the edge's vertices (:func:`.occluders.vertex_copies`),
 so a mesh with a copy of each corner per face (Mitsuba's ``cube``) gets every copy's own
-derivative. Held fixed: lights as occluders of other lights (their geometry's derivative is
-``residual``'s, :mod:`.exact_shadows`), spheres and disks (their polygons), the shading point
-(a moving receiver's own position), and the visibility of the camera rays (a silhouette seen by
-the camera is a discontinuity of the image). Inside ``dr.freeze`` too: there the records and the
-tree's bounds are made from the current vertex buffers (:mod:`.occluder_refit`).
+derivative; the light's leaves carry m. A light that shadows another light is an occluder like
+any mesh. Held fixed: spheres' and disks' own geometry (their polygons), R's derivative with
+respect to the lights (non-zero only where R is: overlapping layers, the proxies' slivers), the
+shading point (a moving receiver's own position), and the visibility of the camera rays (a
+silhouette seen by the camera is a discontinuity of the image). Inside ``dr.freeze`` too: there
+the records and the tree's bounds are made from the current vertex buffers (:mod:`.occluder_refit`).
 """
 import dataclasses
 import math

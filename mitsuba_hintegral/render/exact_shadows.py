@@ -39,9 +39,9 @@ are neither mesh, sphere nor disk), a share by its size, so the estimate stays u
 Derivatives: exact with respect to k_d and k_s (the edge sums and R are linear in them); with
 respect to n and the lights' radiance, those of the residual estimator (:mod:`.shadows`, whose
 correction has the same expectation as -I_cov + R: the integrator adds its derivative, not its
-value, in differentiated renders), so exactly what ``residual`` gives; the covered part's
-dependence on the geometry (the occluders', the lights' own) is held fixed, as in ``residual``
-(docs/design.md §8.6).
+value, in differentiated renders), so exactly what ``residual`` gives; with respect to the mesh
+vertices of occluders and lights, the covered part's exact derivative (:mod:`.exact_shadow_grad`,
+docs/design.md §8.7).
 """
 import math
 from dataclasses import dataclass

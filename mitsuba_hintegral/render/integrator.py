@@ -22,8 +22,11 @@ Analytic polygonal-light integrator (:monosp:`hintegral`)
    - How occluders are accounted for: ``residual`` (default) subtracts an unbiased Monte Carlo
      estimate of the occluded part of the light from the analytic value; ``ratio`` scales the
      analytic value by an estimated visible fraction (Heitz, Hill & McGuire 2018; consistent,
-     biased for few ``shadow_samples``); ``none`` ignores occluders (the paper's model, no
-     shadow rays, no noise).
+     biased for few ``shadow_samples``); ``exact`` subtracts the covered part of each light by
+     edge sums over the occluders' silhouettes (meshes; spheres and disks as polygons) and
+     leaves only overlapping layers and slivers to Monte Carlo (noise-free single-layer
+     shadows, docs/design.md §8.6); ``none`` ignores occluders (the paper's model, no shadow
+     rays, no noise).
  * - shadow_samples
    - |int|
    - Light samples (shadow rays) per ``sample()`` call for ``residual`` and ``ratio``, an integer
@@ -85,7 +88,10 @@ then at most 0.1 ``tol`` k_s L_e min(1, Omega_cap / pi), docs/design.md §4.4.3;
 **Differentiable** in forward and reverse mode (``mi.render`` + ``dr.backward`` / ``dr.forward``)
 with respect to the ttphong ``exponent``, ``diffuse_reflectance`` and ``specular_reflectance``, the
 stock ``diffuse`` reflectance, the ``ttarea`` / ``area`` radiance and the light geometry (a mesh's
-``vertex_positions``, a rectangle's ``to_world``), with the H-integrals' exact partials.
+``vertex_positions``, a rectangle's ``to_world``), with the H-integrals' exact partials; with
+``shadows="exact"`` also with respect to occluder meshes' ``vertex_positions`` (a rectangle's or
+cube's ``to_world``), and a light's geometry moves its shadows in the gradient: the covered
+part's derivative is exact (docs/design.md §8.7).
 Visibility discontinuities are not differentiated, as in Mitsuba's non-projective integrators:
 a silhouette moving across the image (a light or an object edge in view) contributes nothing to
 the gradient.

@@ -24,131 +24,8 @@ import numpy as np
 import pytest
 
 from helpers import exact_scenes
+from helpers.exact_grad import RES, RECT, check_smooth, control, derivatives, make_scene  # noqa: F401
 from mitsuba_hintegral.render import exact_shadow_grad
-
-T = mi.ScalarTransform4f
-RES = 32
-H = 1e-3
-
-RECT = {"occ": {"type": "rectangle", "bsdf": {"type": "twosided", "bsdf": {"type": "diffuse"}},
-                "to_world": T().translate([0.1, 0.0, 1.0]).rotate([1, 0, 0], 12).scale(0.35)}}
-
-
-def _scene(occ, shadows="exact", star=False, integrator=None):
-    d = {"type": "scene",
-         "integrator": integrator or {"type": "hintegral", "shadows": shadows, "hide_emitters": True},
-         "sensor": {"type": "perspective", "fov": 45,
-                    "to_world": T().look_at(origin=[0, -2.5, 3.5], target=[0, 0, 0], up=[0, 0, 1]),
-                    "film": {"type": "hdrfilm", "width": RES, "height": RES, "rfilter": {"type": "box"}},
-                    "sampler": {"type": "independent", "sample_count": 1}},
-         "floor": exact_scenes.floor(), "light": exact_scenes.light(star)}
-    d.update(occ)
-    return mi.load_dict(d)
-
-
-def _motion(kind, P0):
-    """A function of theta (Float) giving the moved flat vertex buffer of ``P0`` (numpy, V x 3)."""
-    c = P0.mean(axis=0)
-    flat = mi.Float(P0.ravel())
-    if kind == "translate":
-        D = mi.Float(np.tile([0.3, 0.2, 0.1], len(P0)))
-        return lambda th: flat + th * D
-    if kind == "rotate":   # Rodrigues about the axis k through the centroid
-        k = np.array([0.3, 0.8, 0.5]) / np.linalg.norm([0.3, 0.8, 0.5])
-        Q = P0 - c
-        kxQ, kkQ = np.cross(k, Q), np.outer(Q @ k, k)
-        F = lambda X: mi.Float(X.ravel())
-        Qf, kxQf, kkQf, cf = F(Q), F(kxQ), F(kkQ), F(np.tile(c, (len(P0), 1)))
-        return lambda th: cf + Qf * dr.cos(th) + kxQf * dr.sin(th) + kkQf * (1 - dr.cos(th))
-    # one vertex: on the plate's hole, the one nearest the plate's centre
-    i = int(np.argmin(np.linalg.norm(P0[:, :2] - c[:2], axis=1)))
-    D = np.zeros_like(P0)
-    D[i] = [0.4, -0.3, 0.2]
-    Df = mi.Float(D.ravel())
-    return lambda th: flat + th * Df
-
-
-def _setter(scene, kind):
-    """(params, key, f): the parameter that moves and f(theta) its value."""
-    params = mi.traverse(scene)
-    if kind in ("to_world", "light-translate", "light-rotate"):
-        key = "occ.to_world" if kind == "to_world" else "light.to_world"
-        M0 = mi.AffineTransform4f(params[key])
-        if kind == "light-rotate":   # about an axis through the light's centre (its local frame)
-            return params, key, lambda th: M0 @ mi.AffineTransform4f().rotate(
-                mi.Vector3f(0.3, 0.8, 0.2), th * (180 / np.pi))
-        return params, key, lambda th: mi.AffineTransform4f().translate(mi.Vector3f(0.3 * th, 0.2 * th, 0.1 * th)) @ M0
-    if kind == "star-vertex":        # one outer corner of the star light, moved in its plane
-        key = "light.vertex_positions"
-        P0 = np.asarray(params[key], dtype=np.float64).reshape(-1, 3)
-        D = np.zeros_like(P0)
-        D[7] = [0.2, -0.15, 0.0]
-        flat, Df = mi.Float(P0.ravel()), mi.Float(D.ravel())
-        return params, key, lambda th: flat + th * Df
-    key = "occ.vertex_positions"
-    P0 = np.asarray(params[key], dtype=np.float64).reshape(-1, 3)
-    return params, key, _motion(kind, P0)
-
-
-def _render_at(scene, params, key, f, th, seed):
-    params[key] = f(mi.Float(th))
-    params.update()
-    return np.asarray(mi.render(scene, params, seed=seed), dtype=np.float64)
-
-
-def _floor_mask(occ, kind, seed, star):
-    """Pixels whose camera ray meets the floor at theta = -h, 0, +h (Mitsuba's ``aov``
-    integrator's shape index, the same camera samples): there the motion acts through the
-    lighting only, not through what the camera ray hits."""
-    scene = _scene(occ, star=star, integrator={"type": "aov", "aovs": "s:shape_index"})
-    params, key, f = _setter(scene, kind)
-    floor = None
-    for th in (-H, 0.0, H):
-        img = _render_at(scene, params, key, f, th, seed)[..., 0]
-        floor = img[-1, RES // 2] if floor is None else floor      # the bottom row sees the floor
-        mask = img == floor if th == -H else mask & (img == floor)
-    return mask
-
-
-def _derivatives(occ, kind, modes=("forward", "reverse"), sg=5, star=False):
-    """({mode: AD}, central differences at h, at h/2, per-pixel differences at h and h/2, mask):
-    the derivative of sum(W img) over floor pixels, W fixed random weights, by each mode."""
-    mask = _floor_mask(occ, kind, sg, star)
-    W = np.random.default_rng(7).random((RES, RES, 3)) * mask[..., None]
-    scene = _scene(occ, star=star)
-    params, key, f = _setter(scene, kind)
-    ad = {}
-    for mode in modes:
-        theta = mi.Float(0.0)
-        dr.enable_grad(theta)
-        params[key] = f(theta)
-        params.update()
-        img = mi.render(scene, params, seed=sg + 1000, seed_grad=sg)
-        if mode == "reverse":
-            dr.backward(dr.sum(img * mi.TensorXf(W.astype(np.float32))))
-            ad[mode] = float(dr.grad(theta)[0])
-        else:
-            dr.forward(theta)
-            ad[mode] = float(np.sum(np.asarray(dr.grad(img), dtype=np.float64) * W))
-        dr.disable_grad(theta)
-    fd = {}
-    for h in (H, H / 2):
-        fd[h] = (_render_at(scene, params, key, f, h, sg) - _render_at(scene, params, key, f, -h, sg)) / (2 * h)
-    return ad, float(np.sum(fd[H] * W)), float(np.sum(fd[H / 2] * W)), fd[H], fd[H / 2], mask
-
-
-def _check_smooth(fd1, fd2, mask):
-    """No silhouette changes combinatorics within +-h: the central differences at h and h/2 agree
-    per floor pixel, to the O(h^2) term (2e-3 of their largest) and the images' rounding over
-    2 (h/2) (4e-7 of a value of 0.5). A change inside +-h makes them differ at first order, and
-    so does a jump of the kernel's own tolerance (the specular cull's 1e-6): a translation of the
-    rectangle by (0.05, 0.1, 0.9) instead fails this check at 3 pixels (its sum then differs from
-    AD by 0.65 %), so the cases are chosen where it holds."""
-    scale = np.abs(fd1[mask]).max()
-    assert scale > 0
-    bound = 2e-3 * scale + 4e-7 * 0.5 / (H / 2)
-    assert np.abs(fd1 - fd2)[mask].max() <= bound, (np.abs(fd1 - fd2)[mask].max(), bound)
-
 
 CASES = [("cube", "translate"), ("cube", "rotate"), ("plate", "translate"), ("plate", "rotate"),
          ("plate", "vertex"), ("rect", "to_world")]
@@ -159,52 +36,12 @@ def test_occluder_derivative_vs_central_differences(clean, name, kind):
     """d(sum W img)/d(theta) through shadows="exact", forward and reverse, equals central
     differences within 1e-3 of its size (measured: 3e-6 to 5e-4)."""
     occ = RECT if name == "rect" else exact_scenes.OCCLUDERS[name]
-    ad, fd, fd2, p1, p2, mask = _derivatives(occ, kind)
-    _check_smooth(p1, p2, mask)
+    ad, fd, fd2, p1, p2, mask = derivatives(occ, kind)
+    check_smooth(p1, p2, mask)
     assert mask.sum() > 0.7 * mask.size
     assert abs(fd) > 0.1, fd                      # the motion moves a shadow on the floor
     for mode, g in ad.items():
         assert abs(g - fd) <= 1e-3 * abs(fd), (mode, g, fd, fd2)
-
-
-SPHERE = {"occ": {"type": "sphere", "center": [0.1, 0.0, 0.9], "radius": 0.3, "bsdf": {"type": "diffuse"}}}
-
-# (occluder, motion of the light, modes)
-LIGHT_CASES = [("cube", "light-translate", ("forward", "reverse")), ("plate", "light-rotate", ("reverse",)),
-               ("sphere", "light-translate", ("reverse",)), ("cube", "star-vertex", ("forward", "reverse"))]
-
-
-@pytest.mark.parametrize("name,kind,modes", LIGHT_CASES, ids=[f"{a}-{b}" for a, b, _ in LIGHT_CASES])
-def test_light_derivative_vs_central_differences(clean, exact_control, name, kind, modes):
-    """A light moving above an occluder moves its shadow: the covered part's derivative with
-    respect to the light's vertices (its edges' ends at the crossings and corners, its plane in
-    the clipping) plus the unshadowed part's, against central differences within 1e-3 (measured:
-    3e-5 to 5e-4). A sphere counts as a polygon inscribed in its silhouette and leaves its sliver
-    to R, whose derivative with respect to the lights is not taken (0.09 % of this one): its case
-    is run with R left out (the image is then U - I_cov, exactly what is differentiated)."""
-    occ = SPHERE if name == "sphere" else exact_scenes.OCCLUDERS[name]
-    exact_control["no_residual"] = name == "sphere"
-    ad, fd, fd2, p1, p2, mask = _derivatives(occ, kind, modes, star=kind == "star-vertex")
-    _check_smooth(p1, p2, mask)
-    assert mask.sum() > 0.6 * mask.size
-    assert abs(fd) > 0.1, fd
-    for mode, g in ad.items():
-        assert abs(g - fd) <= 1e-3 * abs(fd), (mode, g, fd, fd2)
-
-
-@pytest.fixture
-def exact_control():
-    from mitsuba_hintegral.render import exact_shadows
-    old = dict(exact_shadows.CONTROL)
-    yield exact_shadows.CONTROL
-    exact_shadows.CONTROL.update(old)
-
-
-@pytest.fixture
-def control():
-    old = dict(exact_shadow_grad.CONTROL)
-    yield exact_shadow_grad.CONTROL
-    exact_shadow_grad.CONTROL.update(old)
 
 
 @pytest.mark.parametrize("hook", ["drop_crossings", "flip_inside"])
@@ -212,24 +49,14 @@ def test_negative_controls_fail(clean, control, hook):
     """A derivative without the crossing points' terms, or with the clipped edges' own terms of
     the wrong sign, is off by far more than the bound above (the values are unchanged)."""
     control[hook] = True
-    ad, fd, _, _, _, _ = _derivatives(exact_scenes.OCCLUDERS["cube"], "translate", ("forward",))
+    ad, fd, _, _, _, _ = derivatives(exact_scenes.OCCLUDERS["cube"], "translate", ("forward",))
     assert abs(ad["forward"] - fd) > 0.05 * abs(fd), (ad, fd)
-
-
-@pytest.mark.parametrize("hook", ["hold_lights", "drop_corners"])
-def test_light_negative_controls_fail(clean, control, hook):
-    """With the covered part held fixed where the light moves (what ``residual``-style shadow
-    derivatives give), or without the light corners' terms D(a) E(a, b), the derivative is off by
-    far more than the bound above."""
-    control[hook] = True
-    ad, fd, _, _, _, _ = _derivatives(exact_scenes.OCCLUDERS["cube"], "light-translate", ("reverse",))
-    assert abs(ad["reverse"] - fd) > 0.01 * abs(fd), (ad, fd)
 
 
 def test_no_occluder_derivative_without_gradients(clean):
     """A primal render and one whose gradients are only on a material trace no occluder
     derivative (exact_shadow_grad.moving_meshes is empty)."""
-    scene = _scene(exact_scenes.OCCLUDERS["cube"])
+    scene = make_scene(exact_scenes.OCCLUDERS["cube"])
     mi.render(scene)
     occ = scene.integrator()._plan["occluders"]
     assert exact_shadow_grad.moving_meshes(occ) == []
@@ -242,7 +69,7 @@ def test_frozen_render_and_derivatives_follow_the_occluder(clean):
     """Recorded once by dr.freeze and replayed with the cube moved (outside, as in an optimisation
     loop): the image and the occluder derivative equal a plain render's at every pose (the
     records and the tree's bounds are made from the current vertices, occluder_refit)."""
-    scene = _scene(exact_scenes.OCCLUDERS["cube"])
+    scene = make_scene(exact_scenes.OCCLUDERS["cube"])
     mi.render(scene)
     params = mi.traverse(scene)
     key = "occ.vertex_positions"
@@ -290,7 +117,7 @@ def test_refitted_rows_bound_the_geometry(clean):
     float32 rounding; every node's sphere holds its records' ends and its cone their faces'
     normals; a flat node's faces lie in its plane."""
     from mitsuba_hintegral.render import occluder_refit, occluders
-    scene = _scene(exact_scenes.OCCLUDERS["plate"])
+    scene = make_scene(exact_scenes.OCCLUDERS["plate"])
     mi.render(scene)
     occ = scene.integrator()._plan["occluders"]
     got = occluder_refit.refit(occ)
