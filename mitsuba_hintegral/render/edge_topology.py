@@ -159,14 +159,12 @@ class LightPlan:
                     face_group[j][faces[g]] = len(glight) - 1
         self.E, self.G = len(ia), len(glight)
         self.face_group_host = face_group
-        # per edge: its ends' vertex indices and light; per group: its first edge's reference
-        # triangle, centroid and normal side (occluders.OccluderPlan: the covered part's
-        # derivative with respect to the lights' vertices)
+        # per edge: its ends' and its group's reference triangle's vertex indices, its light and
+        # group start (occluders.OccluderPlan numbers them among all meshes' vertices: the
+        # covered part's derivative with respect to the lights' vertices)
         self.index_host = dict(ia=np.asarray(ia, dtype=np.int64), ib=np.asarray(ib, dtype=np.int64),
                                lid=np.asarray(light, dtype=np.int64),
                                ref=np.asarray(ref, dtype=np.int64).reshape(-1, 3),
-                               uv=np.asarray(uv, dtype=np.float64).reshape(-1, 2),
-                               sign=np.asarray(sign, dtype=np.float64),
                                gstart=np.asarray(gstart, dtype=np.int64))
         self.last_host = np.asarray(last, dtype=bool)
         if self.E == 0:
@@ -285,7 +283,9 @@ def gather(plan):
     one past its group's last edge: the culling loop's jump table), ``cull``
     (:data:`CULL_LIGHTS` when the buffer was made), ``spec_cull`` (:data:`CULL_SPECULAR` then),
     ``lights`` (the shapes) and, per edge, ``ia``, ``ib``, ``lid`` (the endpoints' vertex indices and
-    the light: where the reverse-mode adjoint puts the endpoints' gradients).
+    the light: where the reverse-mode adjoint puts the endpoints' gradients), ``ref`` (its group's
+    reference triangle's corners, detached), ``uv`` and ``sign`` (the plan's: the centre and normal
+    formed from them).
     """
     d, lights = plan.device, plan.lights
     if d is None:
@@ -321,6 +321,7 @@ def gather(plan):
                  count=dr.opaque(mi.UInt32, plan.E), E=plan.E, last_host=plan.last_host,
                  group_radiance=group_rad, next=d["next"], cull=bool(CULL_LIGHTS),
                  lights=lights, ia=d["ia"], ib=d["ib"], lid=d["lid"],
+                 ref=(p0, p1, p2), uv=d["uv"], sign=d["sign"],
                  spec_cull=bool(CULL_SPECULAR))
     edges["edge_pack"], edges["group_pack"] = _packs(edges)
     dr.eval(a, b, oa, ob, rad, normal, center, center_lo, radius, group_rad, edges["edge_pack"],

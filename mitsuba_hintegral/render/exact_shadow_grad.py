@@ -45,8 +45,8 @@ from dataclasses import dataclass
 import drjit as dr
 import mitsuba as mi
 
-from .exact_shadows import (ORIENT, Cover, _E, _light_cone, _proxy_cover, _pyramid, _vertex_cover,
-                            clip_edge, edge_meets, group_lanes, light_corners, proxy_edges, traverse)
+from .exact_shadows import (ORIENT, _E, _light_cone, _pyramid, clip_edge, edge_meets, group_lanes,
+                            light_corners, proxy_edges, traverse)
 from .jit import _packets
 
 #: Test hooks (tests/render/test_exact_shadow_grad.py, negative controls): ``drop_crossings``
@@ -70,16 +70,6 @@ def moving_meshes(occ):
 
 
 @dataclass
-class Motion:
-    """What the local passes differentiate besides the counted edges' ends: ``lights``, whether
-    some light's vertices carry derivatives (then the light edges' ends and each group's
-    reference triangle, which fixes its plane, are leaves too); ``P``, then every mesh vertex's
-    position (flat, detached, in :attr:`.occluders.OccluderPlan.meshes`' numbering)."""
-    lights: bool
-    P: object = None
-
-
-@dataclass
 class GroupRef:
     """A light group's reference triangle at the lanes: ``idx`` its corners' flat vertex
     indices, ``p`` their positions, ``uv`` the centroid's coordinates in it, ``sign`` the
@@ -90,21 +80,21 @@ class GroupRef:
     sign: object
 
 
-def _group_ref(cfg, gi, mv):
+def _group_ref(cfg, gi, lights):
     """Light group ``gi``'s :class:`GroupRef` (None where no light moves)."""
-    if not mv.lights:
+    if not lights:
         return None
-    ob = cfg.ob
-    idx = tuple(dr.gather(mi.UInt32, ob["gref"], 3 * gi + j) for j in range(3))
-    p = tuple(dr.gather(mi.Point3f, mv.P, i) for i in idx)
-    return GroupRef(idx, p, dr.gather(mi.Vector2f, ob["guv"], gi), dr.gather(mi.Float, ob["gsign"], gi))
+    lg = cfg.lg
+    idx = tuple(dr.gather(mi.UInt32, cfg.ob["gref"], 3 * gi + j) for j in range(3))
+    p = tuple(dr.gather(mi.Vector3f, r, gi) for r in lg["ref"])
+    return GroupRef(idx, p, dr.gather(mi.Vector2f, lg["uv"], gi), dr.gather(mi.Float, lg["sign"], gi))
 
 
-def _moved_plane(pl, ref, p, x):
-    """``pl`` with its plane (C, nf, h) formed from the reference triangle's corners p (the
-    lanes' differentiable leaves)."""
-    e1, e2 = p[1] - p[0], p[2] - p[0]
-    C = p[0] + (ref.uv.x * e1 + ref.uv.y * e2)
+def _moved_plane(pl, ref, p0, p1, p2, x):
+    """``pl`` with its plane (C, nf, h) formed from the reference triangle's corners p0, p1, p2
+    (the lanes' differentiable leaves)."""
+    e1, e2 = p1 - p0, p2 - p0
+    C = p0 + (ref.uv.x * e1 + ref.uv.y * e2)
     nf = ref.sign * dr.normalize(dr.cross(e1, e2))
     return dataclasses.replace(pl, C=C, nf=nf, h=dr.dot(nf, x - C))
 
@@ -121,19 +111,28 @@ def crossing_point(x, a, b, c, d):
 @dataclass
 class Leaves:
     """The points a local pass differentiates (or their tangents, or their gradients): ``ca``,
-    ``cb`` a counted edge's ends, ``a``, ``b`` a light edge's ends, ``p`` its group's reference
-    triangle (a tuple of 3; None where no light moves)."""
+    ``cb`` a counted edge's ends, ``a``, ``b`` a light edge's ends, ``p0``, ``p1``, ``p2`` its
+    group's reference triangle (None where no light moves)."""
     ca: object = None
     cb: object = None
     a: object = None
     b: object = None
-    p: tuple = None
+    p0: object = None
+    p1: object = None
+    p2: object = None
+
+    def with_ref(self, p):
+        """A copy with the reference triangle ``p`` (3 points, or None)."""
+        return dataclasses.replace(self, **dict(zip(REF, p or (None,) * 3)))
+
+
+REF = ("p0", "p1", "p2")
 
 
 def _names(moving, kind):
     """The fields of :class:`Leaves` that a local pass of ``kind`` makes leaves."""
     own = {"cross": ("ca", "cb"), "inside": ("ca", "cb"), "corner": ()}[kind]
-    light = {"cross": ("a", "b", "p"), "inside": ("p",), "corner": ("a", "b")}[kind] if moving else ()
+    light = {"cross": ("a", "b") + REF, "inside": REF, "corner": ("a", "b")}[kind] if moving else ()
     return own + light
 
 
@@ -148,16 +147,15 @@ def _local(cfg, sp, pl, c0, pts, kind, step, coef, active, seed, ref):
     x = sp.x
     names = _names(ref is not None, kind)
     with dr.resume_grad():
-        L = Leaves(**{f.name: getattr(pts, f.name) for f in dataclasses.fields(Leaves)})
+        L = dataclasses.replace(pts)
         for name in names:
-            v = getattr(pts, name)
-            v = tuple(mi.Point3f(dr.detach(q)) for q in v) if name == "p" else mi.Point3f(dr.detach(v))
+            v = mi.Point3f(dr.detach(getattr(pts, name)))
             dr.enable_grad(v)
             setattr(L, name, v)
         if kind == "corner":
             u, v = L.a - x, L.b - x
         else:
-            plane = pl if ref is None else _moved_plane(pl, ref, L.p, x)
+            plane = pl if ref is None else _moved_plane(pl, ref, L.p0, L.p1, L.p2, x)
             c, d, _, _, _ = clip_edge(plane, x, L.ca, L.cb, active)
             if kind == "cross":
                 u = crossing_point(x, L.a, L.b, c, d)
@@ -167,30 +165,21 @@ def _local(cfg, sp, pl, c0, pts, kind, step, coef, active, seed, ref):
         td, ts, _ = _E(sp, c0, u, v, active, cfg)
         if isinstance(seed, Leaves):
             for name in names:
-                if name == "p":
-                    for q, g in zip(L.p, seed.p):
-                        dr.set_grad(q, g)
-                else:
-                    dr.set_grad(getattr(L, name), getattr(seed, name))
+                dr.set_grad(getattr(L, name), getattr(seed, name))
             dr.forward_to(td, ts)
             return coef * dr.grad(td), coef * dr.grad(ts)
         dr.backward_from(coef * (seed[0] * td + seed[1] * ts))
-        out = Leaves()
-        for name in names:
-            g = getattr(L, name)
-            setattr(out, name, tuple(mi.Vector3f(dr.grad(q)) for q in g) if name == "p"
-                    else mi.Vector3f(dr.grad(g)))
-        return out
+        return Leaves(**{name: mi.Vector3f(dr.grad(getattr(L, name))) for name in names})
 
 
 @dataclass
 class Pass:
     """A derivative pass's mode and its buffers: forward (``dP``, the vertices' tangents, flat)
     or reverse (``grad``, the vertices' gradients, flat, scatter-added; ``w`` = (wd, ws) the
-    lanes' weights of Td and Ts); ``mv`` the :class:`Motion`, ``ref`` the group's
-    :class:`GroupRef`."""
+    lanes' weights of Td and Ts); ``lights`` whether some light's vertices carry derivatives
+    (then the light's leaves are made), ``ref`` the group's :class:`GroupRef`."""
     forward: bool
-    mv: Motion
+    lights: bool
     ref: object
     dP: object = None
     grad: object = None
@@ -209,14 +198,15 @@ def _zero(ps):
     gradients of (ca, cb[, p0, p1, p2])."""
     if ps.forward:
         return (mi.Float(0), mi.Float(0))
-    return tuple(mi.Vector3f(0) for _ in range(5 if ps.mv.lights else 2))
+    return tuple(mi.Vector3f(0) for _ in range(5 if ps.lights else 2))
 
 
 def _add(ps, out, g):
     if ps.forward:
         return (out[0] + g[0], out[1] + g[1])
-    ends = (g.ca if g.ca is not None else mi.Vector3f(0), g.cb if g.cb is not None else mi.Vector3f(0))
-    return tuple(o + q for o, q in zip(out, ends + (g.p if ps.mv.lights else ())))
+    names = ("ca", "cb") + (REF if ps.lights else ())
+    return tuple(o + (getattr(g, n) if getattr(g, n) is not None else mi.Vector3f(0))
+                 for o, n in zip(out, names))
 
 
 def _crossing_setup(cfg, ps, ca, cb, m, tends, k, hx):
@@ -225,11 +215,11 @@ def _crossing_setup(cfg, ps, ca, cb, m, tends, k, hx):
     reverse: the weights) and the light edge's ends' flat vertex indices (None where no light
     moves)."""
     lg, ob = cfg.lg, cfg.ob
-    moving = ps.mv.lights
+    moving = ps.lights
     A = dr.gather(mi.Vector3f, lg["a"], k, hx)
     B = dr.gather(mi.Vector3f, lg["b"], k, hx)
     idx = (tuple(dr.gather(mi.UInt32, ob["lvi"], 2 * k + j, hx) for j in range(2)) if moving else None)
-    pts = Leaves(ca, cb, A, B, ps.ref.p if moving else None)
+    pts = Leaves(ca, cb, A, B).with_ref(ps.ref.p if moving else None)
     if not ps.forward:
         return pts, ps.w, idx
     seed = dataclasses.replace(tends)
@@ -251,7 +241,7 @@ def _crossing_step(cfg, sp, pl, c0, pts, step, s, hx, seed, ps, out, idx, m):
 def _inside_step(cfg, sp, pl, c0, ca, cb, w, inside, tends, ps, out):
     """``out`` after the clipped edge's own term w E(c -> d) (:func:`_local`)."""
     coef = -w if CONTROL["flip_inside"] else w
-    pts = Leaves(ca, cb, None, None, ps.ref.p if ps.mv.lights else None)
+    pts = Leaves(ca, cb).with_ref(ps.ref.p if ps.lights else None)
     g = _local(cfg, sp, pl, c0, pts, "inside", mi.UInt32(0), coef, inside,
                tends if ps.forward else ps.w, ps.ref)
     return _add(ps, out, g)
@@ -299,8 +289,8 @@ def _group_valid(cfg, spj, pl, c0, front, gi):
     counts them only where the tree reached an occluder, and elsewhere no record counts)."""
     good = mi.Bool(front)
     if cfg.ob["n_proxy"] > 0:
-        _, _, bad = _proxy_cover(cfg, spj, pl, c0, _light_cone(pl, spj.x), _pyramid(pl, spj.x),
-                                 Cover(mi.Float(0), mi.Float(0), mi.Float(0), mi.Bool(False)), front)
+        _, _, _, bad = proxy_edges(cfg, spj, pl, _light_cone(pl, spj.x), _pyramid(pl, spj.x),
+                                   mi.Float(0), front, lambda st, ca, cb, ok: st)
         good &= ~bad
     _, ok = light_corners(cfg, spj, pl, mi.Float(0), front, lambda st, k, A, B, D, act: st)
     return good & ok & (dr.gather(mi.Float, cfg.ob["exact_ok"], gi) > 0)
@@ -317,7 +307,7 @@ def _light_terms(cfg, sp, pl, c0, ps, active):
     def corner(st, k, A, B, D, act):
         ia = dr.gather(mi.UInt32, ob["lvi"], 2 * k, act)
         ib = dr.gather(mi.UInt32, ob["lvi"], 2 * k + 1, act)
-        pts = Leaves(None, None, A, B, None)
+        pts = Leaves(a=A, b=B)
         if ps.forward:
             seed = Leaves(a=ps.tangent(ia, act), b=ps.tangent(ib, act))
             td, ts = _local(cfg, sp, pl, c0, pts, "corner", mi.UInt32(0), D, act, seed, ps.ref)
@@ -331,11 +321,9 @@ def _light_terms(cfg, sp, pl, c0, ps, active):
     if not CONTROL["drop_corners"]:
         st, _ = light_corners(cfg, sp, pl, st, active, corner)
     if ob["n_proxy"] > 0:
-        zero3 = Leaves(mi.Vector3f(0), mi.Vector3f(0), None, None, None)
-
         def edge(st, ca, cb, act):
             if ps.forward:
-                tends = dataclasses.replace(zero3, p=tuple(ps.tangent(i, act) for i in ps.ref.idx))
+                tends = Leaves(mi.Vector3f(0), mi.Vector3f(0)).with_ref([ps.tangent(i, act) for i in ps.ref.idx])
                 td, ts = _record(cfg, sp, pl, c0, ca, cb, mi.Float(1), tends, ps, act)
                 return (st[0] + td, st[1] + ts)
             g = _record(cfg, sp, pl, c0, ca, cb, mi.Float(1), None, ps, act)
@@ -347,24 +335,24 @@ def _light_terms(cfg, sp, pl, c0, ps, active):
     return st if ps.forward else None
 
 
-def _group_tangent(cfg, sp, gi, dP, mv):
+def _group_tangent(cfg, sp, gi, dP, lights):
     """Light group ``gi``'s part of :func:`covered_tangent`."""
     ob, sb = cfg.ob, cfg.sb
     pl, _, front, c0, spj = group_lanes(cfg, sp, gi)
     valid = _group_valid(cfg, spj, pl, c0, front, gi)
-    ps = Pass(True, mv, _group_ref(cfg, gi, mv), dP=dP)
+    ps = Pass(True, lights, _group_ref(cfg, gi, lights), dP=dP)
 
     def visit(t, ca, cb, m1, m2, k, act):
         i = [dr.gather(mi.UInt32, ob["vi"], 4 * k + j, act) for j in range(4)]
         P = lambda idx: ps.tangent(idx, act)
         m = m1 + m2
-        tends = Leaves(m1 * P(i[0]) + m2 * P(i[2]), m1 * P(i[1]) + m2 * P(i[3]), None, None,
-                       tuple(m * P(j) for j in ps.ref.idx) if mv.lights else None)
+        tends = Leaves(m1 * P(i[0]) + m2 * P(i[2]), m1 * P(i[1]) + m2 * P(i[3])).with_ref(
+            [m * P(j) for j in ps.ref.idx] if lights else None)
         td, ts = _record(cfg, spj, pl, c0, ca, cb, m, tends, ps, act)
         return (t[0] + td, t[1] + ts)
 
     t, _ = traverse(cfg, spj, pl, front & valid, (mi.Float(0), mi.Float(0)), visit)
-    if mv.lights:
+    if lights:
         tl = _light_terms(cfg, spj, pl, c0, ps, front & valid)
         t = (t[0] + tl[0], t[1] + tl[1])
     rad = mi.Color3f(dr.gather(mi.Vector3f, sb["radiance"], gi))
@@ -374,18 +362,18 @@ def _group_tangent(cfg, sp, gi, dP, mv):
 
 
 @dr.syntax
-def covered_tangent(cfg, sp, dP, mv):
+def covered_tangent(cfg, sp, dP, lights):
     """The tangent (Color3f per lane, detached) of -(k_d cd + k_s cs) / (2 pi) for the vertex
     tangents ``dP`` (flat, the meshes' vertices end to end: ``vi``'s and ``lvi``'s indices)."""
     out = mi.Color3f(0)
     gi = mi.UInt32(0)
-    while dr.hint(sp.shade & (gi < cfg.lg["G"]), label="hintegral_exact_grad_groups", exclude=[cfg, dP, mv]):
-        out += _group_tangent(cfg, sp, gi, dP, mv)
+    while dr.hint(sp.shade & (gi < cfg.lg["G"]), label="hintegral_exact_grad_groups", exclude=[cfg, dP]):
+        out += _group_tangent(cfg, sp, gi, dP, lights)
         gi += 1
     return out
 
 
-def _group_adjoint(cfg, sp, gi, dvalue, grad, mv):
+def _group_adjoint(cfg, sp, gi, dvalue, grad, lights):
     """Light group ``gi``'s part of :func:`covered_adjoint`."""
     ob, sb = cfg.ob, cfg.sb
     pl, _, front, c0, spj = group_lanes(cfg, sp, gi)
@@ -394,7 +382,7 @@ def _group_adjoint(cfg, sp, gi, dvalue, grad, mv):
     k2 = -ORIENT * (0.5 / math.pi)
     wd = dr.select(valid, k2 * dr.sum(dvalue * rad * sp.kd), 0)
     ws = dr.select(valid & spj.has_spec, k2 * dr.sum(dvalue * rad * sp.ks), 0)
-    ps = Pass(False, mv, _group_ref(cfg, gi, mv), grad=grad, w=(wd, ws))
+    ps = Pass(False, lights, _group_ref(cfg, gi, lights), grad=grad, w=(wd, ws))
 
     def visit(n, ca, cb, m1, m2, k, act):
         m = m1 + m2
@@ -402,75 +390,62 @@ def _group_adjoint(cfg, sp, gi, dvalue, grad, mv):
         i = [dr.gather(mi.UInt32, ob["vi"], 4 * k + j, act) for j in range(4)]
         for idx, q in ((i[0], m1 * g[0]), (i[1], m1 * g[1]), (i[2], m2 * g[0]), (i[3], m2 * g[1])):
             ps.scatter(idx, q, act)
-        if mv.lights:
+        if lights:
             for idx, q in zip(ps.ref.idx, g[2:]):
                 ps.scatter(idx, m * q, act)
         return n
 
     traverse(cfg, spj, pl, front & valid, mi.UInt32(0), visit)
-    if mv.lights:
+    if lights:
         _light_terms(cfg, spj, pl, c0, ps, front & valid)
 
 
 @dr.syntax
-def covered_adjoint(cfg, sp, dvalue, grad, mv):
+def covered_adjoint(cfg, sp, dvalue, grad, lights):
     """Scatter-add into ``grad`` (flat, the meshes' vertices end to end) the gradient of
     sum_lanes dvalue . (-(k_d cd + k_s cs) / (2 pi)), ``dvalue`` the lanes' adjoint (Color3f,
     detached)."""
     gi = mi.UInt32(0)
     while dr.hint(sp.shade & (gi < cfg.lg["G"]), label="hintegral_exact_grad_groups",
-                  exclude=[cfg, grad, mv]):
-        _group_adjoint(cfg, sp, gi, dvalue, grad, mv)
+                  exclude=[cfg, grad]):
+        _group_adjoint(cfg, sp, gi, dvalue, grad, lights)
         gi += 1
 
 
 class _OccluderCover(dr.CustomOp):
     """The exact term's dependence on the moving meshes' vertex buffers ``bufs``: value 0, with
     the tangent (:func:`covered_tangent`) and the adjoint (:func:`covered_adjoint`) of the
-    covered part. ``ctx``: a function returning (cfg, sp, layout, mv), layout the buffers'
-    (first vertex, vertex count), mv the :class:`Motion`, so that nothing of it is traversed as
-    an input."""
+    covered part. ``ctx``: a function returning (cfg, sp, layout, lights), layout the buffers'
+    (first vertex, vertex count), lights whether some light moves, so that nothing of it is
+    traversed as an input."""
 
     def eval(self, bufs, ctx):
         self.ctx = ctx
-        cfg, sp, layout, mv = ctx()
+        cfg, sp, layout, lights = ctx()
         return dr.zeros(mi.Color3f, dr.width(sp.x))
 
     def forward(self):
-        cfg, sp, layout, mv = self.ctx()
+        cfg, sp, layout, lights = self.ctx()
         tangents = self.grad_in("bufs")
         with dr.suspend_grad():
             dP = dr.zeros(mi.Float, 3 * cfg.ob["n_vertices"])
             for (first, count), g in zip(layout, tangents):
                 dr.scatter(dP, g, dr.arange(mi.UInt32, 3 * count) + 3 * first)
-            t = covered_tangent(cfg, sp, dP, mv)
+            t = covered_tangent(cfg, sp, dP, lights)
         self.set_grad_out(t)
 
     def backward(self):
-        cfg, sp, layout, mv = self.ctx()
+        cfg, sp, layout, lights = self.ctx()
         w = self.grad_out()
         with dr.suspend_grad():
             grad = dr.zeros(mi.Float, 3 * cfg.ob["n_vertices"])
-            covered_adjoint(cfg, sp, mi.Color3f(dr.select(sp.shade, w, 0)), grad, mv)
+            covered_adjoint(cfg, sp, mi.Color3f(dr.select(sp.shade, w, 0)), grad, lights)
             g = [dr.gather(mi.Float, grad, dr.arange(mi.UInt32, 3 * count) + 3 * first)
                  for first, count in layout]
         self.set_grad_in("bufs", g)
 
     def name(self):
         return "hintegral_occluder_cover"
-
-
-def _motion(occ):
-    """The scene's :class:`Motion`: whether some light's vertex buffer carries derivatives, and
-    then every light vertex's position (flat, detached; other meshes' rows are not read)."""
-    lights = [m for m in occ.meshes if m["light"]]
-    if CONTROL["hold_lights"] or not any(dr.grad_enabled(m["shape"].vertex_positions_buffer()) for m in lights):
-        return Motion(False)
-    P = dr.zeros(mi.Float, 3 * occ.n_vertices)
-    for m in lights:
-        buf = dr.detach(m["shape"].vertex_positions_buffer())
-        dr.scatter(P, buf, dr.arange(mi.UInt32, 3 * m["vertices"]) + 3 * m["first_vertex"])
-    return Motion(True, P)
 
 
 def occluder_derivative(cfg, occ, sp):
@@ -482,5 +457,6 @@ def occluder_derivative(cfg, occ, sp):
         return 0
     spd = dr.detach(sp)
     layout = [(first, count) for first, count, _ in movers]
-    mv = _motion(occ)
-    return dr.custom(_OccluderCover, [buf for _, _, buf in movers], lambda: (cfg, spd, layout, mv))
+    lights = not CONTROL["hold_lights"] and any(
+        dr.grad_enabled(m["shape"].vertex_positions_buffer()) for m in occ.meshes if m["light"])
+    return dr.custom(_OccluderCover, [buf for _, _, buf in movers], lambda: (cfg, spd, layout, lights))

@@ -148,8 +148,9 @@ def light_groups(edges, sb):
     """Per light group (device arrays, detached): its first edge and one past its last
     (``first``, ``end``, made on the host with the light plan: ``sb["group_first"]``,
     ``sb["group_end"]``), front normal ``nf``, reference point ``C``, bounding radius ``rho``,
-    plane frame ``t1``, ``t2`` and the bounding box of its outline in that frame (``box``: x_min,
-    y_min, x_max, y_max); per edge its ends ``a``, ``b`` and their plane coordinates as one packed
+    plane frame ``t1``, ``t2``, the bounding box of its outline in that frame (``box``: x_min,
+    y_min, x_max, y_max) and the reference triangle that C and nf come from (``ref``, its
+    corners; ``uv``, ``sign``: :func:`.edge_topology.gather`); per edge its ends ``a``, ``b`` and their plane coordinates as one packed
     row of 4 floats (``q``: a.x, a.y, b.x, b.y; read by one packet gather). From the edge buffer
     ``edges`` and its shadow buffers ``sb``; device operations only (so a frozen function can
     record them)."""
@@ -167,9 +168,11 @@ def light_groups(edges, sb):
         qb = mi.Point2f(dr.dot(b - Ce, t1e), dr.dot(b - Ce, t2e))
         q = _interleave([qa.x, qa.y, qb.x, qb.y])
         box = _outline_box(q, f, e)
+        ref = tuple(dr.gather(mi.Vector3f, dr.detach(r), f) for r in edges["ref"])
+        uv, sign = dr.gather(mi.Vector2f, edges["uv"], f), dr.gather(mi.Float, edges["sign"], f)
     lg = dict(first=f, end=e, C=C, nf=nf, rho=rho, t1=t1, t2=t2, a=a, b=b, q=q, box=box,
-              G=sb["groups"])
-    dr.eval(lg["C"], lg["nf"], lg["rho"], t1, t2, a, b, q, box)
+              ref=ref, uv=uv, sign=sign, G=sb["groups"])
+    dr.eval(lg["C"], lg["nf"], lg["rho"], t1, t2, a, b, q, box, ref, uv, sign)
     return lg
 
 

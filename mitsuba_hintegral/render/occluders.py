@@ -471,17 +471,14 @@ class OccluderPlan:
     def _light_indices(self, light_plan):
         """The lights' vertices in the flat vertex numbering of :attr:`meshes` (device rows for
         :mod:`.exact_shadow_grad`): ``lvi``, per light edge its ends (2 per edge); ``gref``, per
-        light group its reference triangle (3 per group), ``guv`` the centroid's coordinates in
-        it (2 per group) and ``gsign`` the normal's side (:class:`.edge_topology.LightPlan`)."""
+        light group its reference triangle (3 per group, :class:`.edge_topology.LightPlan`)."""
         first = {id(m["shape"]): m["first_vertex"] for m in self.meshes}
         h = light_plan.index_host
         base = np.array([first[id(s)] for s in light_plan.lights], dtype=np.int64)[h["lid"]]
         g0 = np.unique(h["gstart"])              # each group's first edge, in group order
         U = lambda x: _owned(mi.UInt32, np.asarray(x, dtype=np.uint32).ravel())
-        Fl = lambda x: _owned(mi.Float, np.asarray(x, dtype=np.float64).ravel())
         return dict(lvi=U(np.column_stack([h["ia"] + base, h["ib"] + base])),
-                    gref=U(h["ref"][g0] + base[g0, None]), guv=Fl(h["uv"][g0]),
-                    gsign=Fl(h["sign"][g0]))
+                    gref=U(h["ref"][g0] + base[g0, None]))
 
     @staticmethod
     def _packed_records(A, B, F1, O1, F2, O2, CL, FN, FD, FG):
