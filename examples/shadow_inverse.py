@@ -219,9 +219,9 @@ def optimise(mi, scene, target, integrator, spp, iterations, seed0=0, log=None, 
     if frozen is not None:   # hintegral reads the scene's plan on the host once, outside
         pose.apply(warm)
         mi.render(scene, params, integrator=integrator, spp=spp)
-    # warm-up, two untimed iterations for every method: the kernels compile; a frozen function
-    # records at its first call and once more at its second (what the first call left in the
-    # integrator's state is then an input)
+    # warm-up, two untimed iterations for every method: the kernels compile; the frozen function
+    # records at its first call and once more at its second (seen: n_recordings 2; why, not
+    # traced), then replays
     for _ in range(2):
         step(warm, -1, do_step=False)
     compile_s = time.perf_counter() - t0
